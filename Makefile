@@ -1,0 +1,40 @@
+# kneectl: every target creates .venv when it is missing.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup run test lint typecheck bench validate clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+## The main job on the built-in default: the PRM on the bundled real recording.
+run: $(STAMP)
+	$(BIN)/kneectl recognize --out out/recognize
+
+## Lint, type-check and run the test suite.
+test: $(STAMP)
+	$(BIN)/ruff check src tests bench
+	$(BIN)/mypy
+	$(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests bench
+
+typecheck: $(STAMP)
+	$(BIN)/mypy
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_prm.py
+
+validate: $(STAMP)
+	$(BIN)/kneectl validate --data ../shared/data --out docs/validation.md
+
+clean:
+	rm -rf $(VENV) out build src/*.egg-info

@@ -1,0 +1,199 @@
+"""Run the PRM over a whole recording and write its outputs (``kneectl recognize``)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from kneectl._config import package_data_path
+from kneectl.recognition.config import PRMConfig, load_prm_config
+from kneectl.recognition.gait_events import cadence_steps_per_min
+from kneectl.recognition.phase import load_phase_tables
+from kneectl.recognition.portion import AvailabilityReport, Portion
+from kneectl.recognition.prm import BatchRecognition, recognize_batch
+from kneectl.sensing.calibration import Calibration, calibrate
+from kneectl.sensing.layouts import SENSOR_NAMES, LocalizedPressures, resolve_layout
+from kneectl.sensing.recording import Recording
+from kneectl.sensing.sources import read_recording
+
+SAMPLE_RECORDING = "samples/GaCo01_01_first40s.txt"
+MAX_STRIDE_S = 4.0
+
+
+def sample_path() -> Path:
+    """The bundled real recording (40 s of PhysioNet gaitpdb GaCo01_01, ODC-By 1.0)."""
+    return package_data_path(SAMPLE_RECORDING)
+
+
+@dataclass
+class RecognitionRun:
+    """Everything ``kneectl recognize`` computed for one recording."""
+
+    recording: Recording
+    layout_name: str
+    pressures: LocalizedPressures
+    calibration: Calibration
+    config: PRMConfig
+    result: BatchRecognition
+    report: AvailabilityReport
+
+    @property
+    def heel_strike_times(self) -> tuple[np.ndarray, np.ndarray]:
+        t = self.recording.t
+        hs = self.result.heel_strike
+        return t[hs[:, 0]], t[hs[:, 1]]
+
+    @property
+    def toe_off_times(self) -> tuple[np.ndarray, np.ndarray]:
+        t = self.recording.t
+        to = self.result.toe_off
+        return t[to[:, 0]], t[to[:, 1]]
+
+
+def run_recognition(path: str | Path, fmt: str | None = None, layout: str | None = None,
+                    config_path: str | Path | None = None,
+                    nan_policy: Literal["error", "hold"] = "error",
+                    progress: Callable[[str], None] | None = None) -> RecognitionRun:
+    """Read, calibrate and run the batch PRM over one recording."""
+    def say(msg: str) -> None:
+        if progress is not None:
+            progress(msg)
+
+    config = load_prm_config(config_path)
+    say("reading")
+    rec = read_recording(path, fmt, nan_policy=nan_policy)
+    name, lay = resolve_layout(rec, layout)
+    lp = LocalizedPressures(rec, lay)
+    say("calibrating")
+    cal = calibrate(lp.raw, lp.available, rec.sampling_rate_hz, float(rec.t[0]),
+                    config.calibration, source=str(rec.path))
+    say("recognizing")
+    res, rep = recognize_batch(config, cal, rec.sampling_rate_hz, lp.raw, lp.available, lp.aux)
+    return RecognitionRun(rec, name, lp, cal, config, res, rep)
+
+
+def _strides(times: np.ndarray) -> dict[str, float | int | None]:
+    d = np.diff(np.asarray(times, float))
+    d = d[d <= MAX_STRIDE_S]
+    return {"heel_strikes": int(len(times)), "strides": int(d.size),
+            "median_stride_s": round(float(np.median(d)), 4) if d.size else None}
+
+
+def summary(run: RecognitionRun) -> dict[str, Any]:
+    rec, res = run.recording, run.result
+    (hl, hr) = run.heel_strike_times
+    cad, n_int = cadence_steps_per_min(hl, hr)
+    fs = rec.sampling_rate_hz
+    codes, counts = np.unique(res.portion, return_counts=True)
+    seconds = {Portion(int(c)).name: round(float(n) / fs, 3) for c, n in zip(codes, counts,
+                                                                            strict=True)}
+    not_computed = []
+    missing = [SENSOR_NAMES[j] for j in range(4) if not run.pressures.available[j]]
+    if missing:
+        not_computed.append(f"sensor states of {', '.join(missing)} (no such sensor in layout "
+                            f"'{run.layout_name}')")
+        not_computed.append("phase words (block 122 needs all four sensors)")
+    cal = run.calibration
+    cal_info: dict[str, Any] = {"method": cal.method, "zero": list(cal.zero),
+                                "weight": cal.weight, "span_s": list(cal.span_s),
+                                "units": rec.meta.get("units", "")}
+    if cal.method == "walking_mean":
+        cal_info["warning"] = ("no quiet-standing span found: weight value is the mean "
+                               "four-sensor total over the recording (documented fallback)")
+    btw = load_phase_tables().get("BTW", {})
+    btw_phase_frames = int(np.isin(res.phase, np.asarray(list(btw), dtype=np.int64)).sum())
+    return {
+        "input": str(rec.path),
+        "format": rec.source_format,
+        "layout": run.layout_name,
+        "sampling_rate_hz": fs,
+        "n_frames": rec.n_frames,
+        "duration_s": round(rec.duration_s, 3),
+        "repaired_samples": int(rec.meta.get("repaired_samples", 0)),
+        "calibration": cal_info,
+        "cadence_steps_per_min": None if np.isnan(cad) else round(cad, 3),
+        "cadence_step_intervals": n_int,
+        "strides": {"left": _strides(hl), "right": _strides(hr)},
+        "toe_offs": {"left": int(res.toe_off[:, 0].sum()), "right": int(res.toe_off[:, 1].sum())},
+        "seconds_per_portion": seconds,
+        "frames_in_table14_btw_phases": btw_phase_frames,
+        "prosthetic_side": run.config.prosthetic_side,
+        "unavailable_events": run.report.unavailable_events,
+        "surrogates_used": run.report.surrogates_used,
+        "disabled_rules": run.report.disabled_rules,
+        "skipped_corroborating_events": run.report.skipped_corroborating,
+        "not_computed": not_computed,
+    }
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def events_csv(run: RecognitionRun) -> str:
+    rows: list[tuple[float, str, str]] = []
+    (hl, hr), (tl, tr) = run.heel_strike_times, run.toe_off_times
+    for foot, times, ev in (("left", hl, "heel_strike"), ("right", hr, "heel_strike"),
+                            ("left", tl, "toe_off"), ("right", tr, "toe_off")):
+        rows += [(float(t), foot, ev) for t in times]
+    rows.sort()
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["t", "foot", "event"])
+    for t, foot, ev in rows:
+        w.writerow([f"{t:.4f}", foot, ev])
+    return buf.getvalue()
+
+
+def frames_table(run: RecognitionRun) -> Any:
+    import pyarrow as pa
+
+    res = run.result
+    cols: dict[str, Any] = {"t": run.recording.t}
+    for j, name in enumerate(SENSOR_NAMES):
+        cols[f"f_{name}"] = res.f[:, j]
+    for j, name in enumerate(SENSOR_NAMES):
+        cols[f"state_{name}"] = res.states[:, j].astype(np.int8)
+    cols["phase"] = res.phase.astype(np.int64)
+    names = np.array([p.name for p in Portion])
+    cols["portion"] = names[res.portion.astype(np.int64)]
+    cols["cadence_steps_per_min"] = res.cadence_steps_per_min
+    table = pa.table(cols)
+    meta = {b"kneectl.normalized_units": b"fraction of the standing four-sensor total",
+            b"kneectl.state_labels": b"patent Tables 9-12 decimal labels; -1 = no sensor",
+            b"kneectl.phase": b"40-bit phase word (Table 14 layout); 0 = unavailable"}
+    return table.replace_schema_metadata(meta)
+
+
+def write_outputs(run: RecognitionRun, out_dir: str | Path, plot: bool = True) -> list[Path]:
+    """Write frames.parquet, events.csv, summary.json (and timeline.png); each file atomically."""
+    import pyarrow.parquet as pq
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    buf = io.BytesIO()
+    pq.write_table(frames_table(run), buf)
+    _atomic_write_bytes(out / "frames.parquet", buf.getvalue())
+    written.append(out / "frames.parquet")
+    _atomic_write_bytes(out / "events.csv", events_csv(run).encode())
+    written.append(out / "events.csv")
+    _atomic_write_bytes(out / "summary.json",
+                        (json.dumps(summary(run), indent=2, allow_nan=False) + "\n").encode())
+    written.append(out / "summary.json")
+    if plot:
+        from kneectl.analysis.plots import timeline_png
+
+        _atomic_write_bytes(out / "timeline.png", timeline_png(run))
+        written.append(out / "timeline.png")
+    return written

@@ -1,0 +1,1 @@
+"""Command-line interface (``kneectl``); composes the layers, imports the analysis extras."""

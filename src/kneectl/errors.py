@@ -1,0 +1,23 @@
+"""Errors shared by every layer.
+
+Every error kneectl raises on bad input is a :class:`KneectlError` whose ``str`` is one line
+naming the file (and frame or field) and what is wrong; the CLI prints it and exits non-zero.
+"""
+
+from __future__ import annotations
+
+
+class KneectlError(Exception):
+    """Base class of kneectl's user-facing errors (message is one line)."""
+
+
+class InputError(KneectlError):
+    """A recording cannot be read or is unusable (missing, truncated, NaN, too short...)."""
+
+
+class ConfigError(KneectlError):
+    """A configuration or table file is invalid; the message names the file and the field."""
+
+
+class CalibrationError(KneectlError):
+    """No calibration value can be obtained as the configuration demands."""

@@ -1,0 +1,309 @@
+"""Heel strikes, toe-offs and cadence, detected causally frame by frame (patent Equations 5-6).
+
+Equation 6 of the patent declares a heel strike when the heel pressure rises by more than a
+fixed ``THRESHOLD_HEEL_LOADING`` between two frames. Real insoles drift, go negative and differ
+in range from person to person, so kneectl's :class:`ContactDetector` makes that threshold
+adaptive (``method = "adaptive"``, the default):
+
+* during a swing it tracks the running minimum ``m`` of the signal and declares a **rise**
+  (heel strike) at the first frame where ``s[k] >= m + rise_fraction * R`` and the signal rose
+  steeply, ``s[k] - s[k - L] >= slope_fraction * R`` over ``L = slope_window_s`` (Equation 6's
+  frame-to-frame rise, scaled to the person's range), once the swing has lasted
+  ``min_swing_s``; the slope test rejects the slow creep of a drifting or lightly brushing
+  sensor;
+* during a contact it tracks the running maximum ``M`` and declares a **fall** (toe-off) at the
+  first frame where ``s[k] <= M - fall_fraction * min(R, M - m_last)``, once the contact has
+  lasted ``min_contact_s`` (a weaker step than the last is judged on its own height);
+* ``R`` is the foot's loading range ``M_last - m_last`` of the previous contact and swing (never
+  below ``min_range``), so it follows each person's and each sensor's own scale and drift.
+
+``method = "patent_eq6"`` applies Equation 6 literally: a rise when
+``s[k] - s[k-1] > threshold_heel_loading`` (and a fall when the signal drops below
+``zero_level``).
+
+Detection is causal: an event is reported at the frame where it is decided, and its latency is
+part of every timing error reported in ``docs/validation.md``. The batch form
+:func:`detect_contacts` is the same algorithm, run segment by segment with NumPy searches; a test
+checks it against the streaming form on real recordings.
+
+Cadence (Equation 5): ``x = 60 f_s / (s_heel[k] - s_heel[k-1])`` steps/min from the frames
+between two successive heel strikes of alternating feet (two steps when the same foot strikes
+twice in a row).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+from kneectl._config import StrictModel
+from kneectl.sensing.recording import FloatArray
+
+
+class ContactParams(StrictModel):
+    """Parameters of :class:`ContactDetector` (normalized pressure units, seconds)."""
+
+    method: Literal["adaptive", "patent_eq6"] = "adaptive"
+    rise_fraction: float = 0.06
+    fall_fraction: float = 0.85
+    initial_range: float = 0.2
+    min_range: float = 0.05
+    contact_level: float = 0.05
+    min_swing_s: float = 0.25
+    min_contact_s: float = 0.12
+    slope_fraction: float = 0.03
+    slope_window_s: float = 0.01
+    threshold_heel_loading: float = 0.01
+    zero_level: float = 0.02
+
+
+class ContactDetector:
+    """Streaming rise/fall (contact) detector on one foot's loading signal.
+
+    Parameters
+    ----------
+    params : ContactParams
+    sampling_rate_hz : float
+
+    Attributes
+    ----------
+    in_contact : bool
+        Current contact state.
+    frames_in_segment : int
+        Frames since the last rise or fall.
+    last_swing_frames : int
+        Duration of the last completed swing (frames), 0 before the first one.
+    """
+
+    __slots__ = ("rise", "fall", "min_range", "min_swing", "min_contact", "eq6", "thr6", "zero6",
+                 "in_contact", "run_min", "run_max", "ref_low", "ref_high", "range",
+                 "frames_in_segment", "last_swing_frames", "prev", "_p", "_first", "slope",
+                 "lag", "_ring", "_pos")
+
+    def __init__(self, params: ContactParams, sampling_rate_hz: float) -> None:
+        self._p = params
+        self.rise = params.rise_fraction
+        self.fall = params.fall_fraction
+        self.min_range = params.min_range
+        self.min_swing = max(1, int(round(params.min_swing_s * sampling_rate_hz)))
+        self.min_contact = max(1, int(round(params.min_contact_s * sampling_rate_hz)))
+        self.eq6 = params.method == "patent_eq6"
+        self.thr6 = params.threshold_heel_loading
+        self.zero6 = params.zero_level
+        self.slope = params.slope_fraction
+        self.lag = max(1, int(round(params.slope_window_s * sampling_rate_hz)))
+        self._ring = [0.0] * self.lag
+        self.reset()
+
+    def reset(self) -> None:
+        self._first = True
+        self.in_contact = False
+        self.run_min = self.run_max = self.ref_low = self.ref_high = self.prev = 0.0
+        self.range = self._p.initial_range
+        self.frames_in_segment = 0
+        self.last_swing_frames = 0
+        self._pos = 0
+
+    def step(self, s: float) -> int:
+        """Push one sample; returns +1 on a rise (strike), -1 on a fall (toe-off), else 0."""
+        if self._first:
+            self._first = False
+            self.in_contact = s >= self._p.contact_level
+            self.run_min = self.run_max = self.prev = s
+            # Until a stride has been seen, the floor is the calibrated zero (0 in normalized
+            # units) and the loading range is ``initial_range``.
+            self.ref_low = 0.0
+            self.ref_high = self._p.initial_range
+            for i in range(self.lag):
+                self._ring[i] = s
+            return 0
+        # s_lag = s[k - lag] (held at s[0] at the start), from a fixed-size ring buffer.
+        pos = self._pos
+        s_lag = self._ring[pos]
+        self._ring[pos] = s
+        self._pos = pos + 1 if pos + 1 < self.lag else 0
+        self.frames_in_segment += 1
+        event = 0
+        if self.eq6:
+            if not self.in_contact:
+                if self.frames_in_segment >= self.min_swing and s - self.prev > self.thr6:
+                    event = 1
+            elif self.frames_in_segment >= self.min_contact and s < self.zero6:
+                event = -1
+        elif not self.in_contact:
+            if s < self.run_min:
+                self.run_min = s
+            if (self.frames_in_segment >= self.min_swing
+                    and s >= self.run_min + self.rise * self.range
+                    and s - s_lag >= self.slope * self.range):
+                event = 1
+        else:
+            if s > self.run_max:
+                self.run_max = s
+            # The fall is measured against this contact's own height above the last swing floor
+            # when that is smaller than the last stride's range (a weaker step).
+            rng = min(self.range, max(self.run_max - self.ref_low, self.min_range))
+            if self.frames_in_segment >= self.min_contact and s <= self.run_max - self.fall * rng:
+                event = -1
+        self.prev = s
+        if event == 1:
+            self.ref_low = self.run_min
+            self.range = max(self.ref_high - self.ref_low, self.min_range)
+            self.in_contact = True
+            self.last_swing_frames = self.frames_in_segment
+            self.frames_in_segment = 0
+            self.run_max = s
+        elif event == -1:
+            self.ref_high = self.run_max
+            self.range = max(self.ref_high - self.ref_low, self.min_range)
+            self.in_contact = False
+            self.frames_in_segment = 0
+            self.run_min = s
+        return event
+
+
+class ContactEvents(NamedTuple):
+    """Batch result of :func:`detect_contacts`: frame indices and the per-frame contact state."""
+
+    rises: np.ndarray
+    falls: np.ndarray
+    contact: np.ndarray
+
+
+def detect_contacts(params: ContactParams, sampling_rate_hz: float, s: FloatArray,
+                    block: int = 4096) -> ContactEvents:
+    """Batch form of :class:`ContactDetector` over a whole signal (identical events)."""
+    det = ContactDetector(params, sampling_rate_hz)  # for the derived integer parameters
+    n = s.shape[0]
+    rises: list[int] = []
+    falls: list[int] = []
+    if n == 0:
+        empty = np.array([], dtype=np.int64)
+        return ContactEvents(empty, empty, np.zeros(0, dtype=bool))
+    initial = bool(s[0] >= params.contact_level)
+    in_contact = initial
+    run_min = run_max = float(s[0])
+    ref_low, ref_high, rng = 0.0, params.initial_range, params.initial_range
+    seg_start = 0  # frame of the last event (or of the first frame)
+    k = 1
+    while k < n:
+        min_len = det.min_contact if in_contact else det.min_swing
+        found = -1
+        # Search block by block (short blocks first: most segments last < 1 s) for the first
+        # frame that ends the current segment.
+        width = 48
+        while k < n and found < 0:
+            hi = min(n, k + width)
+            width = min(2 * width, block)
+            seg = s[k:hi]
+            offs = np.arange(k, hi) - seg_start
+            if det.eq6:
+                if not in_contact:
+                    hit = (offs >= min_len) & (seg - s[k - 1:hi - 1] > det.thr6)
+                else:
+                    hit = (offs >= min_len) & (seg < det.zero6)
+            elif not in_contact:
+                runm = np.minimum.accumulate(np.minimum(seg, run_min))
+                lagged = s[np.maximum(np.arange(k, hi) - det.lag, 0)]
+                hit = ((offs >= min_len) & (seg >= runm + det.rise * rng)
+                       & (seg - lagged >= det.slope * rng))
+            else:
+                runm = np.maximum.accumulate(np.maximum(seg, run_max))
+                rng_k = np.minimum(rng, np.maximum(runm - ref_low, det.min_range))
+                hit = (offs >= min_len) & (seg <= runm - det.fall * rng_k)
+            idx = np.flatnonzero(hit)
+            upto = k + int(idx[0]) + 1 if idx.size else hi
+            if idx.size:
+                found = upto - 1
+            if not det.eq6:
+                if in_contact:
+                    run_max = max(run_max, float(s[k:upto].max()))
+                else:
+                    run_min = min(run_min, float(s[k:upto].min()))
+            k = upto
+        if found < 0:
+            break
+        if not in_contact:
+            rises.append(found)
+            ref_low = run_min
+            rng = max(ref_high - ref_low, det.min_range)
+            run_max = float(s[found])
+        else:
+            falls.append(found)
+            ref_high = run_max
+            rng = max(ref_high - ref_low, det.min_range)
+            run_min = float(s[found])
+        in_contact = not in_contact
+        seg_start = found
+        k = found + 1
+    r = np.asarray(rises, dtype=np.int64)
+    f = np.asarray(falls, dtype=np.int64)
+    return ContactEvents(r, f, contact_from_events(n, initial, r, f))
+
+
+def contact_from_events(n: int, initial: bool, rises: np.ndarray, falls: np.ndarray) -> np.ndarray:
+    """Per-frame contact state from rise/fall frames (state after each frame)."""
+    step = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(step, rises, 1)
+    np.add.at(step, falls, -1)
+    return np.asarray((np.cumsum(step[:n]) + int(initial)) > 0, dtype=bool)
+
+
+def cadence_steps_per_min(t_left: FloatArray, t_right: FloatArray,
+                          max_interval_s: float = 2.0) -> tuple[float, int]:
+    """Cadence as defined for kneectl summaries.
+
+    60 x (number of step intervals between alternating left/right heel strikes) / (their total
+    duration); intervals longer than ``max_interval_s`` are pauses and left out.
+
+    Returns
+    -------
+    cadence : float
+        Steps per minute (NaN when there is no valid interval).
+    n_intervals : int
+    """
+    times = np.concatenate((np.asarray(t_left, float), np.asarray(t_right, float)))
+    feet = np.concatenate((np.zeros(len(t_left), int), np.ones(len(t_right), int)))
+    order = np.argsort(times, kind="stable")
+    times, feet = times[order], feet[order]
+    if times.size < 2:
+        return float("nan"), 0
+    dt = np.diff(times)
+    ok = (feet[1:] != feet[:-1]) & (dt <= max_interval_s) & (dt > 0)
+    n = int(ok.sum())
+    if n == 0:
+        return float("nan"), 0
+    return float(60.0 * n / dt[ok].sum()), n
+
+
+class CadenceEstimator:
+    """Streaming Equation 5: steps/min updated at each heel strike.
+
+    Attributes
+    ----------
+    cadence_steps_per_min : float
+        Latest estimate (NaN until two heel strikes are seen).
+    """
+
+    __slots__ = ("fs", "max_frames", "last_frame", "last_foot", "cadence_steps_per_min")
+
+    def __init__(self, sampling_rate_hz: float, max_interval_s: float = 2.0) -> None:
+        self.fs = sampling_rate_hz
+        self.max_frames = max_interval_s * sampling_rate_hz
+        self.reset()
+
+    def reset(self) -> None:
+        self.last_frame = -1
+        self.last_foot = -1
+        self.cadence_steps_per_min = float("nan")
+
+    def heel_strike(self, frame: int, foot: int) -> float:
+        if self.last_frame >= 0:
+            frames = frame - self.last_frame
+            steps = 1.0 if foot != self.last_foot else 2.0
+            if 0 < frames <= self.max_frames * steps:
+                self.cadence_steps_per_min = 60.0 * steps * self.fs / frames
+        self.last_frame = frame
+        self.last_foot = foot
+        return self.cadence_steps_per_min

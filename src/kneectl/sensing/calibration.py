@@ -1,0 +1,163 @@
+"""Zero and weight calibration (patent FIG. 16, 17) and the normalization of block 106.
+
+The patent computes two calibration values before use: the **zero value** of each localized
+pressure (sensors unloaded, FIG. 16) and the **weight value**, the total response of the four
+sensors while the subject stands still for 10 s (FIG. 17). Block 106 then normalizes::
+
+    f_rx_norm(k) = (f_rx_raw(k) - zero_x) / weight
+
+so a quiet stance gives a four-sensor total of 1 (dimensionless, "fraction of the standing
+total").
+
+Recordings here rarely contain a calibration trial, so :func:`calibrate` looks for one:
+
+* ``quiet_standing``: the longest span of at least ``min_quiet_s`` where both feet are loaded
+  and the four-sensor total is steady; the weight value is its mean total.
+* ``walking_mean`` (documented fallback, flagged in every summary): over whole strides the mean
+  vertical force equals body weight, so the weight value is the mean four-sensor total over the
+  recording. It is exact for the total foot force and approximate for the four localized sensors.
+
+The zero value is taken as the 1st percentile of each sensor over the recording (each sensor is
+unloaded during its foot's swing); a separate zero-calibration recording can be given instead.
+``method = "quiet_standing"`` without a quiet span is an error, never a silent guess.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from kneectl._config import StrictModel
+from kneectl.errors import CalibrationError
+from kneectl.sensing.recording import FloatArray
+
+
+class CalibrationConfig(StrictModel):
+    """Parameters of :func:`calibrate` (section ``[calibration]`` of ``prm.toml``)."""
+
+    method: Literal["auto", "quiet_standing", "walking_mean"] = "auto"
+    min_quiet_s: float = 2.0
+    quiet_max_relative_range: float = 0.10
+    quiet_min_foot_share: float = 0.15
+    zero_percentile: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """Calibration values for the four localized pressures.
+
+    Attributes
+    ----------
+    zero : tuple of 4 float
+        Zero value of each sensor, sensor units (0 for a missing sensor).
+    weight : float
+        Weight value: four-sensor total of a quiet stance after zero removal, sensor units.
+    method : str
+        ``quiet_standing``, ``walking_mean`` or ``given``.
+    span_s : tuple of 2 float
+        Time span the weight value was taken from (s).
+    """
+
+    zero: tuple[float, float, float, float]
+    weight: float
+    method: str
+    span_s: tuple[float, float]
+
+    def normalize(self, raw: FloatArray) -> FloatArray:
+        """Block 106 over an (n, 4) array; missing sensors (NaN) become 0."""
+        z = np.asarray(self.zero)
+        out = (np.nan_to_num(raw, nan=0.0) - z) / self.weight
+        return np.asarray(out, dtype=np.float64)
+
+
+def _quiet_span(total: FloatArray, left: FloatArray, right: FloatArray, fs: float,
+                cfg: CalibrationConfig) -> tuple[int, int] | None:
+    w = max(2, int(round(cfg.min_quiet_s * fs)))
+    n = total.shape[0]
+    if n < w:
+        return None
+    # Sliding max/min of the total via a strided view; mean via cumulative sums.
+    view = np.lib.stride_tricks.sliding_window_view(total, w)
+    rng = view.max(axis=1) - view.min(axis=1)
+    c = np.concatenate(([0.0], np.cumsum(total)))
+    mean = (c[w:] - c[:-w]) / w
+    cl = np.concatenate(([0.0], np.cumsum(left)))
+    cr = np.concatenate(([0.0], np.cumsum(right)))
+    share_l = (cl[w:] - cl[:-w]) / w / np.maximum(mean, 1e-12)
+    share_r = (cr[w:] - cr[:-w]) / w / np.maximum(mean, 1e-12)
+    ok = (mean > 0) & (rng <= cfg.quiet_max_relative_range * np.abs(mean))
+    ok &= (share_l >= cfg.quiet_min_foot_share) & (share_r >= cfg.quiet_min_foot_share)
+    # The total must also be a "full" stance: close to the recording's typical peak support.
+    ok &= mean >= 0.5 * np.percentile(total, 95)
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return None
+    # Longest run of consecutive good window starts.
+    breaks = np.flatnonzero(np.diff(idx) != 1)
+    starts = np.concatenate(([0], breaks + 1))
+    ends = np.concatenate((breaks, [idx.size - 1]))
+    best = int(np.argmax(ends - starts))
+    a = int(idx[starts[best]])
+    b = int(idx[ends[best]]) + w
+    return a, b
+
+
+def calibrate(raw: FloatArray, available: tuple[bool, bool, bool, bool], sampling_rate_hz: float,
+              t0: float = 0.0, cfg: CalibrationConfig | None = None,
+              zero: tuple[float, float, float, float] | None = None,
+              source: str = "recording") -> Calibration:
+    """Zero and weight calibration values from a recording of the four localized pressures.
+
+    Parameters
+    ----------
+    raw : ndarray, shape (n, 4)
+        Raw localized pressures f_r1..f_r4 (sensor units; NaN columns for missing sensors).
+    available : tuple of 4 bool
+        Which sensors exist.
+    sampling_rate_hz : float
+        Frame rate (Hz).
+    t0 : float
+        Time of the first frame (s), for reporting the span.
+    cfg : CalibrationConfig
+        Method and thresholds.
+    zero : tuple of 4 float, optional
+        Zero values from a separate zero calibration (FIG. 16); else estimated.
+    source : str
+        Name used in error messages.
+    """
+    cfg = cfg or CalibrationConfig()
+    x = np.nan_to_num(raw, nan=0.0)
+    if zero is None:
+        zero_est = tuple(float(np.percentile(x[:, j], cfg.zero_percentile)) if available[j]
+                         else 0.0 for j in range(4))
+        zero = (zero_est[0], zero_est[1], zero_est[2], zero_est[3])
+    xz = x - np.asarray(zero)
+    for j in range(4):
+        if not available[j]:
+            xz[:, j] = 0.0
+    total = xz.sum(axis=1)
+    left = xz[:, 0] + xz[:, 1]
+    right = xz[:, 2] + xz[:, 3]
+    span = None
+    if cfg.method in ("auto", "quiet_standing"):
+        span = _quiet_span(total, left, right, sampling_rate_hz, cfg)
+        if span is None and cfg.method == "quiet_standing":
+            raise CalibrationError(
+                f"{source}: no quiet-standing span of {cfg.min_quiet_s:g} s with both feet "
+                "loaded for the weight calibration (use calibration method 'walking_mean' "
+                "or give a calibration recording)"
+            )
+    if span is not None:
+        a, b = span
+        weight = float(np.mean(total[a:b]))
+        method = "quiet_standing"
+    else:
+        a, b = 0, total.shape[0]
+        weight = float(np.mean(total))
+        method = "walking_mean"
+    if not weight > 0:
+        raise CalibrationError(f"{source}: weight calibration value is not positive ({weight:g})")
+    return Calibration(zero, weight, method,
+                       (t0 + a / sampling_rate_hz, t0 + b / sampling_rate_hz))

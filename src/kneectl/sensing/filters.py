@@ -1,0 +1,159 @@
+"""The PRM's 2nd-order low-pass filter, exactly as the patent's Equations 3-4.
+
+Equation 3 (Laplace form)::
+
+    H(s) = wn^2 / (s^2 + 2 zeta wn s + wn^2)
+
+Equation 4 (recursive form, sampling period T_e)::
+
+    y(k) = b2 x(k-1) + b3 x(k-2) - a2 y(k-1) - a3 y(k-2)
+    a2 = -2 alpha beta          a3 = alpha^2
+    b2 = 1 - alpha (beta + zeta wn delta / wd)
+    b3 = alpha^2 + alpha (zeta wn delta / wd - beta)
+    alpha = exp(-zeta wn T_e)   beta = cos(wd T_e)   delta = sin(wd T_e)
+
+This is the zero-order-hold (step-invariant) discretisation of Equation 3; ``tests`` check it
+against ``scipy.signal.cont2discrete(..., method="zoh")``. The OCR'd patent writes the frequency
+inside cos/sin as "omega_r" and defines omega_r through wn = omega_r / sqrt(1 - 2 zeta^2) (the
+resonance frequency). The ZOH identity only holds with the *damped* frequency
+wd = wn sqrt(1 - zeta^2), which is what is used here (see ``docs/patent-reading.md``).
+
+Table 8 gives a "cut-off frequency" F_c (Hz) and a damping factor; we take wn = 2 pi F_c. For
+the damping factors of Table 8 (0.68-0.70) the -3 dB frequency of Equation 3 is within 4 % of wn.
+
+Forward shifting (Table 8: 7 frames for raw signals, 3 for derivatives) compensates the filter's
+lag. Offline it means reading the filtered signal N frames ahead (``y_aligned[k] = y[k + N]``);
+online no future sample exists, so the run-time PRM applies no shift and its states lag by the
+filter delay. :func:`forward_shift` provides the offline alignment for plots and analysis; the
+streaming and batch recognizers both run unshifted, so they agree exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from kneectl._config import StrictModel
+from kneectl.sensing.recording import FloatArray
+
+
+class FilterParams(StrictModel):
+    """One row of the patent's Table 8."""
+
+    cutoff_hz: float
+    damping: float
+    forward_shift_frames: int = 0
+
+
+class FilterCoefficients(NamedTuple):
+    """Equation 4 coefficients, scipy ``(b, a)`` convention: b = (0, b2, b3), a = (1, a2, a3)."""
+
+    b: tuple[float, float, float]
+    a: tuple[float, float, float]
+
+
+def second_order_coefficients(cutoff_hz: float, damping: float,
+                              sampling_rate_hz: float) -> FilterCoefficients:
+    """Equation 4 coefficients for Equation 3 with wn = 2 pi ``cutoff_hz`` and 0 < zeta < 1."""
+    if not 0.0 < damping < 1.0:
+        raise ValueError(f"damping factor must be in (0, 1), got {damping}")
+    if not 0.0 < cutoff_hz < sampling_rate_hz / 2:
+        raise ValueError(f"cut-off {cutoff_hz} Hz must be in (0, Nyquist={sampling_rate_hz / 2})")
+    te = 1.0 / sampling_rate_hz
+    wn = 2.0 * math.pi * cutoff_hz
+    wd = wn * math.sqrt(1.0 - damping * damping)
+    alpha = math.exp(-damping * wn * te)
+    beta = math.cos(wd * te)
+    delta = math.sin(wd * te)
+    ratio = damping * wn * delta / wd
+    a2 = -2.0 * alpha * beta
+    a3 = alpha * alpha
+    b2 = 1.0 - alpha * (beta + ratio)
+    b3 = alpha * alpha + alpha * (ratio - beta)
+    return FilterCoefficients((0.0, b2, b3), (1.0, a2, a3))
+
+
+class SecondOrderFilter:
+    """Streaming form of Equation 4 (transposed direct form II, two state variables).
+
+    The arithmetic order is the one of ``scipy.signal.lfilter``, so :func:`filter_batch` gives
+    bit-identical results.
+
+    Parameters
+    ----------
+    coefficients : FilterCoefficients
+    """
+
+    __slots__ = ("_b1", "_b2", "_a1", "_a2", "_z0", "_z1", "_init")
+
+    def __init__(self, coefficients: FilterCoefficients) -> None:
+        _, self._b1, self._b2 = coefficients.b
+        _, self._a1, self._a2 = coefficients.a
+        self.reset()
+
+    def reset(self, x0: float | None = None) -> None:
+        """Clear the state; with ``x0`` start in steady state at that input."""
+        self._z0 = 0.0
+        self._z1 = 0.0
+        self._init = x0 is None
+        if x0 is not None:
+            self._z0, self._z1 = initial_state(self._b2, self._a2, x0)
+
+    def step(self, x: float) -> float:
+        y = self._z0 + 0.0 * x
+        self._z0 = self._z1 + x * self._b1 - y * self._a1
+        self._z1 = x * self._b2 - y * self._a2
+        return y
+
+
+def initial_state(b2: float, a2: float, x0: float) -> tuple[float, float]:
+    """Transposed-DF-II state for steady output ``x0`` (unit DC gain)."""
+    return x0, x0 * b2 - x0 * a2
+
+
+def filter_batch(coefficients: FilterCoefficients, x: FloatArray, x0: float | None = None,
+                 ) -> FloatArray:
+    """Equation 4 over a whole array (any leading shape, filtering the last axis).
+
+    Uses ``scipy.signal.lfilter`` when SciPy is installed (a fast path, bit-identical to
+    :class:`SecondOrderFilter`); otherwise a pure-Python loop of the same recurrence.
+    ``x0`` starts every row in steady state at that value (``None``: zero state).
+    """
+    b, a = coefficients
+    xs = np.ascontiguousarray(x, dtype=np.float64)
+    zi = None
+    if x0 is not None:
+        z = initial_state(b[2], a[2], x0)
+        zi = np.broadcast_to(np.asarray(z, dtype=np.float64), xs.shape[:-1] + (2,)).copy()
+    try:
+        from scipy.signal import lfilter
+    except ImportError:  # pragma: no cover - exercised in tests by forcing the fallback
+        return _filter_loop(coefficients, xs, x0)
+    if zi is None:
+        return np.asarray(lfilter(b, a, xs, axis=-1), dtype=np.float64)
+    y, _ = lfilter(b, a, xs, axis=-1, zi=zi)
+    return np.asarray(y, dtype=np.float64)
+
+
+def _filter_loop(coefficients: FilterCoefficients, xs: FloatArray, x0: float | None) -> FloatArray:
+    flat = xs.reshape(-1, xs.shape[-1])
+    out = np.empty_like(flat)
+    for r in range(flat.shape[0]):
+        f = SecondOrderFilter(coefficients)
+        f.reset(x0)
+        row = out[r]
+        for k, v in enumerate(flat[r].tolist()):
+            row[k] = f.step(v)
+    return out.reshape(xs.shape)
+
+
+def forward_shift(y: FloatArray, frames: int) -> FloatArray:
+    """Offline forward shifting: ``out[k] = y[k + frames]``, the last value held at the end."""
+    if frames <= 0:
+        return y.copy()
+    out = np.empty_like(y)
+    out[..., :-frames] = y[..., frames:]
+    out[..., -frames:] = y[..., -1:]
+    return out

@@ -1,0 +1,127 @@
+"""The in-memory recording every reader produces.
+
+A :class:`Recording` holds named channels sampled on a common clock ``t`` (s). Channels that a
+source does not have are absent from ``channels`` (never zero-filled).
+
+kneectl frame schema (CSV / Parquet)
+------------------------------------
+One row per frame. ``t`` (s, strictly increasing, uniform) is required. Pressure channels are
+named freely and mapped to the four localized pressures by a layout; the ``frames`` layout expects
+``fr1`` (left heel), ``fr2`` (left MP), ``fr3`` (right heel), ``fr4`` (right MP), in sensor units.
+Optional auxiliary channels: ``gyro_shank_sound`` and ``gyro_thigh_prosthetic`` (rad/s, sagittal
+angular speed, positive = forward rotation), ``knee_angle`` (rad, flexion positive),
+``knee_moment`` (N·m), ``gyro_yaw_pelvis`` (rad/s, turning rate; used only by the
+experimental curve-walking rule).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kneectl.errors import InputError
+
+FloatArray = NDArray[np.float64]
+
+AUX_CHANNELS = ("gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle", "knee_moment",
+                "gyro_yaw_pelvis")
+
+
+@dataclass(frozen=True, slots=True)
+class Recording:
+    """Channels of one recording on a uniform clock.
+
+    Attributes
+    ----------
+    path : Path
+        The file it was read from (for error messages).
+    t : ndarray, shape (n,)
+        Time of each frame in seconds.
+    sampling_rate_hz : float
+        Frames per second.
+    channels : dict[str, ndarray]
+        Raw channel values, each of shape (n,), in the source's own units.
+    source_format : str
+        The reader that produced it (``gaitpdb``, ``wfdb``, ``csv``, ``parquet``).
+    meta : dict[str, str]
+        Free-form provenance (record name, units...).
+    """
+
+    path: Path
+    t: FloatArray
+    sampling_rate_hz: float
+    channels: dict[str, FloatArray]
+    source_format: str
+    meta: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.n_frames / self.sampling_rate_hz)
+
+    def channel(self, name: str) -> FloatArray:
+        try:
+            return self.channels[name]
+        except KeyError:
+            raise InputError(
+                f"{self.path}: no channel '{name}' (has: {', '.join(sorted(self.channels))})"
+            ) from None
+
+    def validate(self, min_duration_s: float = 2.0, nan_policy: str = "error") -> Recording:
+        """Check for NaN/inf samples, a non-uniform clock and a too-short recording.
+
+        ``nan_policy="hold"`` repairs non-finite samples instead of failing: each takes the
+        previous finite value of its channel (the first finite one at the start), as a causal
+        sample-and-hold would at run time; the count is recorded in ``meta["repaired_samples"]``.
+        """
+        if self.n_frames < 2 or self.duration_s < min_duration_s:
+            raise InputError(
+                f"{self.path}: recording too short ({self.duration_s:.2f} s, "
+                f"{self.n_frames} frames; need at least {min_duration_s:g} s)"
+            )
+        repaired = 0
+        for name, x in self.channels.items():
+            if x.shape != self.t.shape:
+                raise InputError(f"{self.path}: channel '{name}' has {x.shape[0]} samples, "
+                                 f"clock has {self.t.shape[0]}")
+            bad = np.flatnonzero(~np.isfinite(x))
+            if bad.size and nan_policy == "hold" and bad.size < x.size:
+                hold_nonfinite(x)
+                repaired += int(bad.size)
+            elif bad.size:
+                raise InputError(
+                    f"{self.path}: channel '{name}' has a non-finite sample at frame {bad[0]} "
+                    f"(t = {self.t[bad[0]]:.4f} s; {bad.size} in all)"
+                )
+        dt = np.diff(self.t)
+        if not np.all(np.isfinite(self.t)):
+            raise InputError(f"{self.path}: time column has non-finite values")
+        nonpos = np.flatnonzero(dt <= 0)
+        if nonpos.size:
+            raise InputError(f"{self.path}: time does not increase at frame {nonpos[0] + 1}")
+        expected = 1.0 / self.sampling_rate_hz
+        off = np.flatnonzero(np.abs(dt - expected) > 0.25 * expected)
+        if off.size:
+            raise InputError(
+                f"{self.path}: non-uniform clock at frame {off[0] + 1} "
+                f"(dt = {dt[off[0]]:.5f} s, expected {expected:.5f} s)"
+            )
+        if repaired:
+            self.meta["repaired_samples"] = str(repaired)
+        return self
+
+
+def hold_nonfinite(x: FloatArray) -> None:
+    """In place: replace non-finite samples by the previous finite one (first finite at start)."""
+    ok = np.isfinite(x)
+    idx = np.where(ok, np.arange(x.size), 0)
+    np.maximum.accumulate(idx, out=idx)
+    first = int(np.argmax(ok))
+    idx[: first] = first
+    x[:] = x[idx]

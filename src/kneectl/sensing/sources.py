@@ -1,0 +1,199 @@
+"""Readers for recordings: PhysioNet gaitpdb text, PhysioNet WFDB records (gaitndd), and CSV /
+Parquet in kneectl's frame schema (see :mod:`kneectl.sensing.recording`).
+
+Every reader returns a validated :class:`~kneectl.sensing.recording.Recording` or raises a
+one-line :class:`~kneectl.errors.InputError` naming the file and the problem. WFDB decoding uses
+the ``wfdb`` package and Parquet uses ``pyarrow`` (analysis extras, imported lazily).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from kneectl.errors import InputError
+from kneectl.sensing.recording import FloatArray, Recording
+
+FORMATS = ("gaitpdb", "wfdb", "csv", "parquet")
+
+GAITPDB_COLUMNS = (
+    ["t"] + [f"L{i}" for i in range(1, 9)] + [f"R{i}" for i in range(1, 9)] + ["L_total", "R_total"]
+)
+
+
+def _check_exists(path: Path) -> None:
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, expected a recording file")
+
+
+def detect_format(path: Path) -> str:
+    """Guess the format from the suffix (and, for ``.txt``, the first line)."""
+    suffix = path.suffix.lower()
+    if suffix == ".hea":
+        return "wfdb"
+    if suffix in (".parquet", ".pq"):
+        return "parquet"
+    if suffix == ".csv":
+        return "csv"
+    if suffix in (".txt", ".tsv", ""):
+        with path.open("rb") as fh:
+            first = fh.readline().decode("utf-8", "replace").split()
+        if len(first) == len(GAITPDB_COLUMNS):
+            try:
+                [float(v) for v in first]
+                return "gaitpdb"
+            except ValueError:
+                pass
+    raise InputError(
+        f"{path}: unknown format (suffix '{path.suffix}'); use --format one of {', '.join(FORMATS)}"
+    )
+
+
+def _uniform_rate(path: Path, t: FloatArray) -> float:
+    if t.shape[0] < 2:
+        raise InputError(f"{path}: recording too short ({t.shape[0]} frames)")
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0:
+        raise InputError(f"{path}: time column does not increase")
+    return round(1.0 / dt, 6)
+
+
+def read_gaitpdb(path: Path, nan_policy: str = "error") -> Recording:
+    """PhysioNet gaitpdb: 19 tab-separated columns at 100 Hz (t, L1..L8, R1..R8, totals; N)."""
+    _check_exists(path)
+    text = path.read_text(encoding="utf-8", errors="replace")
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise InputError(f"{path}: file is empty")
+    ncol = len(GAITPDB_COLUMNS)
+    rows = []
+    for i, ln in enumerate(lines):
+        parts = ln.split()
+        if len(parts) != ncol:
+            where = "last line (truncated file?)" if i == len(lines) - 1 else f"line {i + 1}"
+            raise InputError(f"{path}: {where} has {len(parts)} columns, expected {ncol}")
+        try:
+            rows.append([float(v) for v in parts])
+        except ValueError:
+            raise InputError(f"{path}: line {i + 1} has a non-numeric value") from None
+    data = np.asarray(rows, dtype=np.float64)
+    t = data[:, 0].copy()
+    channels = {name: data[:, j].copy() for j, name in enumerate(GAITPDB_COLUMNS) if j > 0}
+    rec = Recording(path, t, _uniform_rate(path, t), channels, "gaitpdb",
+                    {"record": path.stem, "units": "N"})
+    return rec.validate(nan_policy=nan_policy)
+
+
+def read_wfdb(path: Path, nan_policy: str = "error") -> Recording:
+    """A WFDB record given by its ``.hea`` header (e.g. gaitndd raw footswitch signals)."""
+    _check_exists(path)
+    try:
+        import wfdb
+    except ImportError:  # pragma: no cover - depends on installed extras
+        raise InputError(f"{path}: reading WFDB needs the 'wfdb' package "
+                         "(pip install 'kneectl[analysis]')") from None
+    record_name = str(path.with_suffix(""))
+    try:
+        rec = wfdb.rdrecord(record_name)
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: missing signal file ({Path(str(exc.filename)).name})") from None
+    except Exception as exc:  # wfdb raises many types for corrupt or truncated files
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"{path}: cannot decode WFDB record ({msg})") from None
+    if rec.p_signal is None or rec.sig_len == 0:
+        raise InputError(f"{path}: WFDB record has no samples")
+    fs = float(rec.fs)
+    sig = np.asarray(rec.p_signal, dtype=np.float64)
+    n = sig.shape[0]
+    t = np.arange(n, dtype=np.float64) / fs
+    channels = {str(name): sig[:, j].copy() for j, name in enumerate(rec.sig_name)}
+    meta = {"record": str(rec.record_name), "units": ",".join(str(u) for u in rec.units)}
+    out = Recording(path, t, fs, channels, "wfdb", meta)
+    return out.validate(nan_policy=nan_policy)
+
+
+def _from_columns(path: Path, names: list[str], cols: list[FloatArray], fmt: str,
+                  nan_policy: str) -> Recording:
+    if "t" not in names:
+        raise InputError(f"{path}: no 't' column (kneectl frame schema needs t in seconds)")
+    table = dict(zip(names, cols, strict=True))
+    t = table.pop("t")
+    rec = Recording(path, t, _uniform_rate(path, t), table, fmt, {"record": path.stem})
+    return rec.validate(nan_policy=nan_policy)
+
+
+def read_csv(path: Path, nan_policy: str = "error") -> Recording:
+    """CSV in kneectl's frame schema (header row, ``t`` column in seconds)."""
+    _check_exists(path)
+    lines = [ln for ln in path.read_text(encoding="utf-8", errors="replace").splitlines()
+             if ln.strip()]
+    if len(lines) < 2:
+        raise InputError(f"{path}: no data rows")
+    names = [h.strip() for h in lines[0].split(",")]
+    rows = []
+    for i, ln in enumerate(lines[1:], start=2):
+        parts = ln.split(",")
+        if len(parts) != len(names):
+            where = "last line (truncated file?)" if i == len(lines) else f"line {i}"
+            raise InputError(f"{path}: {where} has {len(parts)} fields, header has {len(names)}")
+        try:
+            rows.append([float(v) if v.strip() else float("nan") for v in parts])
+        except ValueError:
+            raise InputError(f"{path}: line {i} has a non-numeric value") from None
+    data = np.asarray(rows, dtype=np.float64)
+    return _from_columns(path, names, [data[:, j].copy() for j in range(len(names))], "csv",
+                         nan_policy)
+
+
+def read_parquet(path: Path, nan_policy: str = "error") -> Recording:
+    """Parquet in kneectl's frame schema (numeric columns, ``t`` in seconds)."""
+    _check_exists(path)
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:  # pragma: no cover
+        raise InputError(f"{path}: reading Parquet needs 'pyarrow'") from None
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"{path}: cannot read Parquet ({msg})") from None
+    names: list[str] = []
+    cols: list[FloatArray] = []
+    for name in table.column_names:
+        col = table.column(name)
+        try:
+            arr = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.float64)
+        except (TypeError, ValueError):
+            continue  # non-numeric columns (labels) are not channels
+        names.append(name)
+        cols.append(arr)
+    return _from_columns(path, names, cols, "parquet", nan_policy)
+
+
+READERS: dict[str, Callable[[Path, str], Recording]] = {
+    "gaitpdb": read_gaitpdb,
+    "wfdb": read_wfdb,
+    "csv": read_csv,
+    "parquet": read_parquet,
+}
+
+
+def read_recording(path: str | Path, fmt: str | None = None,
+                   nan_policy: Literal["error", "hold"] = "error") -> Recording:
+    """Read any supported recording; ``fmt`` overrides auto-detection.
+
+    ``nan_policy="hold"`` repairs non-finite samples (see :meth:`Recording.validate`) instead of
+    failing on them.
+    """
+    p = Path(path)
+    _check_exists(p)
+    if fmt is None:
+        fmt = detect_format(p)
+    if fmt not in READERS:
+        raise InputError(f"{p}: unknown format '{fmt}' (known: {', '.join(FORMATS)})")
+    return READERS[fmt](p, nan_policy)

@@ -1,0 +1,49 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from kneectl._config import package_data_path
+from kneectl.errors import ConfigError
+from kneectl.recognition.config import load_prm_config
+from kneectl.recognition.portion import load_portion_table
+from kneectl.sensing.layouts import load_layouts
+
+
+def test_packaged_configs_load() -> None:
+    cfg = load_prm_config()
+    assert cfg.preprocess.raw_filter.cutoff_hz == 2.0  # Table 8
+    assert cfg.preprocess.derivative_filter.damping == 0.7
+    assert load_portion_table().initial == "STA"
+    assert "gaitpdb" in load_layouts().layouts
+
+
+def test_bad_field_names_file_and_field(tmp_path: Path) -> None:
+    text = package_data_path("prm.toml").read_text().replace("damping = 0.680", 'damping = "x"')
+    p = tmp_path / "prm.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=r"prm.toml: field 'preprocess.raw_filter.damping'"):
+        load_prm_config(p)
+
+
+def test_unknown_field_rejected(tmp_path: Path) -> None:
+    text = package_data_path("prm.toml").read_text() + "\n[extra]\nx = 1\n"
+    p = tmp_path / "prm.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match="field 'extra'"):
+        load_prm_config(p)
+
+
+def test_bad_toml_syntax(tmp_path: Path) -> None:
+    p = tmp_path / "prm.toml"
+    p.write_text("prosthetic_side = \n")
+    with pytest.raises(ConfigError, match="prm.toml: not valid TOML"):
+        load_prm_config(p)
+
+
+def test_unknown_event_in_portion_rule(tmp_path: Path) -> None:
+    p = tmp_path / "portions.toml"
+    p.write_text('[[rules]]\nfrom = "STA"\nto = "BTW"\nwhen = ["NOPE"]\n')
+    with pytest.raises(ConfigError, match=r"portions.toml: field 'rules.0.when'"):
+        load_portion_table(p)

@@ -1,0 +1,108 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kneectl.analysis.pipeline import sample_path
+from kneectl.errors import InputError
+from kneectl.sensing.sources import detect_format, read_recording
+
+
+def test_reads_bundled_gaitpdb_sample() -> None:
+    rec = read_recording(sample_path())
+    assert rec.source_format == "gaitpdb"
+    assert rec.sampling_rate_hz == pytest.approx(100.0)
+    assert rec.n_frames == 4000
+    # columns 18/19 are the sums of 2-9 / 10-17 in the source files
+    left = sum(rec.channel(f"L{i}") for i in range(1, 9))
+    np.testing.assert_allclose(left, rec.channel("L_total"), atol=0.02)
+
+
+def test_reads_wfdb_fixture(gaitndd_fixture: Path) -> None:
+    rec = read_recording(gaitndd_fixture)
+    assert rec.source_format == "wfdb"
+    assert rec.sampling_rate_hz == 300.0
+    assert rec.n_frames == 9000
+    assert set(rec.channels) == {"left-foot", "right-foot"}
+    assert rec.channel("left-foot")[0] == pytest.approx(503 / 3000)
+
+
+def test_csv_and_parquet_roundtrip(tmp_path: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rec = read_recording(sample_path())
+    cols = {"t": rec.t, "fr1": rec.channel("L1"), "fr2": rec.channel("L6") + rec.channel("L7"),
+            "fr3": rec.channel("R1"), "fr4": rec.channel("R6") + rec.channel("R7")}
+    csv = tmp_path / "frames.csv"
+    with csv.open("w") as fh:
+        fh.write(",".join(cols) + "\n")
+        for row in zip(*cols.values(), strict=True):
+            fh.write(",".join(repr(float(v)) for v in row) + "\n")
+    pq.write_table(pa.table(cols), tmp_path / "frames.parquet")
+    for path in (csv, tmp_path / "frames.parquet"):
+        got = read_recording(path)
+        assert got.n_frames == rec.n_frames
+        np.testing.assert_array_equal(got.channel("fr3"), rec.channel("R1"))
+
+
+def _write_lines(path: Path, lines: list[str]) -> Path:
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture
+def sample_lines() -> list[str]:
+    return sample_path().read_text().splitlines()
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="no such file"):
+        read_recording(tmp_path / "nope.txt")
+
+
+def test_unknown_format(tmp_path: Path) -> None:
+    p = tmp_path / "x.bin"
+    p.write_bytes(b"\x00\x01")
+    with pytest.raises(InputError, match="unknown format"):
+        detect_format(p)
+
+
+def test_truncated_gaitpdb(tmp_path: Path, sample_lines: list[str]) -> None:
+    lines = sample_lines[:1000]
+    lines[-1] = "\t".join(lines[-1].split()[:7])
+    p = _write_lines(tmp_path / "trunc.txt", lines)
+    with pytest.raises(InputError, match=r"trunc.txt: last line \(truncated file\?\)"):
+        read_recording(p, "gaitpdb")
+
+
+def test_nan_sample(tmp_path: Path, sample_lines: list[str]) -> None:
+    lines = sample_lines[:1000]
+    parts = lines[500].split()
+    parts[3] = "nan"
+    lines[500] = "\t".join(parts)
+    p = _write_lines(tmp_path / "nan.txt", lines)
+    with pytest.raises(InputError, match=r"channel 'L3' has a non-finite sample at frame 500"):
+        read_recording(p, "gaitpdb")
+    rec = read_recording(p, "gaitpdb", nan_policy="hold")
+    assert rec.meta["repaired_samples"] == "1"
+    assert rec.channel("L3")[500] == rec.channel("L3")[499]
+
+
+def test_too_short(tmp_path: Path, sample_lines: list[str]) -> None:
+    p = _write_lines(tmp_path / "short.txt", sample_lines[:50])
+    with pytest.raises(InputError, match="recording too short"):
+        read_recording(p, "gaitpdb")
+
+
+def test_truncated_wfdb(tmp_path: Path, gaitndd_fixture: Path) -> None:
+    for suffix in (".hea", ".let", ".rit"):
+        src = gaitndd_fixture.with_suffix(suffix)
+        data = src.read_bytes()
+        if suffix == ".let":
+            data = data[:3000]
+        (tmp_path / src.name).write_bytes(data)
+    with pytest.raises(InputError, match="control1_30s.hea"):
+        read_recording(tmp_path / gaitndd_fixture.name)
