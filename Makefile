@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate clean
+.PHONY: setup run test lint typecheck bench validate popovic study clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -32,6 +32,14 @@ typecheck: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_prm.py
+	$(BIN)/python bench/bench_control.py
+
+## Popović 1991 torque-limit study (out/torque-limits) and its report (docs/popovic1991.md)
+study: $(STAMP)
+	$(BIN)/kneectl study torque-limits --data ../shared/data --out out/torque-limits
+
+popovic: $(STAMP)
+	$(BIN)/kneectl study torque-limits --data ../shared/data --out out/torque-limits --doc docs/popovic1991.md
 
 validate: $(STAMP)
 	$(BIN)/kneectl validate --data ../shared/data --out docs/validation.md

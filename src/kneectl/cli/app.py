@@ -111,6 +111,70 @@ def validate(
     typer.echo(f"wrote {out}")
 
 
+study_app = typer.Typer(help="Design studies on the prosthesis model.", no_args_is_help=True)
+app.add_typer(study_app, name="study")
+
+
+class StudyMethod(StrEnum):
+    paper = "paper"
+    horizon = "horizon"
+    both = "both"
+
+
+class PlantKind(StrEnum):
+    euler = "euler"
+    rk4 = "rk4"
+
+
+@study_app.command("torque-limits")
+def torque_limits(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
+        "out/torque-limits"),
+    limits: Annotated[str, typer.Option(
+        help="Comma-separated torque limits (N·m), the same for knee and hip.")] = (
+        "35,40,45,50,55,60,65,70,75,80"),
+    method: Annotated[StudyMethod, typer.Option(
+        help="paper = Appendix A optimal tracking; horizon = receding-horizon QP; both.")] = (
+        StudyMethod.both),
+    trial: Annotated[str, typer.Option(
+        help="BMClab trial (walk1 or walk2) giving the desired motion and inputs.")] = "walk2",
+    plant: Annotated[PlantKind, typer.Option(
+        help="euler = the paper's discrete model (Eq. A4); rk4 = continuous model, RK4.")] = (
+        PlantKind.euler),
+    data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
+    doc: Annotated[Path | None, typer.Option(
+        help="Also rewrite this Markdown report (docs/popovic1991.md).")] = None,
+) -> None:
+    """Popović et al. 1991's torque-limit study: tracking, saturation and joint energy
+    (Eq. 17) per limit. Writes DIR/table.csv and Fig. 3-5 analogues (PNG)."""
+    from kneectl.analysis.torque_study import (
+        plot_figures,
+        run_study,
+        table_csv,
+        write_popovic_doc,
+    )
+    from kneectl.errors import InputError
+
+    try:
+        lims = tuple(float(v) for v in limits.split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"--limits: not a comma-separated list of numbers: '{limits}'") from None
+    if not lims or any(v <= 0 for v in lims):
+        raise InputError(f"--limits: need positive torque limits, got '{limits}'")
+    methods = ("paper", "horizon") if method == StudyMethod.both else (method.value,)
+    results, motion, seconds = run_study(data, lims, methods, trial, plant=plant.value)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.csv").write_text(table_csv(results))
+    figs = plot_figures(results, out)
+    typer.echo(f"{motion.source}: {len(results)} simulations in {seconds:.2f} s")
+    typer.echo(f"  wrote {out / 'table.csv'}")
+    for f in figs:
+        typer.echo(f"  wrote {f}")
+    if doc is not None:
+        write_popovic_doc(data, doc)
+        typer.echo(f"  wrote {doc}")
+
+
 @app.command()
 def version() -> None:
     """Print the kneectl version."""

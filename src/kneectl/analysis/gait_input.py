@@ -1,0 +1,190 @@
+"""Input data for the prosthesis model from real gait recordings (Popović's Fig. 2 inputs).
+
+From BMClab's ``walk1.trc`` (markers, 150 Hz, mm) and ``walk1.forces`` (7 plates, 450 Hz, N):
+desired segment angles phi_S, phi_T (rad, from the downward vertical, distal end forward
+positive), hip accelerations (m/s^2) and the ground reaction X_G, Y_G (N) of one gait cycle of
+the chosen leg, from a heel strike to the next one of the same foot.
+
+Processing (stated, and tested in ``tests/test_plant.py``):
+
+* sagittal plane = the lab's X (walking direction) and Y (up) axes; hip = greater-trochanter
+  marker (``R.GTR``), knee = lateral epicondyle (``R.Knee``), ankle = lateral malleolus
+  (``R.Ankle``);
+* marker coordinates low-passed with a 4th-order zero-lag Butterworth filter at 6 Hz (Winter's
+  usual cut-off for gait kinematics), then a cubic spline (scipy) gives positions, velocities and
+  accelerations on the simulation grid;
+* forces low-passed at 20 Hz (zero lag); the plates loaded by the chosen foot are those whose
+  centre of pressure lies on that foot's side (lateral coordinate Z closer to its heel marker);
+  contact (alpha = 1, Eq. 3) while their vertical force exceeds 20 N;
+* the cycle runs from the first to the second contact onset of the chosen foot on the plates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kneectl.errors import InputError
+
+FloatArray = np.ndarray
+
+
+@dataclass(frozen=True)
+class DesiredMotion:
+    """One gait cycle of model inputs on a uniform grid of step ``h_s``.
+
+    Arrays have N + 1 + ``lookahead`` samples: the cycle t_0 ... t_0 + T (N + 1 samples,
+    ``n_cycle = N``) and then the recording beyond it, which a predictive controller may look
+    at near the end of the cycle. ``inputs`` is (N + 1 + lookahead, 7): xdd_hip, ydd_hip,
+    X_G, Y_G, alpha, and the centre of pressure in the shank frame (along, normal; m; NaN =
+    the paper's shank end), as :class:`kneectl.plant.model.GaitInput`.
+    """
+
+    t: FloatArray
+    h_s: float
+    phi_s: FloatArray
+    phi_t: FloatArray
+    dphi_s: FloatArray
+    dphi_t: FloatArray
+    ddphi_s: FloatArray
+    ddphi_t: FloatArray
+    inputs: FloatArray
+    source: str
+    n_cycle: int
+
+    @property
+    def period_s(self) -> float:
+        return float(self.t[self.n_cycle] - self.t[0])
+
+    def cycle(self, a: FloatArray) -> FloatArray:
+        """The cycle part (N + 1 samples) of one of the arrays."""
+        return a[: self.n_cycle + 1]
+
+
+def _read_trc(path: Path) -> tuple[FloatArray, dict[str, FloatArray]]:
+    try:
+        lines = path.read_text().splitlines()
+        names = [n for n in lines[3].split("\t")[2:] if n.strip()]
+        rate = float(lines[2].split()[0])
+        data = np.loadtxt(path, skiprows=6)
+    except (OSError, ValueError, IndexError) as exc:
+        raise InputError(f"{path}: cannot read TRC ({exc})") from None
+    # The Time column is rounded to 1 ms (steps of 6 and 7 ms at 150 Hz): use frame / rate.
+    t = (data[:, 0] - 1.0) / rate
+    markers = {n: data[:, 2 + 3 * i:5 + 3 * i] / 1000.0 for i, n in enumerate(names)}
+    return t, markers
+
+
+def _read_forces(path: Path) -> tuple[float, FloatArray, list[str]]:
+    try:
+        lines = path.read_text().splitlines()
+        rate = float(next(ln for ln in lines if ln.startswith("SampleRate")).split("=")[1])
+        hdr_i = next(i for i, ln in enumerate(lines) if ln.startswith("#Sample"))
+        cols = lines[hdr_i].lstrip("#").split("\t")
+        data = np.loadtxt(path, skiprows=hdr_i + 1)
+    except (OSError, ValueError, StopIteration) as exc:
+        raise InputError(f"{path}: cannot read Cortex .forces ({exc})") from None
+    return rate, data, cols
+
+
+def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
+                      h_s: float = 0.005, use_cop: bool = True,
+                      lookahead_s: float = 0.1) -> DesiredMotion:
+    """One gait cycle of desired motion and inputs from a BMClab TRC + forces pair.
+
+    ``use_cop``: apply the ground reaction at the measured centre of pressure (in the shank
+    frame) instead of the paper's shank end (L_S below the knee).
+    """
+    from scipy.interpolate import CubicSpline
+    from scipy.signal import butter, filtfilt
+
+    trc, forces = Path(trc), Path(forces)
+    t_m, mk = _read_trc(trc)
+    fs_m = 1.0 / float(np.median(np.diff(t_m)))
+    other = "L" if side == "R" else "R"
+    need = [f"{side}.GTR", f"{side}.Knee", f"{side}.Ankle", f"{side}.Heel", f"{other}.Heel"]
+    for name in need:
+        if name not in mk:
+            raise InputError(f"{trc}: no marker '{name}'")
+    bm, am = butter(4, 6.0 / (fs_m / 2))
+    filt = {name: filtfilt(bm, am, mk[name], axis=0) for name in need}
+
+    rate, fdata, cols = _read_forces(forces)
+    t_f = (fdata[:, 0] - 1) / rate
+    bf, af = butter(4, 20.0 / (rate / 2))
+    n_plates = sum(1 for c in cols if c.startswith("FY"))
+    fx = np.zeros_like(t_f)
+    fy = np.zeros_like(t_f)
+    cop_x = np.zeros_like(t_f)  # force-weighted centre of pressure along the walkway (m)
+    fy_raw = np.zeros_like(t_f)
+    heel_z = np.interp(t_f, t_m, filt[f"{side}.Heel"][:, 2])
+    other_z = np.interp(t_f, t_m, filt[f"{other}.Heel"][:, 2])
+    for p in range(1, n_plates + 1):
+        fyp = fdata[:, cols.index(f"FY{p}")]
+        on = fyp > 20.0
+        if not on.any():
+            continue
+        zc = fdata[on, cols.index(f"Z{p}")] / 1000.0  # mm -> m
+        if np.median(np.abs(zc - heel_z[on])) < np.median(np.abs(zc - other_z[on])):
+            fxp_f = filtfilt(bf, af, fdata[:, cols.index(f"FX{p}")])
+            fyp_f = filtfilt(bf, af, fyp)
+            fx += fxp_f
+            fy += fyp_f
+            # weight by the raw vertical force: the plate's COP is meaningful only under load
+            cop_x += np.where(on, fdata[:, cols.index(f"X{p}")] / 1000.0 * fyp, 0.0)
+            fy_raw += np.where(on, fyp, 0.0)
+    contact = fy > 20.0
+    cop_x = np.where(fy_raw > 20.0, cop_x / np.maximum(fy_raw, 1e-9), np.nan)
+    onsets = np.flatnonzero(contact[1:] & ~contact[:-1]) + 1
+    if onsets.size < 2:
+        raise InputError(f"{forces}: fewer than two contacts of the {side} foot on the plates")
+    t0, t1 = float(t_f[onsets[0]]), float(t_f[onsets[1]])
+    if t1 > t_m[-1] or t0 < t_m[0]:
+        raise InputError(f"{trc}: markers do not cover the cycle {t0:.3f}-{t1:.3f} s")
+    n = int(round((t1 - t0) / h_s))
+    h = (t1 - t0) / n
+    extra = int(round(lookahead_s / h))
+    while extra and t1 + extra * h > min(t_m[-1], t_f[-1]):
+        extra -= 1
+    t = t0 + h * np.arange(n + 1 + extra)
+
+    def spline(name: str) -> CubicSpline:
+        return CubicSpline(t_m, filt[name], axis=0)
+
+    hip, knee, ankle = spline(f"{side}.GTR"), spline(f"{side}.Knee"), spline(f"{side}.Ankle")
+
+    def angle(prox: CubicSpline, dist: CubicSpline) -> tuple[FloatArray, FloatArray, FloatArray]:
+        d0, d1, d2 = (dist(t, k) - prox(t, k) for k in (0, 1, 2))
+        dx, dy = d0[:, 0], -d0[:, 1]          # forward, downward components
+        phi = np.arctan2(dx, dy)
+        r2 = dx * dx + dy * dy
+        vx, vy = d1[:, 0], -d1[:, 1]
+        ax, ay = d2[:, 0], -d2[:, 1]
+        dphi = (dy * vx - dx * vy) / r2
+        # d/dt of (dy vx - dx vy)/r2
+        num_d = dy * ax - dx * ay
+        r2_d = 2 * (dx * vx + dy * vy)
+        ddphi = (num_d * r2 - (dy * vx - dx * vy) * r2_d) / (r2 * r2)
+        return phi, dphi, ddphi
+
+    phi_t, dphi_t, ddphi_t = angle(hip, knee)
+    phi_s, dphi_s, ddphi_s = angle(knee, ankle)
+    hip_acc = hip(t, 2)
+    inputs = np.column_stack((hip_acc[:, 0], hip_acc[:, 1], np.interp(t, t_f, fx),
+                              np.interp(t, t_f, fy), np.interp(t, t_f, contact.astype(float)),
+                              np.full(t.size, np.nan), np.zeros(t.size)))
+    inputs[:, 4] = (inputs[:, 4] >= 0.5).astype(float)
+    inputs[:, 2:4] *= inputs[:, 4:5]
+    if use_cop:
+        # centre of pressure (on the ground, y = 0) in the measured shank frame from the knee
+        ok = np.isfinite(cop_x)
+        cx = np.interp(t, t_f[ok], cop_x[ok])  # held at the first/last loaded value
+        kp = knee(t)
+        rx, ry = cx - kp[:, 0], -kp[:, 1]
+        inputs[:, 5] = rx * np.sin(phi_s) - ry * np.cos(phi_s)
+        inputs[:, 6] = rx * np.cos(phi_s) + ry * np.sin(phi_s)
+        inputs[inputs[:, 4] == 0, 5:7] = (np.nan, 0.0)
+    return DesiredMotion(t, h, phi_s, phi_t, dphi_s, dphi_t, ddphi_s, ddphi_t, inputs,
+                         f"{trc.name} + {forces.name}, {side} leg, {t0:.3f}-{t1:.3f} s", n)

@@ -1,0 +1,252 @@
+"""The patent's Regulator (Equations 20-27) and per-phase impedance control.
+
+All controllers are streaming objects with ``step(...)`` and ``reset()``; outputs are joint
+torques (N·m) saturated to ``[output_min, output_max]`` with anti-windup.
+
+PID as a recurrence (Eq. 22-23)::
+
+    mu(k) = mu(k-1) + b0 e(k-2) + b1 e(k-1) + b2 e(k)
+    b2 = kp + ki + kd,   b1 = -(kp + 2 kd),   b0 = kd
+
+with per-sample gains (the OCR'd Eq. 22 prints b1 = -(k_0 + k_0); the velocity form of a PID
+gives -(kp + 2 kd)). From continuous gains Kp (N·m/rad), Ki (N·m/(rad s)), Kd (N·m s/rad) at
+period T: kp = Kp, ki = Ki T, kd = Kd / T (:func:`pid_coefficients`).
+
+Anti-windup: the stored mu(k-1) is the *saturated* output (minus any feed-forward), so the
+integral stops growing while the actuator is at its limit (back-calculation).
+
+Adaptive PID (Eq. 24): the same recurrence with b0, b1, b2 looked up from the state of the whole
+system chi(k) (portion, phase) in a gain table.
+
+PID with measured moment (Eq. 25-27): torque set point = measured joint moment + K x PID of the
+position error.
+
+Impedance control (not in the patent; the usual controller of open-source powered legs):
+``tau = k (theta_eq - theta) - b dtheta/dt`` with stiffness, damping and equilibrium angle per
+portion/phase.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Mapping
+from pathlib import Path
+from typing import NamedTuple
+
+from pydantic import Field
+
+from kneectl._config import StrictModel, load_model, package_data_path
+
+
+class PIDGains(StrictModel):
+    """Continuous-time PID gains on an angle error (rad) giving a torque (N·m)."""
+
+    kp_nm_per_rad: float = Field(ge=0)
+    ki_nm_per_rad_s: float = Field(default=0.0, ge=0)
+    kd_nms_per_rad: float = Field(default=0.0, ge=0)
+
+
+class PIDCoefficients(NamedTuple):
+    """b0, b1, b2 of Eq. 23 (N·m per rad of error)."""
+
+    b0: float
+    b1: float
+    b2: float
+
+
+def pid_coefficients(gains: PIDGains, period_s: float) -> PIDCoefficients:
+    """Eq. 22's b0, b1, b2 from continuous gains at sampling period ``period_s``."""
+    kp = gains.kp_nm_per_rad
+    ki = gains.ki_nm_per_rad_s * period_s
+    kd = gains.kd_nms_per_rad / period_s
+    return PIDCoefficients(kd, -(kp + 2.0 * kd), kp + ki + kd)
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else hi if v > hi else v
+
+
+class PIDRegulator:
+    """Eq. 23 PID with output saturation and anti-windup.
+
+    Parameters
+    ----------
+    coefficients : PIDCoefficients
+    output_min_nm, output_max_nm : float
+        Saturation of the torque output.
+    """
+
+    __slots__ = ("b0", "b1", "b2", "lo", "hi", "mu", "e1", "e2")
+
+    def __init__(self, coefficients: PIDCoefficients, output_min_nm: float = -float("inf"),
+                 output_max_nm: float = float("inf")) -> None:
+        self.b0, self.b1, self.b2 = coefficients
+        self.lo, self.hi = output_min_nm, output_max_nm
+        self.reset()
+
+    def reset(self) -> None:
+        self.mu = 0.0
+        self.e1 = 0.0
+        self.e2 = 0.0
+
+    def step(self, setpoint: float, measured: float, feedforward: float = 0.0) -> float:
+        """Torque (N·m) for this sample; ``feedforward`` (e.g. the TG's moment) is added."""
+        e = setpoint - measured
+        mu = self.mu + self.b0 * self.e2 + self.b1 * self.e1 + self.b2 * e
+        out = _clip(mu + feedforward, self.lo, self.hi)
+        self.mu = out - feedforward          # anti-windup (back-calculation)
+        self.e2, self.e1 = self.e1, e
+        return out
+
+
+class AdaptivePIDRegulator:
+    """Eq. 24: PID whose coefficients depend on the state of the whole system chi(k).
+
+    Parameters
+    ----------
+    table : mapping of chi -> PIDCoefficients
+        Gains per state (e.g. ``("CTW", "BTW_5")`` or ``"CTW"``).
+    default : PIDCoefficients
+        Used for states not in the table.
+    """
+
+    __slots__ = ("table", "default", "_pid")
+
+    def __init__(self, table: Mapping[Hashable, PIDCoefficients], default: PIDCoefficients,
+                 output_min_nm: float = -float("inf"),
+                 output_max_nm: float = float("inf")) -> None:
+        self.table = dict(table)
+        self.default = default
+        self._pid = PIDRegulator(default, output_min_nm, output_max_nm)
+
+    def reset(self) -> None:
+        self._pid.reset()
+
+    def step(self, setpoint: float, measured: float, chi: Hashable,
+             feedforward: float = 0.0) -> float:
+        c = self.table.get(chi, self.default)
+        p = self._pid
+        p.b0, p.b1, p.b2 = c
+        return p.step(setpoint, measured, feedforward)
+
+
+class MeasuredMomentPID:
+    """Eq. 25-27: f_mu(k) = f_m(k) + fbar(k), fbar(k) = fbar(k-1) + K (b0 e(k-2) + b1 e(k-1)
+    + b2 e(k)).
+
+    ``K`` (the device gain between position and force set point) multiplies the PID increment.
+    """
+
+    __slots__ = ("k", "b0", "b1", "b2", "lo", "hi", "fbar", "e1", "e2")
+
+    def __init__(self, coefficients: PIDCoefficients, device_gain: float = 1.0,
+                 output_min_nm: float = -float("inf"),
+                 output_max_nm: float = float("inf")) -> None:
+        self.k = device_gain
+        self.b0, self.b1, self.b2 = coefficients
+        self.lo, self.hi = output_min_nm, output_max_nm
+        self.reset()
+
+    def reset(self) -> None:
+        self.fbar = 0.0
+        self.e1 = 0.0
+        self.e2 = 0.0
+
+    def step(self, setpoint: float, measured: float, measured_moment_nm: float) -> float:
+        e = setpoint - measured
+        fbar = self.fbar + self.k * (self.b0 * self.e2 + self.b1 * self.e1 + self.b2 * e)
+        out = _clip(measured_moment_nm + fbar, self.lo, self.hi)
+        self.fbar = out - measured_moment_nm  # anti-windup
+        self.e2, self.e1 = self.e1, e
+        return out
+
+
+class ImpedanceParams(StrictModel):
+    stiffness_nm_per_rad: float = Field(ge=0)
+    damping_nms_per_rad: float = Field(ge=0)
+    equilibrium_rad: float
+
+
+class ImpedanceController:
+    """Per-phase impedance: tau = k (theta_eq - theta) - b dtheta (N·m), saturated.
+
+    Parameters
+    ----------
+    table : mapping of chi -> ImpedanceParams
+    default : ImpedanceParams
+    """
+
+    __slots__ = ("table", "default", "lo", "hi")
+
+    def __init__(self, table: Mapping[Hashable, ImpedanceParams], default: ImpedanceParams,
+                 output_min_nm: float = -float("inf"),
+                 output_max_nm: float = float("inf")) -> None:
+        self.table = dict(table)
+        self.default = default
+        self.lo, self.hi = output_min_nm, output_max_nm
+
+    def reset(self) -> None:
+        """Stateless; present for the common interface."""
+
+    def step(self, angle_rad: float, velocity_rad_s: float, chi: Hashable,
+             feedforward: float = 0.0) -> float:
+        """Torque (N·m) for the current phase ``chi``; ``feedforward`` (the TG's moment) is
+        added before saturation."""
+        p = self.table.get(chi, self.default)
+        tau = (p.stiffness_nm_per_rad * (p.equilibrium_rad - angle_rad)
+               - p.damping_nms_per_rad * velocity_rad_s + feedforward)
+        return _clip(tau, self.lo, self.hi)
+
+
+class GainEntry(StrictModel):
+    portion: str
+    phase: str = "*"
+    kp_nm_per_rad: float = Field(ge=0)
+    ki_nm_per_rad_s: float = Field(default=0.0, ge=0)
+    kd_nms_per_rad: float = Field(default=0.0, ge=0)
+
+
+class ImpedanceEntry(StrictModel):
+    portion: str
+    phase: str = "*"
+    stiffness_nm_per_rad: float = Field(ge=0)
+    damping_nms_per_rad: float = Field(ge=0)
+    equilibrium_rad: float
+
+
+class RegulatorConfig(StrictModel):
+    """``kneectl/data/regulator.toml``: saturation, default PID, tables per portion/phase."""
+
+    output_limit_nm: float = Field(gt=0)
+    sampling_period_s: float = Field(gt=0)
+    pid: PIDGains
+    device_gain: float = 1.0
+    adaptive: list[GainEntry] = Field(default_factory=list)
+    impedance_default: ImpedanceParams
+    impedance: list[ImpedanceEntry] = Field(default_factory=list)
+
+
+def load_regulator_config(path: str | Path | None = None) -> RegulatorConfig:
+    p = Path(path) if path is not None else package_data_path("regulator.toml")
+    return load_model(RegulatorConfig, p)
+
+
+def adaptive_table(cfg: RegulatorConfig) -> dict[Hashable, PIDCoefficients]:
+    """chi -> coefficients; chi is ``(portion, phase)`` or ``portion`` for phase ``*``."""
+    out: dict[Hashable, PIDCoefficients] = {}
+    for e in cfg.adaptive:
+        key: Hashable = e.portion if e.phase == "*" else (e.portion, e.phase)
+        out[key] = pid_coefficients(PIDGains(kp_nm_per_rad=e.kp_nm_per_rad,
+                                             ki_nm_per_rad_s=e.ki_nm_per_rad_s,
+                                             kd_nms_per_rad=e.kd_nms_per_rad),
+                                    cfg.sampling_period_s)
+    return out
+
+
+def impedance_table(cfg: RegulatorConfig) -> dict[Hashable, ImpedanceParams]:
+    out: dict[Hashable, ImpedanceParams] = {}
+    for e in cfg.impedance:
+        key: Hashable = e.portion if e.phase == "*" else (e.portion, e.phase)
+        out[key] = ImpedanceParams(stiffness_nm_per_rad=e.stiffness_nm_per_rad,
+                                   damping_nms_per_rad=e.damping_nms_per_rad,
+                                   equilibrium_rad=e.equilibrium_rad)
+    return out

@@ -1,0 +1,110 @@
+"""The prosthesis model (Popović et al. 1991): energy, consistency, inverse dynamics."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kneectl.plant.model import AKPModel, GaitInput, joint_energy, load_popovic_data, table1_body
+
+FREE = GaitInput(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@pytest.fixture
+def frictionless() -> AKPModel:
+    body = table1_body().model_copy(update={
+        "k1_knee_stiffness_nm_per_rad": 0.0, "k2_knee_damping_nms_per_rad": 0.0,
+        "k3_hip_damping_nms_per_rad": 0.0, "k4_hip_stiffness_nm_per_rad": 0.0})
+    return AKPModel(body)
+
+
+def test_table1_coefficients() -> None:
+    m = AKPModel()
+    assert m.a1 == pytest.approx(0.062 + 5.05 * 0.25**2)
+    assert m.a2 == pytest.approx(5.05 * 0.25 * 0.44)
+    assert m.b1 == pytest.approx(0.084 + 5.05 * 0.44**2 + 7.10 * 0.25**2)
+    assert m.b4 == pytest.approx(5.05 * 0.44 + 7.10 * 0.25)
+    t2 = load_popovic_data().table2
+    assert t2.energy_knee_j[0] == 957.1 and t2.limit_nm[-1] == 80
+
+
+def test_rk4_conserves_energy_of_unforced_model(frictionless: AKPModel) -> None:
+    x = (0.6, 0.0, -0.4, 1.0)
+    e0 = frictionless.mechanical_energy(x)
+    for _ in range(10000):  # 10 s at 1 ms
+        x = frictionless.step_rk4(x, (0.0, 0.0), FREE, 0.001)
+    drift = abs(frictionless.mechanical_energy(x) - e0) / abs(e0)
+    assert drift < 1e-6
+
+
+def test_euler_drifts_which_is_why_rk4_is_the_integrator(frictionless: AKPModel) -> None:
+    x = y = (0.6, 0.0, -0.4, 1.0)
+    e0 = frictionless.mechanical_energy(x)
+    for _ in range(2000):
+        x = frictionless.step_euler(x, (0.0, 0.0), FREE, 0.001)
+        y = frictionless.step_rk4(y, (0.0, 0.0), FREE, 0.001)
+    assert abs(frictionless.mechanical_energy(x) - e0) > 1e3 * abs(
+        frictionless.mechanical_energy(y) - e0)
+
+
+def test_affine_terms_solve_equation_9() -> None:
+    m = AKPModel()
+    x = (0.3, -1.2, -0.2, 0.8)
+    inp = GaitInput(1.0, -2.0, 50.0, 600.0, 1.0, 0.48, 0.1)
+    a = m.affine_terms(x, inp)
+    f1, f2 = m.forces(x, inp)
+    c = math.cos(x[2] - x[0])
+    mass = np.array([[m.a1, m.a2 * c], [m.a2 * c, m.b1]])
+    for u in ((0.0, 0.0), (10.0, 0.0), (0.0, 10.0), (-7.0, 3.0)):
+        acc = np.linalg.solve(mass, [f1 + u[0], f2 + u[1] - u[0]])
+        assert acc[0] == pytest.approx(a.p1 + a.g1 * u[0] + a.g2 * u[1])
+        assert acc[1] == pytest.approx(a.p2 + a.g3 * u[0] + a.g4 * u[1])
+    assert a.g2 < 0  # the sign the printed Eq. 11 lost
+
+
+def test_hanging_leg_is_stable_equilibrium() -> None:
+    m = AKPModel()
+    a = m.affine_terms((0.05, 0.0, 0.0, 0.0), FREE)
+    assert a.p1 < 0  # gravity pulls a forward-swung shank back
+
+
+def test_joint_energy_equation_17() -> None:
+    assert joint_energy(np.array([2.0, -3.0]), np.array([0.0, 0.5, 0.0])) == pytest.approx(2.5)
+    with pytest.raises(ValueError):
+        joint_energy(np.ones(5), np.ones(3))
+
+
+def test_inverse_then_forward_dynamics_reproduce_motion(shared_data: Path) -> None:
+    from kneectl.analysis.gait_input import load_bmclab_cycle
+
+    d = shared_data / "bmclab-bmc-gait"
+    motion = load_bmclab_cycle(d / "walk2.trc", d / "walk2.forces", h_s=0.001)
+    m = AKPModel()
+    u1, u2 = m.inverse_dynamics(motion.phi_s, motion.phi_t, motion.dphi_s, motion.dphi_t,
+                                motion.ddphi_s, motion.ddphi_t, motion.inputs)
+    # plausible knee/hip moments for adult walking (tens of N·m), not the shank-end assumption's
+    assert 10 < np.abs(u1).max() < 80 and 20 < np.abs(u2).max() < 100
+    x = (motion.phi_s[0], motion.dphi_s[0], motion.phi_t[0], motion.dphi_t[0])
+    err = []
+    for k in range(50):  # open loop over 50 ms (stance is unstable open loop)
+        x = m.step_rk4(x, (u1[k], u2[k]), GaitInput(*motion.inputs[k]), motion.h_s)
+        err.append(abs(x[0] - motion.phi_s[k + 1]) + abs(x[2] - motion.phi_t[k + 1]))
+    assert np.degrees(max(err)) < 0.1  # torques held over each 1 ms (ZOH)
+
+
+def test_motion_inputs_are_plausible(shared_data: Path) -> None:
+    from kneectl.analysis.gait_input import load_bmclab_cycle
+
+    d = shared_data / "bmclab-bmc-gait"
+    mo = load_bmclab_cycle(d / "walk2.trc", d / "walk2.forces")
+    assert 0.9 < mo.period_s < 1.2
+    stance = mo.cycle(mo.inputs[:, 4])
+    assert 0.55 < stance.mean() < 0.7          # stance ~60 % of the cycle
+    assert stance[0] == 1 and stance[-2] == 0  # starts at heel strike
+    knee = np.degrees(mo.phi_t - mo.phi_s)
+    assert 45 < knee.max() < 75 and knee.min() > -10
+    assert 600 < mo.inputs[:, 3].max() < 1100  # vertical GRF (N)
+    assert np.abs(mo.inputs[:, :2]).max() < 10  # hip accelerations (m/s^2)

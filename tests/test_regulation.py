@@ -1,0 +1,170 @@
+"""Regulators (patent Eq. 20-27), optimal tracking (Popović App. A) and the design study."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kneectl.plant.model import AKPModel, GaitInput
+from kneectl.regulation.optimal_tracking import HorizonTracker, PaperOptimalTracker
+from kneectl.regulation.pid import (
+    AdaptivePIDRegulator,
+    MeasuredMomentPID,
+    PIDGains,
+    PIDRegulator,
+    load_regulator_config,
+    pid_coefficients,
+)
+
+
+def test_pid_recurrence_equals_positional_pid() -> None:
+    g = PIDGains(kp_nm_per_rad=10.0, ki_nm_per_rad_s=4.0, kd_nms_per_rad=0.5)
+    dt = 0.01
+    pid = PIDRegulator(pid_coefficients(g, dt))
+    rng = np.random.default_rng(3)
+    errors = rng.normal(size=200)
+    integral, prev = 0.0, 0.0
+    for e in errors:
+        integral += e * dt
+        positional = 10.0 * e + 4.0 * integral + 0.5 * (e - prev) / dt
+        prev = e
+        assert pid.step(e, 0.0) == pytest.approx(positional, rel=1e-9, abs=1e-9)
+
+
+def test_anti_windup_recovers_immediately() -> None:
+    co = pid_coefficients(PIDGains(kp_nm_per_rad=1.0, ki_nm_per_rad_s=10.0), 0.01)
+    pid = PIDRegulator(co, -1.0, 1.0)
+    for _ in range(1000):
+        assert pid.step(5.0, 0.0) == 1.0  # saturated for 10 s
+    # error reverses: a wound-up integrator would stay at +1 for a long time
+    assert pid.step(-0.5, 0.0) < 1.0
+
+
+def test_adaptive_pid_uses_gains_of_chi() -> None:
+    soft = pid_coefficients(PIDGains(kp_nm_per_rad=1.0), 0.001)
+    stiff = pid_coefficients(PIDGains(kp_nm_per_rad=100.0), 0.001)
+    a = AdaptivePIDRegulator({("CTW", "BTW_3"): stiff}, soft)
+    assert a.step(0.1, 0.0, ("CTW", "BTW_3")) == pytest.approx(10.0)
+    a.reset()
+    assert a.step(0.1, 0.0, "STA") == pytest.approx(0.1)
+
+
+def test_measured_moment_pid_adds_the_measured_moment() -> None:
+    co = pid_coefficients(PIDGains(kp_nm_per_rad=10.0), 0.001)
+    r = MeasuredMomentPID(co, device_gain=2.0)
+    assert r.step(0.1, 0.0, 7.0) == pytest.approx(7.0 + 2.0 * 10.0 * 0.1)
+
+
+def test_regulator_config_loads() -> None:
+    cfg = load_regulator_config()
+    assert cfg.output_limit_nm > 0 and cfg.pid.kp_nm_per_rad > 350  # above stance instability
+
+
+def test_paper_tracker_is_deadbeat_on_its_own_model() -> None:
+    m = AKPModel()
+    h = 0.005
+    tr = PaperOptimalTracker(h, -1e6, 1e6)
+    x = (0.2, 0.1, -0.1, 0.4)
+    inp = GaitInput(0.3, -0.5, 0.0, 0.0, 0.0)
+    a = m.affine_terms(x, inp)
+    u = tr.step(x, a, 0.21, -0.09)
+    x1 = m.step_euler(x, u, inp, h)
+    x2 = (x1[0] + h * x1[1], x1[2] + h * x1[3])  # x_{n+2} positions (A4)
+    assert x2 == pytest.approx((0.21, -0.09), abs=1e-12)
+
+
+def test_paper_tracker_clips_to_limits() -> None:
+    m = AKPModel()
+    tr = PaperOptimalTracker(0.005, -40.0, 40.0)
+    x = (0.0, 0.0, 0.0, 0.0)
+    u = tr.step(x, m.affine_terms(x, GaitInput(0, 0, 0, 0, 0)), 0.5, -0.5)
+    assert u == (40.0, -40.0) or all(abs(v) == 40.0 for v in u)
+
+
+def test_horizon_tracker_matches_paper_when_unconstrained() -> None:
+    m = AKPModel()
+    h = 0.005
+    x = (0.2, 0.1, -0.1, 0.4)
+    inp = GaitInput(0.3, -0.5, 0.0, 0.0, 0.0)
+    a = m.affine_terms(x, inp)
+    z1 = np.linspace(0.2, 0.3, 10)
+    z3 = np.linspace(-0.1, -0.05, 10)
+    paper = PaperOptimalTracker(h, -1e4, 1e4).step(x, a, float(z1[1]), float(z3[1]))
+    hor = HorizonTracker(h, -1e4, 1e4, horizon=10, block=1).step(x, [a] * 10, z1, z3)
+    assert hor == pytest.approx(paper, rel=1e-4, abs=1e-3)
+
+
+@pytest.fixture(scope="module")
+def study(request: pytest.FixtureRequest):  # type: ignore[no-untyped-def]
+    from tests.conftest import SHARED_DATA
+
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"shared data not found at {SHARED_DATA}")
+    from kneectl.analysis.torque_study import run_study
+
+    results, motion, _ = run_study(SHARED_DATA)
+    return {(r.method, r.limit_nm): r for r in results}
+
+
+def test_study_80nm_is_ideal(study) -> None:  # type: ignore[no-untyped-def]
+    r = study[("paper", 80.0)]
+    assert r.saturation_fraction == 0.0
+    assert r.rms_shank_deg <= 0.5 and r.rms_thigh_deg <= 0.5
+
+
+def test_study_error_grows_as_limit_falls(study) -> None:  # type: ignore[no-untyped-def]
+    limits = sorted({lim for _, lim in study})
+    err = [study[("paper", lim)].rms_shank_deg + study[("paper", lim)].rms_thigh_deg
+           for lim in limits]
+    # non-increasing with the limit (1e-4 deg tolerance where nothing binds)
+    assert all(a >= b - 1e-4 for a, b in zip(err, err[1:], strict=False))
+    assert err[0] > 10 * err[-1]
+
+
+def test_study_knee_energy_rises_steeply_below_45(study) -> None:  # type: ignore[no-untyped-def]
+    e = {lim: study[("paper", lim)].energy_knee_j for _, lim in study}
+    assert e[35.0] > 3 * e[50.0]
+    assert abs(e[60.0] - e[80.0]) < 0.2 * e[80.0]
+
+
+def test_horizon_never_worse_than_paper(study) -> None:  # type: ignore[no-untyped-def]
+    for (method, lim), hr in study.items():
+        if method != "horizon":
+            continue
+        pr = study[("paper", lim)]
+        assert hr.rms_shank_deg <= pr.rms_shank_deg + 1e-3
+        assert hr.rms_thigh_deg <= pr.rms_thigh_deg + 1e-3
+    assert study[("horizon", 35.0)].rms_shank_deg < 0.1 * study[("paper", 35.0)].rms_shank_deg
+
+
+def test_regulators_close_the_loop(shared_data: Path) -> None:
+    from kneectl.analysis.torque_study import _regulator_rows
+
+    rows = _regulator_rows(shared_data)[2:]
+    rms = {r.split("|")[1].strip(): float(r.split("|")[2]) for r in rows}
+    assert rms["PID (Eq. 23)"] < 2.0
+    assert rms["PID + TG moment feed-forward"] < 0.5
+    assert rms["PID with measured moment (Eq. 25-27)"] < 1.0
+    assert rms["impedance, 25 phases + feed-forward"] < 6.0
+
+
+def test_study_cli_writes_table(tmp_path: Path, shared_data: Path) -> None:
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "study", "torque-limits",
+                        "--out", str(tmp_path), "--limits", "45,80", "--method", "paper",
+                        "--data", str(shared_data)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = (tmp_path / "table.csv").read_text().splitlines()
+    assert lines[0] == ("method,limit_nm,rms_shank_deg,rms_thigh_deg,saturation_fraction,"
+                        "energy_hip_j,energy_knee_j")
+    assert len(lines) == 3
+    assert (tmp_path / "fig3_torques_paper.png").exists()
+    bad = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "study", "torque-limits",
+                          "--out", str(tmp_path), "--limits", "x,y"], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode != 0 and "Traceback" not in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
