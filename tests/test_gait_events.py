@@ -17,8 +17,11 @@ from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.sources import read_recording
 
 
+@pytest.mark.parametrize("fast", [False, True])
 @pytest.mark.parametrize("method", ["adaptive", "patent_eq6"])
-def test_detector_faces_agree(gaitndd_fixture: Path, method: str) -> None:
+def test_detector_faces_agree(gaitndd_fixture: Path, method: str, fast: bool) -> None:
+    if fast:
+        pytest.importorskip("numba", reason="compiled fast path needs numba")
     rec = read_recording(gaitndd_fixture)
     _, lay = resolve_layout(rec)
     lp = LocalizedPressures(rec, lay)
@@ -27,7 +30,7 @@ def test_detector_faces_agree(gaitndd_fixture: Path, method: str) -> None:
     for j in (0, 2):
         det = ContactDetector(p, rec.sampling_rate_hz)
         ev = np.array([det.step(v) for v in x[:, j].tolist()])
-        batch = detect_contacts(p, rec.sampling_rate_hz, x[:, j])
+        batch = detect_contacts(p, rec.sampling_rate_hz, x[:, j], fast=fast)
         assert np.array_equal(np.flatnonzero(ev == 1), batch.rises)
         assert np.array_equal(np.flatnonzero(ev == -1), batch.falls)
         assert batch.rises.size > (15 if method == "adaptive" else 5)

@@ -172,10 +172,31 @@ class ContactEvents(NamedTuple):
 
 
 def detect_contacts(params: ContactParams, sampling_rate_hz: float, s: FloatArray,
-                    block: int = 4096) -> ContactEvents:
-    """Batch form of :class:`ContactDetector` over a whole signal (identical events)."""
+                    block: int = 4096, fast: bool | None = None) -> ContactEvents:
+    """Batch form of :class:`ContactDetector` over a whole signal (identical events).
+
+    ``fast``: use the compiled kernel of :mod:`kneectl.recognition._fastpath` (numba) - None
+    means "when numba is installed"; False forces the NumPy segment search.
+    """
     det = ContactDetector(params, sampling_rate_hz)  # for the derived integer parameters
     n = s.shape[0]
+    if fast is not False and n > 0:
+        from kneectl.recognition._fastpath import contact_kernel
+
+        kernel = contact_kernel()
+        if kernel is None and fast:
+            raise RuntimeError("the compiled fast path needs numba (pip install numba)")
+        if kernel is not None:
+            sc = np.ascontiguousarray(s, dtype=np.float64)
+            rbuf = np.empty(n, dtype=np.int64)
+            fbuf = np.empty(n, dtype=np.int64)
+            nr, nf = kernel(sc, det.eq6, det.rise, det.fall, det.min_range, det.min_swing,
+                            det.min_contact, det.lag, det.slope, det.thr6, det.zero6,
+                            params.contact_level, params.initial_range, rbuf, fbuf)
+            r = rbuf[:nr].copy()
+            f = fbuf[:nf].copy()
+            return ContactEvents(r, f, contact_from_events(n, bool(sc[0] >= params.contact_level),
+                                                           r, f))
     rises: list[int] = []
     falls: list[int] = []
     if n == 0:

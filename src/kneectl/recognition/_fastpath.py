@@ -1,0 +1,102 @@
+"""Optional compiled fast path for the batch contact detector (numba, when installed).
+
+The kernel is the streaming :class:`~kneectl.recognition.gait_events.ContactDetector` loop
+written once more for numba: the same comparisons and the same floating-point operations in the
+same order (numba compiles without fast-math, so results are bit-identical; tests compare it
+with the streaming and the NumPy batch forms on real recordings). It is used only by the batch
+face; without numba the NumPy segment search runs instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+_KERNEL: Callable[..., Any] | None = None
+_TRIED = False
+
+
+def _make_kernel() -> Callable[..., Any] | None:
+    try:
+        from numba import njit
+    except ImportError:
+        return None
+
+    @njit(cache=True, nogil=True)
+    def kernel(s: np.ndarray, eq6: bool, rise: float, fall: float, min_range: float,
+               min_swing: int, min_contact: int, lag: int, slope: float, thr6: float,
+               zero6: float, contact_level: float, initial_range: float,
+               rises: np.ndarray, falls: np.ndarray) -> tuple[int, int]:  # pragma: no cover
+        n = s.shape[0]
+        nr = 0
+        nf = 0
+        if n == 0:
+            return nr, nf
+        in_contact = s[0] >= contact_level
+        run_min = s[0]
+        run_max = s[0]
+        prev = s[0]
+        ref_low = 0.0
+        ref_high = initial_range
+        rng = initial_range
+        frames = 0
+        for k in range(1, n):
+            v = s[k]
+            frames += 1
+            s_lag = s[k - lag] if k - lag >= 0 else s[0]
+            event = 0
+            if eq6:
+                if not in_contact:
+                    if frames >= min_swing and v - prev > thr6:
+                        event = 1
+                elif frames >= min_contact and v < zero6:
+                    event = -1
+            elif not in_contact:
+                if v < run_min:
+                    run_min = v
+                if frames >= min_swing and v >= run_min + rise * rng and v - s_lag >= slope * rng:
+                    event = 1
+            else:
+                if v > run_max:
+                    run_max = v
+                r2 = run_max - ref_low
+                if r2 < min_range:
+                    r2 = min_range
+                r = rng if rng < r2 else r2
+                if frames >= min_contact and v <= run_max - fall * r:
+                    event = -1
+            prev = v
+            if event == 1:
+                ref_low = run_min
+                rng = ref_high - ref_low
+                if rng < min_range:
+                    rng = min_range
+                in_contact = True
+                frames = 0
+                run_max = v
+                rises[nr] = k
+                nr += 1
+            elif event == -1:
+                ref_high = run_max
+                rng = ref_high - ref_low
+                if rng < min_range:
+                    rng = min_range
+                in_contact = False
+                frames = 0
+                run_min = v
+                falls[nf] = k
+                nf += 1
+        return nr, nf
+
+    return kernel
+
+
+def contact_kernel() -> Callable[..., Any] | None:
+    """The compiled kernel, or None when numba is not installed."""
+    global _KERNEL, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        _KERNEL = _make_kernel()
+    return _KERNEL
