@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study clean
+.PHONY: setup run test lint typecheck bench validate popovic study table clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -33,6 +33,11 @@ typecheck: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_prm.py
 	$(BIN)/python bench/bench_control.py
+	$(BIN)/python bench/bench_tg.py
+
+## Rebuild the packaged default TG table from the CC BY 4.0 BMClab trials
+table: $(STAMP)
+	$(BIN)/kneectl table build --data ../shared/data --out src/kneectl/data/tg_default_table.json bmclab
 
 ## Popović 1991 torque-limit study (out/torque-limits) and its report (docs/popovic1991.md)
 study: $(STAMP)

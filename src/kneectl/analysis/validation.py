@@ -266,6 +266,10 @@ def write_validation_report(data: Path, out: Path) -> str:
                   f"- worst share of steady walking in walking portions: "
                   f"**{100 * st['worst_walking_share']:.2f} %** (target >= 99 %)", ""]
         lines += rows + [""]
+    if (data / "bovi2011-multitask-normative").is_dir():
+        from kneectl.analysis.tg_validation import tg_markdown
+
+        lines += tg_markdown(data)
     if len(lines) <= 5:
         lines += ["No data folder found at `" + str(data) + "`.", ""]
     lines += [f"_Generated in {time.perf_counter() - t0:.1f} s by kneectl on "

@@ -175,6 +175,89 @@ def torque_limits(
         typer.echo(f"  wrote {doc}")
 
 
+table_app = typer.Typer(help="Trajectory Generator lookup tables.", no_args_is_help=True)
+app.add_typer(table_app, name="table")
+
+
+@table_app.command("build")
+def table_build(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Table file to write (JSON).")],
+    sources: Annotated[list[str] | None, typer.Argument(
+        help="Training data: bmclab (CC BY 4.0; the shipped default) and/or bovi (normative "
+             "curves, no licence: local use only).", show_default=False)] = None,
+    data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
+    phases: Annotated[int, typer.Option(help="Phases per gait cycle.")] = 25,
+    order: Annotated[int, typer.Option(help="Polynomial order of the time equations.")] = 3,
+    static_order: Annotated[int, typer.Option(
+        help="Polynomial order per pressure of the static characteristics.")] = 1,
+) -> None:
+    """Build a lookup table by regression (patent FIG. 19) from real gait data."""
+    import time
+
+    from kneectl.analysis.trajectory_run import build
+
+    t0 = time.perf_counter()
+    table = build(data, sources or ["bmclab"], out, phases, order, static_order)
+    typer.echo(f"wrote {out}: {len(table.entries)} entries from "
+               f"{sum(len(s.cycles) for s in table.sources)} cycles in "
+               f"{time.perf_counter() - t0:.2f} s")
+
+
+@table_app.command("show")
+def table_show(
+    table: Annotated[Path | None, typer.Argument(
+        help="Table file; default: the packaged table.", show_default=False)] = None,
+    portion: Annotated[str | None, typer.Option(help="Portion of the entry to print.")] = None,
+    phase: Annotated[int, typer.Option(help="Phase of the entry to print.")] = 0,
+) -> None:
+    """Summary of a table and one entry."""
+    from kneectl.analysis.trajectory_run import default_table_path, show
+    from kneectl.trajectory.table import load_table
+
+    typer.echo(show(load_table(table or default_table_path()), portion, phase))
+
+
+class Side(StrEnum):
+    left = "left"
+    right = "right"
+
+
+class TGMode(StrEnum):
+    time = "time"
+    static = "static"
+
+
+@app.command()
+def trajectory(
+    input: Annotated[Path, typer.Argument(help="Recording (any PRM format) or C3D trial.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
+        "out/trajectory"),
+    table: Annotated[Path | None, typer.Option(help="Table (default: the packaged one).")] = None,
+    side: Annotated[Side, typer.Option(help="Prosthetic side.")] = Side.right,
+    mass: Annotated[float | None, typer.Option(help="Body mass (kg) for moments in N·m.")] = None,
+    format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
+    layout: Annotated[str | None, typer.Option(help="Sensor layout (PRM inputs).")] = None,
+    mode: Annotated[TGMode, typer.Option(
+        help="time-dependent equations or static characteristics (needs pressures).")] = (
+        TGMode.time),
+) -> None:
+    """Knee angle and moment from the Trajectory Generator, per frame.
+
+    Writes DIR/trajectory.parquet (t in s on the input's clock, portion, phase,
+    cadence_steps_per_min, knee_angle_deg, knee_moment_nm_per_kg, flags) and
+    DIR/trajectory.png (predicted over measured where the input has them).
+    """
+    from kneectl.analysis.trajectory_run import run_trajectory, write_trajectory
+    from kneectl.errors import InputError
+
+    if mass is not None and not mass > 0:
+        raise InputError(f"--mass: body mass must be positive, got {mass}")
+    tr = run_trajectory(input, table, side.value, format, layout, mode.value)
+    for p in write_trajectory(tr, out, mass):
+        typer.echo(f"  wrote {p}")
+    typer.echo(f"{input}: {tr.note}")
+
+
 @app.command()
 def version() -> None:
     """Print the kneectl version."""

@@ -1,0 +1,105 @@
+"""Readers for the normative gait curves in ``../shared/data`` (Bovi et al. 2011).
+
+``bovi2011_mmc3.xls``: mean ± SD over the gait cycle (101 points) per task, for two age groups.
+Curve sheets hold blocks of 101 rows per variable; columns 2-28 are 9 tasks x (-SD, mean, +SD)
+for the first age group, 29-55 the same for the second. The Parameters sheet lists "Young" before
+"Adult", so the first block is read as Young (not verified, see the data's SOURCE.md).
+Units: knee angle in degrees (flexion positive), knee moment in N·m/kg (extension positive).
+The GRF sheet's labels are shifted: the block labelled "Medio/Lateral" peaks at 1.1-1.2 with the
+double hump of the vertical force, the one labelled "Vertical" stays within +-0.05; and despite
+the "% Body Weight" header the values are fractions of body weight. kneectl reads the block
+labelled "Medio/Lateral" as the vertical GRF in body weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kneectl.errors import InputError
+
+BOVI_TASKS = ("Natural", "XS", "S", "M", "L", "Toe", "Heel", "Ascending", "Descending")
+BOVI_GROUPS = ("young", "adult")
+# Level walking and the step tasks; toe- and heel-walking are not portions of the patent.
+TASK_PORTION = {"Natural": "CTW", "XS": "CTW", "S": "CTW", "M": "CTW", "L": "CTW",
+                "Ascending": "CGU", "Descending": "CGD"}
+
+
+@dataclass(frozen=True)
+class NormativeCycle:
+    """One task's mean curves over a gait cycle (fraction 0..1, 101 points)."""
+
+    source: str
+    group: str
+    task: str
+    portion: str
+    cadence_steps_per_min: float
+    cycle: np.ndarray
+    knee_angle_deg: np.ndarray
+    knee_angle_sd_deg: np.ndarray
+    knee_moment_nm_per_kg: np.ndarray
+    knee_moment_sd_nm_per_kg: np.ndarray
+    grf_vertical_bw: np.ndarray
+    foot_off_fraction: float
+    contralateral_strike_fraction: float
+
+    @property
+    def label(self) -> str:
+        return f"{self.source}:{self.group}:{self.task}"
+
+
+def _block(sheet: Any, name: str) -> int:
+    for r in range(sheet.nrows):
+        if str(sheet.cell_value(r, 0)).strip() == name:
+            return r
+    raise InputError(f"sheet '{sheet.name}': no variable '{name}'")
+
+
+def _curve(sheet: Any, row0: int, group: int, task: int) -> tuple[np.ndarray, np.ndarray]:
+    col = 2 + 27 * group + 3 * task
+    lo = np.array([sheet.cell_value(row0 + i, col) for i in range(101)], dtype=np.float64)
+    mean = np.array([sheet.cell_value(row0 + i, col + 1) for i in range(101)], dtype=np.float64)
+    return mean, np.asarray(mean - lo, dtype=np.float64)
+
+
+def load_bovi(path: str | Path) -> list[NormativeCycle]:
+    """Level-walking and step tasks of Bovi et al. 2011, both age groups."""
+    import xlrd
+
+    p = Path(path)
+    try:
+        book = xlrd.open_workbook(str(p))
+    except (OSError, xlrd.XLRDError) as exc:
+        raise InputError(f"{p}: cannot read the workbook ({exc})") from None
+    rot = book.sheet_by_name("Joint Rotations")
+    mom = book.sheet_by_name("Joint Moments")
+    grf = book.sheet_by_name("Ground Reaction Forces")
+    events = book.sheet_by_name("Cycle Events")
+    params = book.sheet_by_name("Parameters")
+    knee_r = _block(rot, "Knee Flex/Extension")
+    knee_m = _block(mom, "Knee Ext/Flexion")
+    vert = _block(grf, "Medio/Lateral")  # mislabelled: it is the vertical force (see above)
+    cad_row = next(r for r in range(params.nrows)
+                   if str(params.cell_value(r, 0)).startswith("Cadence"))
+    ev_rows = {str(events.cell_value(r, 0))[:30]: r for r in range(2, events.nrows)}
+    strike_row = next(r for k, r in ev_rows.items() if "strike" in k.lower())
+    foot_off_row = next(r for k, r in ev_rows.items() if k.lower().startswith("ipsilateral"))
+    cycle = np.array([rot.cell_value(knee_r + i, 1) for i in range(101)], float)
+    out = []
+    for g, group in enumerate(BOVI_GROUPS):
+        for t, task in enumerate(BOVI_TASKS):
+            if task not in TASK_PORTION:
+                continue
+            cad = float(params.cell_value(cad_row + t, 3 + 8 * g))
+            ang, ang_sd = _curve(rot, knee_r, g, t)
+            m, m_sd = _curve(mom, knee_m, g, t)
+            fz, _ = _curve(grf, vert, g, t)
+            ev_col = 1 + 18 * g + 2 * t
+            off = float(events.cell_value(foot_off_row, ev_col)) / 100.0
+            strike = float(events.cell_value(strike_row, ev_col)) / 100.0
+            out.append(NormativeCycle("bovi2011", group, task, TASK_PORTION[task], cad, cycle,
+                                      ang, ang_sd, m, m_sd, fz, off, strike))
+    return out

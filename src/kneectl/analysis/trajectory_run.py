@@ -1,0 +1,213 @@
+"""``kneectl table`` and ``kneectl trajectory``: build, show and run the Trajectory Generator."""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kneectl import __version__
+from kneectl._config import package_data_path
+from kneectl.errors import InputError
+from kneectl.recognition.gait_events import CadenceEstimator
+from kneectl.recognition.portion import Portion
+from kneectl.trajectory.build import TrainingCycle, build_table
+from kneectl.trajectory.generator import generate_batch
+from kneectl.trajectory.table import CompiledTable, TableFile, flag_names, load_table, save_table
+
+DEFAULT_TABLE = "tg_default_table.json"
+SOURCES = ("bmclab", "bovi")
+
+
+def default_table_path() -> Path:
+    return package_data_path(DEFAULT_TABLE)
+
+
+def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCycle], list[Any]]:
+    from kneectl.analysis.tg_data import BMCLAB_SOURCE, BOVI_SOURCE, bmclab_cycles, bovi_cycles
+
+    cycles: list[TrainingCycle] = []
+    sources = []
+    for name in names:
+        if name == "bmclab":
+            cs = bmclab_cycles(data_dir)
+            sources.append(BMCLAB_SOURCE.model_copy(update={"cycles": [c.label for c in cs]}))
+        elif name == "bovi":
+            cs = bovi_cycles(data_dir)
+            sources.append(BOVI_SOURCE.model_copy(update={"cycles": [c.label for c in cs]}))
+        else:
+            raise InputError(f"unknown table source '{name}' (known: {', '.join(SOURCES)})")
+        cycles += cs
+    if not cycles:
+        raise InputError(f"{data_dir}: no training cycles found for {', '.join(names)}")
+    return cycles, sources
+
+
+def build(data_dir: Path, names: Sequence[str], out: Path, n_phases: int = 25,
+          order_time: int = 3, order_static: int = 1) -> TableFile:
+    cycles, sources = table_sources(data_dir, names)
+    table = build_table(cycles, sources, n_phases=n_phases, order_time=order_time,
+                        order_static=order_static,
+                        created_by=f"kneectl {__version__} table build {' '.join(names)}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    save_table(table, tmp)
+    os.replace(tmp, out)
+    return table
+
+
+def show(table: TableFile, portion: str | None = None, phase: int = 0) -> str:
+    lines = [f"kneectl TG table v{table.version} ({table.created_by})",
+             f"  phases per cycle: {table.n_phases}; time polynomial order {table.order_time}; "
+             f"static order {table.order_static}; ridge {table.ridge:g}",
+             f"  body-weight normalization: {table.body_weight_normalization}"]
+    for k, v in table.units.items():
+        lines.append(f"  unit {k}: {v}")
+    for s in table.sources:
+        lines.append(f"  source: {s.name} [{s.licence}] - {len(s.cycles)} cycles")
+    by: dict[str, set[float]] = {}
+    for e in table.entries:
+        by.setdefault(e.portion, set()).add(e.speed_steps_per_min)
+    for por, speeds in sorted(by.items()):
+        lines.append(f"  portion {por}: speed bins "
+                     + ", ".join(f"{s:.1f}" for s in sorted(speeds)) + " steps/min")
+    fb = sum(1 for e in table.entries if e.fallback)
+    worst = max(table.entries, key=lambda e: e.rmse_angle_deg)
+    lines.append(f"  {len(table.entries)} entries, {fb} marked fallback; worst angle fit "
+                 f"{worst.rmse_angle_deg:.2f} deg ({worst.portion} phase {worst.phase} at "
+                 f"{worst.speed_steps_per_min:.1f} steps/min)")
+    por = portion or sorted(by)[0]
+    es = [e for e in table.entries if e.portion == por and e.phase == phase]
+    if not es:
+        raise InputError(f"table has no entry for portion '{por}' phase {phase}")
+    e = es[0]
+    lines.append(f"entry {e.portion} phase {e.phase} at {e.speed_steps_per_min:.1f} steps/min "
+                 f"({e.n_samples} samples from {e.n_cycles} cycles"
+                 + (f"; fallback: {e.fallback}" if e.fallback else "") + "):")
+    lines.append("  knee angle (deg)  = " + " + ".join(
+        f"{a:+.4g} tau^{i}" for i, a in enumerate(e.time.angle))
+        + f"   (fit RMSE {e.rmse_angle_deg:.3f} deg)")
+    lines.append("  knee moment (N·m/kg) = " + " + ".join(
+        f"{a:+.4g} tau^{i}" for i, a in enumerate(e.time.moment))
+        + f"   (fit RMSE {e.rmse_moment_nm_per_kg:.4f})")
+    if e.static is not None:
+        lines.append("  static angle (deg) = " + f"{e.static.angle[0]:+.4g} + " + " + ".join(
+            f"{a:+.4g} x{j + 1}" for j, a in enumerate(e.static.angle[1:]))
+            + f"   (fit RMSE {e.static_rmse_angle_deg or 0:.3f} deg)")
+    return "\n".join(lines)
+
+
+@dataclass
+class TrajectoryRun:
+    source: str
+    t: np.ndarray
+    portion: np.ndarray
+    cadence: np.ndarray
+    out: dict[str, np.ndarray]
+    measured_angle_deg: np.ndarray | None
+    measured_moment_nm_per_kg: np.ndarray | None
+    note: str
+
+
+def _cadence_from_strikes(n: int, fs: float, strikes: dict[str, np.ndarray],
+                          t0: float) -> np.ndarray:
+    est = CadenceEstimator(fs)
+    ev = sorted([(int(round((tm - t0) * fs)), 0) for tm in strikes.get("left", [])]
+                + [(int(round((tm - t0) * fs)), 1) for tm in strikes.get("right", [])])
+    cad = np.full(n, np.nan)
+    for k, foot in ev:
+        if 0 <= k < n:
+            cad[k:] = est.heel_strike(k, foot)
+    return cad
+
+
+def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | None,
+                   layout: str | None, mode: str = "time") -> TrajectoryRun:
+    table = CompiledTable(load_table(table_path or default_table_path()))
+    if path.suffix.lower() == ".c3d" or fmt == "c3d":
+        from kneectl.analysis.tg_data import read_c3d_trial
+
+        tr = read_c3d_trial(path, side)
+        n = tr.t.size
+        hs = np.zeros(n, dtype=bool)
+        for tm in tr.strikes[side]:
+            k = int(round((tm - tr.t[0]) * tr.rate_hz))
+            if 0 <= k < n:
+                hs[k] = True
+        cad = _cadence_from_strikes(n, tr.rate_hz, tr.strikes, float(tr.t[0]))
+        portion = np.full(n, int(Portion.CTW), dtype=np.int64)
+        out = generate_batch(table, tr.rate_hz, portion, hs, cad, None, side, "time")
+        return TrajectoryRun(str(path), tr.t, portion, cad, out, tr.knee_angle_deg,
+                             tr.knee_moment_nm_per_kg,
+                             "no plantar pressures: time-dependent equations, gait events from "
+                             "the C3D EVENT group, portion CTW")
+    from kneectl.analysis.pipeline import run_recognition
+
+    run = run_recognition(path, fmt, layout)
+    res = run.result
+    cfg_side = 1 if side == "right" else 0
+    out = generate_batch(table, run.recording.sampling_rate_hz, res.portion.astype(np.int64),
+                         res.heel_strike[:, cfg_side], res.cadence_steps_per_min, res.f, side,
+                         mode)
+    return TrajectoryRun(str(path), run.recording.t, res.portion.astype(np.int64),
+                         res.cadence_steps_per_min, out, None, None,
+                         f"PRM on {run.recording.source_format}; {mode} equations")
+
+
+def write_trajectory(tr: TrajectoryRun, out_dir: Path, mass_kg: float | None) -> list[Path]:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    names = np.array([p.name for p in Portion])
+    cols: dict[str, Any] = {
+        "t": tr.t, "portion": names[tr.portion], "phase": tr.out["phase"],
+        "cadence_steps_per_min": tr.cadence, "knee_angle_deg": tr.out["knee_angle_deg"],
+        "knee_moment_nm_per_kg": tr.out["knee_moment_nm_per_kg"],
+        "flags": np.array([flag_names(int(f)) for f in tr.out["flags"]])}
+    if mass_kg is not None:
+        cols["knee_moment_nm"] = tr.out["knee_moment_nm_per_kg"] * mass_kg
+    if tr.measured_angle_deg is not None:
+        cols["measured_knee_angle_deg"] = tr.measured_angle_deg
+    if tr.measured_moment_nm_per_kg is not None:
+        cols["measured_knee_moment_nm_per_kg"] = tr.measured_moment_nm_per_kg
+    buf = io.BytesIO()
+    pq.write_table(pa.table(cols), buf)
+    p1 = out_dir / "trajectory.parquet"
+    tmp = p1.with_name(".trajectory.parquet.tmp")
+    tmp.write_bytes(buf.getvalue())
+    os.replace(tmp, p1)
+    p2 = out_dir / "trajectory.png"
+    p2.write_bytes(_plot(tr))
+    return [p1, p2]
+
+
+def _plot(tr: TrajectoryRun) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    axes[0].plot(tr.t, tr.out["knee_angle_deg"], label="TG knee angle")
+    if tr.measured_angle_deg is not None:
+        axes[0].plot(tr.t, tr.measured_angle_deg, "k--", label="measured")
+    axes[0].set_ylabel("knee flexion (deg)")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"{Path(tr.source).name}: {tr.note}", fontsize=9)
+    axes[1].plot(tr.t, tr.out["knee_moment_nm_per_kg"], label="TG knee moment")
+    if tr.measured_moment_nm_per_kg is not None:
+        axes[1].plot(tr.t, tr.measured_moment_nm_per_kg, "k--", label="measured")
+    axes[1].set_ylabel("knee moment (N·m/kg, ext +)")
+    axes[1].set_xlabel("time (s)")
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()

@@ -1,0 +1,226 @@
+"""The Trajectory Generator's lookup table (patent FIG. 19, Table 17, Equations 9-19).
+
+Indexed by the state of the whole system chi = (portion, phase, speed). Each entry holds, for the
+knee angle theta (deg, flexion positive) and moment m (N·m/kg, extension positive):
+
+* **time-dependent equations** (Eq. 16-17 with f_r replaced by time): ``y = sum_i a_i tau^i``,
+  tau = time within the phase as a fraction of the phase (0..1);
+* **static characteristics** (Eq. 15-17): ``y = a_0 + sum_j sum_{i=1..n} a_{j,i} x_j^i`` with
+  the four localized pressures x_j (ipsilateral = prosthetic heel and MP, then contralateral heel
+  and MP), each set into [0, 1] for the entry by its range there (the patent's "relative value",
+  which makes the table independent of body weight).
+
+Phases: the gait cycle of the prosthetic leg (heel strike to heel strike) in ``n_phases`` equal
+parts (25 by default, the granularity of the patent's Table 14). Speed: cadence in steps/min;
+between two bins the outputs of both are interpolated linearly; outside the bins the nearest bin
+is used and the output is flagged (never extrapolated).
+
+File format (JSON, human-readable): see ``docs/trajectory.md``; validated on load.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, ValidationError, model_validator
+
+from kneectl._config import StrictModel
+from kneectl.errors import ConfigError
+
+FORMAT = "kneectl-tg-table"
+VERSION = 1
+
+# output flags (bit mask)
+SPEED_CLAMPED = 1
+FALLBACK_ENTRY = 2
+NO_CADENCE = 4
+PHASE_OVERRUN = 8
+STATIC_UNAVAILABLE = 16
+NO_GAIT_EVENT = 32
+
+FLAG_NAMES = {SPEED_CLAMPED: "speed_clamped", FALLBACK_ENTRY: "fallback_entry",
+              NO_CADENCE: "no_cadence", PHASE_OVERRUN: "phase_overrun",
+              STATIC_UNAVAILABLE: "static_unavailable", NO_GAIT_EVENT: "no_gait_event"}
+
+
+def flag_names(flags: int) -> str:
+    return "|".join(name for bit, name in FLAG_NAMES.items() if flags & bit)
+
+
+class Source(StrictModel):
+    name: str
+    files: list[str]
+    licence: str
+    citation: str
+    cycles: list[str]
+
+
+class StaticFit(StrictModel):
+    angle: list[float]
+    moment: list[float]
+    pmin: list[float] = Field(min_length=4, max_length=4)
+    pmax: list[float] = Field(min_length=4, max_length=4)
+
+
+class TimeFit(StrictModel):
+    angle: list[float] = Field(min_length=1)
+    moment: list[float] = Field(min_length=1)
+
+
+class Entry(StrictModel):
+    portion: str
+    phase: int = Field(ge=0)
+    speed_steps_per_min: float = Field(gt=0)
+    time: TimeFit
+    static: StaticFit | None = None
+    n_samples: int = Field(ge=0)
+    n_cycles: int = Field(ge=0)
+    rmse_angle_deg: float
+    rmse_moment_nm_per_kg: float
+    static_rmse_angle_deg: float | None = None
+    static_rmse_moment_nm_per_kg: float | None = None
+    fallback: str | None = None
+
+
+class Fallback(StrictModel):
+    portion: str
+    phase: int | None = None  # None: same phase; an int: hold that phase (tau = 0)
+
+
+class TableFile(StrictModel):
+    format: Literal["kneectl-tg-table"]
+    version: int
+    created_by: str
+    sources: list[Source]
+    units: dict[str, str]
+    n_phases: int = Field(ge=1)
+    order_time: int = Field(ge=0)
+    order_static: int = Field(ge=1)
+    ridge: float = Field(ge=0)
+    body_weight_normalization: str
+    portion_fallbacks: dict[str, Fallback]
+    entries: list[Entry] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _check(self) -> TableFile:
+        if self.version != VERSION:
+            raise ValueError(f"table version {self.version} not supported (need {VERSION})")
+        for i, e in enumerate(self.entries):
+            if e.phase >= self.n_phases:
+                raise ValueError(f"entries.{i}.phase {e.phase} >= n_phases {self.n_phases}")
+            k_time = self.order_time + 1
+            if len(e.time.angle) != k_time or len(e.time.moment) != k_time:
+                raise ValueError(f"entries.{i}.time: need {self.order_time + 1} coefficients")
+            if e.static is not None:
+                k = 1 + 4 * self.order_static
+                if len(e.static.angle) != k or len(e.static.moment) != k:
+                    raise ValueError(f"entries.{i}.static: need {k} coefficients")
+        return self
+
+
+def load_table(path: str | Path) -> TableFile:
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read table ({exc.strerror or exc})") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{p}: not valid JSON ({exc})") from None
+    try:
+        return TableFile.model_validate(data)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = ".".join(str(x) for x in err["loc"]) or "<root>"
+        raise ConfigError(f"{p}: field '{field}': {err['msg']}") from None
+
+
+def save_table(table: TableFile, path: str | Path) -> None:
+    Path(path).write_text(json.dumps(table.model_dump(), indent=1) + "\n")
+
+
+def _horner(c: list[float], x: float) -> float:
+    y = 0.0
+    for a in reversed(c):
+        y = y * x + a
+    return y
+
+
+class CompiledTable:
+    """A table ready for O(1) evaluation: per (portion, phase) the sorted speeds and the
+    coefficient lists as plain Python floats."""
+
+    def __init__(self, table: TableFile) -> None:
+        self.table = table
+        self.n_phases = table.n_phases
+        self.order_static = table.order_static
+        cells: dict[tuple[str, int], list[Entry]] = {}
+        for e in table.entries:
+            cells.setdefault((e.portion, e.phase), []).append(e)
+        self.cells: dict[tuple[str, int], tuple[list[float], list[Entry]]] = {}
+        for key, es in cells.items():
+            es.sort(key=lambda e: e.speed_steps_per_min)
+            self.cells[key] = ([e.speed_steps_per_min for e in es], es)
+        self.portions = sorted({e.portion for e in table.entries})
+        self.fallbacks = table.portion_fallbacks
+
+    def resolve(self, portion: str, phase: int) -> tuple[str, int, float | None, int]:
+        """(portion, phase, forced tau or None, flags) actually used for a requested cell."""
+        if (portion, phase) in self.cells:
+            return portion, phase, None, 0
+        fb = self.fallbacks.get(portion)
+        if fb is not None:
+            ph = phase if fb.phase is None else fb.phase
+            if (fb.portion, ph) in self.cells:
+                return fb.portion, ph, (None if fb.phase is None else 0.0), FALLBACK_ENTRY
+        # last resort: the first portion of the table, same phase
+        return self.portions[0], phase, None, FALLBACK_ENTRY
+
+    def evaluate(self, portion: str, phase: int, tau: float, cadence: float,
+                 pressures: tuple[float, float, float, float] | None = None,
+                 mode: str = "time") -> tuple[float, float, int]:
+        """(knee angle deg, knee moment N·m/kg, flags) for one frame."""
+        por, ph, forced_tau, flags = self.resolve(portion, phase)
+        if forced_tau is not None:
+            tau = forced_tau
+        speeds, entries = self.cells[(por, ph)]
+        if entries[0].fallback is not None or entries[-1].fallback is not None:
+            flags |= FALLBACK_ENTRY
+        if cadence != cadence:  # NaN: no cadence yet -> the middle bin
+            flags |= NO_CADENCE
+            cadence = speeds[len(speeds) // 2]
+        if cadence <= speeds[0] or cadence >= speeds[-1] or len(speeds) == 1:
+            if cadence < speeds[0] or cadence > speeds[-1]:
+                flags |= SPEED_CLAMPED
+            e = entries[0] if cadence <= speeds[0] else entries[-1]
+            a, m, f = self._entry(e, tau, pressures, mode)
+            return a, m, flags | f
+        i = bisect.bisect_right(speeds, cadence)
+        lo, hi = entries[i - 1], entries[i]
+        w = (cadence - speeds[i - 1]) / (speeds[i] - speeds[i - 1])
+        a0, m0, f0 = self._entry(lo, tau, pressures, mode)
+        a1, m1, f1 = self._entry(hi, tau, pressures, mode)
+        return a0 + w * (a1 - a0), m0 + w * (m1 - m0), flags | f0 | f1
+
+    def _entry(self, e: Entry, tau: float, pressures: tuple[float, float, float, float] | None,
+               mode: str) -> tuple[float, float, int]:
+        if mode == "static":
+            if e.static is None or pressures is None:
+                return _horner(e.time.angle, tau), _horner(e.time.moment, tau), STATIC_UNAVAILABLE
+            st = e.static
+            n = self.order_static
+            ya = st.angle[0]
+            ym = st.moment[0]
+            for j in range(4):
+                span = st.pmax[j] - st.pmin[j]
+                x = (pressures[j] - st.pmin[j]) / span if span > 0 else 0.0
+                x = 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
+                p = 1.0
+                for i in range(n):
+                    p *= x
+                    ya += st.angle[1 + j * n + i] * p
+                    ym += st.moment[1 + j * n + i] * p
+            return ya, ym, 0
+        return _horner(e.time.angle, tau), _horner(e.time.moment, tau), 0

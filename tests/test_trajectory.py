@@ -1,0 +1,205 @@
+"""Trajectory Generator: table format, evaluation, streaming generator, building, CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kneectl.analysis.trajectory_run import default_table_path
+from kneectl.errors import ConfigError
+from kneectl.recognition.portion import Portion
+from kneectl.trajectory.build import TrainingCycle, build_table
+from kneectl.trajectory.foot_model import cycle_pressures, split_heel_mp
+from kneectl.trajectory.generator import TrajectoryGenerator, generate_batch
+from kneectl.trajectory.table import (
+    FALLBACK_ENTRY,
+    NO_GAIT_EVENT,
+    SPEED_CLAMPED,
+    CompiledTable,
+    Source,
+    load_table,
+)
+
+SRC = Source(name="synthetic", files=[], licence="test", citation="test", cycles=[])
+
+
+def synthetic(cadence: float, amp: float) -> TrainingCycle:
+    c = np.linspace(0, 1, 101)
+    ang = amp * np.sin(np.pi * c) ** 2
+    mom = 0.1 * np.cos(2 * np.pi * c)
+    fz = np.where(c < 0.6, np.sin(np.pi * c / 0.6), 0.0)
+    return TrainingCycle(f"syn{cadence}", "CTW", cadence, c, ang, mom,
+                         cycle_pressures(c, fz, 0.6, 0.5))
+
+
+@pytest.fixture
+def table() -> CompiledTable:
+    return CompiledTable(build_table([synthetic(90.0, 50.0), synthetic(120.0, 60.0)], [SRC]))
+
+
+def test_time_equations_reproduce_training_curve(table: CompiledTable) -> None:
+    for c in np.linspace(0.01, 0.99, 37):
+        ph = int(c * 25)
+        a, m, f = table.evaluate("CTW", ph, c * 25 - ph, 90.0)
+        assert a == pytest.approx(50.0 * np.sin(np.pi * c) ** 2, abs=0.05)
+        assert m == pytest.approx(0.1 * np.cos(2 * np.pi * c), abs=1e-3)
+        assert f == 0
+
+
+def test_speed_interpolates_between_bins_and_clamps_outside(table: CompiledTable) -> None:
+    a90, _, _ = table.evaluate("CTW", 12, 0.5, 90.0)
+    a120, _, _ = table.evaluate("CTW", 12, 0.5, 120.0)
+    a105, _, f = table.evaluate("CTW", 12, 0.5, 105.0)
+    assert a105 == pytest.approx(0.5 * (a90 + a120)) and f == 0
+    a200, _, f = table.evaluate("CTW", 12, 0.5, 200.0)
+    assert a200 == pytest.approx(a120) and f & SPEED_CLAMPED
+    _, _, f = table.evaluate("CTW", 12, 0.5, 60.0)
+    assert f & SPEED_CLAMPED
+
+
+def test_portions_without_data_fall_back_never_to_zero(table: CompiledTable) -> None:
+    a, _, f = table.evaluate("BTW", 12, 0.5, 90.0)
+    assert f & FALLBACK_ENTRY and a == pytest.approx(table.evaluate("CTW", 12, 0.5, 90.0)[0])
+    a, _, f = table.evaluate("STA", 12, 0.5, 90.0)  # holds phase 0
+    assert f & FALLBACK_ENTRY and a == pytest.approx(table.evaluate("CTW", 0, 0.0, 90.0)[0])
+
+
+def test_static_characteristics(table: CompiledTable) -> None:
+    cyc = synthetic(90.0, 50.0)
+    k = 30  # mid stance
+    pos = cyc.cycle[k] * 25
+    ph = int(pos)
+    p = tuple(cyc.pressures[k])  # type: ignore[index]
+    a, _, f = table.evaluate("CTW", ph, pos - ph, 90.0, p, "static")  # type: ignore[arg-type]
+    assert f == 0 and a == pytest.approx(cyc.knee_angle_deg[k], abs=3.0)
+    _, _, f = table.evaluate("CTW", ph, pos - ph, 90.0, None, "static")
+    assert f  # no pressures: time equations, flagged
+
+
+def test_generator_phase_from_heel_strikes(table: CompiledTable) -> None:
+    fs = 100.0
+    tg = TrajectoryGenerator(table, fs, "right")
+    out = tg.step(int(Portion.CTW), False, float("nan"))
+    assert out.flags & NO_GAIT_EVENT
+    tg.step(int(Portion.CTW), True, 120.0)      # heel strike: stride 1 s at 120 steps/min
+    for _ in range(50):  # 50 frames after the strike: half of the 100-frame stride
+        o = tg.step(int(Portion.CTW), False, 120.0)
+    assert o.cycle_fraction == pytest.approx(0.5)
+    assert o.phase == 12
+    a, _, _ = table.evaluate("CTW", 12, 0.5, 120.0)
+    assert o.knee_angle_deg == pytest.approx(a)
+
+
+def test_batch_equals_streaming(table: CompiledTable) -> None:
+    rng = np.random.default_rng(5)
+    n = 500
+    por = np.full(n, int(Portion.CTW))
+    hs = np.zeros(n, dtype=bool)
+    hs[::110] = True
+    cad = np.full(n, 110.0)
+    pr = rng.random((n, 4))
+    b = generate_batch(table, 100.0, por, hs, cad, pr, "left", "static")
+    tg = TrajectoryGenerator(table, 100.0, "left", "static")
+    s = [tg.step(int(por[k]), bool(hs[k]), 110.0, tuple(pr[k])) for k in range(n)]
+    assert np.array_equal(b["knee_angle_deg"], [o.knee_angle_deg for o in s])
+    assert np.array_equal(b["flags"], [o.flags for o in s])
+
+
+def test_foot_model_split() -> None:
+    h, m = split_heel_mp(np.array([1.0, 1.0, 1.0]), np.array([0.14, 0.45, 0.9]))
+    assert h.tolist() == pytest.approx([1.0, 0.5, 0.0])
+    assert (h + m).tolist() == pytest.approx([1.0, 1.0, 1.0])
+
+
+def test_packaged_table_is_valid_and_licensed() -> None:
+    t = load_table(default_table_path())
+    assert all("CC BY" in s.licence for s in t.sources)
+    assert t.n_phases == 25 and len(t.entries) >= 25
+    assert not any(e.fallback for e in t.entries)
+
+
+def test_bad_table_errors_name_file_and_field(tmp_path: Path) -> None:
+    data = json.loads(default_table_path().read_text())
+    data["entries"][0]["time"]["angle"] = [1.0]
+    p = tmp_path / "t.json"
+    p.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match=r"t.json: field"):
+        load_table(p)
+    p.write_text("{")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        load_table(p)
+
+
+def kneectl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "kneectl.cli.app", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_table_show_cli() -> None:
+    r = kneectl("table", "show", "--portion", "CTW", "--phase", "3")
+    assert r.returncode == 0, r.stderr
+    assert "CC BY 4.0" in r.stdout and "entry CTW phase 3" in r.stdout
+
+
+def test_trajectory_cli_on_bundled_sample(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    from kneectl.analysis.pipeline import sample_path
+
+    r = kneectl("trajectory", str(sample_path()), "--out", str(tmp_path), "--mass", "70")
+    assert r.returncode == 0, r.stderr
+    t = pq.read_table(tmp_path / "trajectory.parquet").to_pandas()
+    for col in ("t", "portion", "phase", "cadence_steps_per_min", "knee_angle_deg",
+                "knee_moment_nm_per_kg", "flags", "knee_moment_nm"):
+        assert col in t.columns
+    walking = t[t.portion == "CTW"]
+    assert walking.knee_angle_deg.max() > 40 and walking.knee_angle_deg.min() < 15
+    assert (tmp_path / "trajectory.png").exists()
+    bad = kneectl("trajectory", str(sample_path()), "--out", str(tmp_path), "--mass", "-1")
+    assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_trajectory_cli_on_c3d(tmp_path: Path, shared_data: Path) -> None:
+    import pyarrow.parquet as pq
+
+    r = kneectl("trajectory", str(shared_data / "c3d-org-gait-samples" / "gait-pig.c3d"),
+                "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    t = pq.read_table(tmp_path / "trajectory.parquet").to_pandas()
+    assert t.t.iloc[1] - t.t.iloc[0] == pytest.approx(1 / 50)  # the C3D point clock
+    assert "measured_knee_angle_deg" in t.columns
+    cyc = t[(t.t >= 1.04) & (t.t < 2.0)]
+    err = cyc.knee_angle_deg - cyc.measured_knee_angle_deg
+    assert (err - err.mean()).abs().mean() < 5.0  # shape agrees (offset is the subject's)
+
+
+def test_table_build_cli(tmp_path: Path, shared_data: Path) -> None:
+    out = tmp_path / "t.json"
+    r = kneectl("table", "build", "--out", str(out), "bmclab", "--data", str(shared_data))
+    assert r.returncode == 0, r.stderr
+    assert load_table(out).entries
+    r = kneectl("table", "build", "--out", str(out), "nope", "--data", str(shared_data))
+    assert r.returncode != 0 and "unknown table source" in r.stderr
+
+
+def test_packaged_table_matches_a_fresh_build(tmp_path: Path, shared_data: Path) -> None:
+    out = tmp_path / "t.json"
+    assert kneectl("table", "build", "--out", str(out), "--data",
+                   str(shared_data)).returncode == 0
+    fresh = json.loads(out.read_text())
+    shipped = json.loads(default_table_path().read_text())
+    assert fresh == shipped
+
+
+def test_tg_validation_targets(shared_data: Path) -> None:
+    from kneectl.analysis.tg_validation import validate_tg
+
+    _, st = validate_tg(shared_data)
+    assert st["loso_angle_rmse_mean_deg"] <= 5.0
+    assert st["loso_moment_rmse_mean"] <= 0.15
+    assert st["peaks_in_band"] >= 0.8 * st["peaks_total"]
