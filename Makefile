@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-## The main job on the built-in default: the PRM on the bundled real recording.
+## The main job on the built-in default: the simulated leg driven by the bundled real recording
+## (PRM -> TG -> PID -> simulated knee, safety supervisor), plus the PRM's own outputs.
 run: $(STAMP)
+	$(BIN)/kneectl run --out out/run
 	$(BIN)/kneectl recognize --out out/recognize
 
 ## Lint, type-check and run the test suite.

@@ -21,10 +21,14 @@ app = typer.Typer(
     name="kneectl",
     help=(
         "Control system for actuated above-knee prostheses.\n\n"
+        "run: the main job - the simulated leg driven by a real recording (PRM -> TG -> PID "
+        "-> simulated knee, with the safety supervisor).\n\n"
         "recognize: run the Phase Recognition Module (patent FIG. 15) on a plantar-pressure "
         "recording (PhysioNet gaitpdb .txt, WFDB .hea, or kneectl CSV/Parquet) and write "
         "per-frame states, phases and portions of locomotion, heel strikes and toe-offs, a "
         "summary with cadence, and a timeline figure.\n\n"
+        "trajectory / table: the Trajectory Generator and its lookup tables.\n\n"
+        "study torque-limits: Popović et al. 1991's design study on the prosthesis model.\n\n"
         "validate: re-run the validation on ../shared/data and rewrite docs/validation.md."
     ),
     no_args_is_help=True,
@@ -43,6 +47,35 @@ class Format(StrEnum):
 class NanPolicy(StrEnum):
     error = "error"
     hold = "hold"
+
+
+@app.command()
+def run(
+    input: Annotated[Path | None, typer.Argument(
+        help="Recording; omitted: the bundled 40 s gaitpdb sample.", show_default=False)] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path("out/run"),
+    mass: Annotated[float, typer.Option(help="Body mass (kg).")] = 70.0,
+    inject_nan_at: Annotated[float | None, typer.Option(
+        help="Inject a NaN pressure sample at this time (s) to exercise the safe state.")] = None,
+    format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
+    layout: Annotated[str | None, typer.Option(help="Sensor layout.")] = None,
+    table: Annotated[Path | None, typer.Option(help="TG table (default: packaged).")] = None,
+) -> None:
+    """The main job: the simulated leg driven by a real recording.
+
+    PRM (streaming) -> TG -> the patent's PID at 1 kHz -> a simulated knee, every control step
+    checked by the safety supervisor. Writes DIR/loop.parquet, DIR/faults.jsonl,
+    DIR/summary.json and DIR/loop.png.
+    """
+    from kneectl.analysis.run_outputs import run_closed_loop, write_run
+
+    res, summary = run_closed_loop(input, mass, inject_nan_at, format, layout, table)
+    for p in write_run(res, summary, out):
+        typer.echo(f"  wrote {p}")
+    rms = summary["knee_rms_error_deg"]
+    typer.echo(f"{summary['input']}: knee tracking RMS {rms} deg, "
+               f"{len(summary['faults'])} fault(s), safe state for {summary['safe_state_s']} s, "
+               f"loop step p50 {summary['loop_step_us_p50']} us")
 
 
 @app.command()

@@ -12,8 +12,12 @@ with per-sample gains (the OCR'd Eq. 22 prints b1 = -(k_0 + k_0); the velocity f
 gives -(kp + 2 kd)). From continuous gains Kp (N·m/rad), Ki (N·m/(rad s)), Kd (N·m s/rad) at
 period T: kp = Kp, ki = Ki T, kd = Kd / T (:func:`pid_coefficients`).
 
-Anti-windup: the stored mu(k-1) is the *saturated* output (minus any feed-forward), so the
-integral stops growing while the actuator is at its limit (back-calculation).
+Anti-windup (conditional integration): the recurrence runs on the unsaturated output; while the
+output is at a limit and the error pushes further into it, that sample's integral increment
+``(b0 + b1 + b2) e(k)`` (= ki e(k)) is taken back, so the integral stops growing but the
+proportional and derivative actions are kept. (Storing the *clipped* output as mu(k-1) - the
+textbook velocity-form fix - discards the proportional action after a saturation and leaves a
+lag that only the integral can remove; kneectl's closed-loop runs showed it.)
 
 Adaptive PID (Eq. 24): the same recurrence with b0, b1, b2 looked up from the state of the whole
 system chi(k) (portion, phase) in a gain table.
@@ -83,6 +87,12 @@ class PIDRegulator:
         self.lo, self.hi = output_min_nm, output_max_nm
         self.reset()
 
+    def _unwind(self, mu: float, out: float, total: float, e: float) -> float:
+        if (out >= self.hi and total > self.hi and e > 0) or (
+                out <= self.lo and total < self.lo and e < 0):
+            return mu - (self.b0 + self.b1 + self.b2) * e
+        return mu
+
     def reset(self) -> None:
         self.mu = 0.0
         self.e1 = 0.0
@@ -92,8 +102,9 @@ class PIDRegulator:
         """Torque (N·m) for this sample; ``feedforward`` (e.g. the TG's moment) is added."""
         e = setpoint - measured
         mu = self.mu + self.b0 * self.e2 + self.b1 * self.e1 + self.b2 * e
-        out = _clip(mu + feedforward, self.lo, self.hi)
-        self.mu = out - feedforward          # anti-windup (back-calculation)
+        total = mu + feedforward
+        out = _clip(total, self.lo, self.hi)
+        self.mu = self._unwind(mu, out, total, e)
         self.e2, self.e1 = self.e1, e
         return out
 
@@ -154,8 +165,12 @@ class MeasuredMomentPID:
     def step(self, setpoint: float, measured: float, measured_moment_nm: float) -> float:
         e = setpoint - measured
         fbar = self.fbar + self.k * (self.b0 * self.e2 + self.b1 * self.e1 + self.b2 * e)
-        out = _clip(measured_moment_nm + fbar, self.lo, self.hi)
-        self.fbar = out - measured_moment_nm  # anti-windup
+        total = measured_moment_nm + fbar
+        out = _clip(total, self.lo, self.hi)
+        if (out >= self.hi and total > self.hi and e > 0) or (
+                out <= self.lo and total < self.lo and e < 0):
+            fbar -= self.k * (self.b0 + self.b1 + self.b2) * e  # conditional integration
+        self.fbar = fbar
         self.e2, self.e1 = self.e1, e
         return out
 
