@@ -53,6 +53,9 @@ class DesiredMotion:
     inputs: FloatArray
     source: str
     n_cycle: int
+    cop_foot_fraction: FloatArray | None = None
+    """Centre of pressure along the foot, as a fraction of foot length from the heel (NaN in
+    swing): the heel marker is 0, the second-metatarsal marker is the MP site (0.76 L, Table 1)."""
 
     @property
     def period_s(self) -> float:
@@ -104,7 +107,8 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
     t_m, mk = _read_trc(trc)
     fs_m = 1.0 / float(np.median(np.diff(t_m)))
     other = "L" if side == "R" else "R"
-    need = [f"{side}.GTR", f"{side}.Knee", f"{side}.Ankle", f"{side}.Heel", f"{other}.Heel"]
+    need = [f"{side}.GTR", f"{side}.Knee", f"{side}.Ankle", f"{side}.Heel", f"{other}.Heel",
+            f"{side}.MT2"]
     for name in need:
         if name not in mk:
             raise InputError(f"{trc}: no marker '{name}'")
@@ -177,14 +181,19 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
                               np.full(t.size, np.nan), np.zeros(t.size)))
     inputs[:, 4] = (inputs[:, 4] >= 0.5).astype(float)
     inputs[:, 2:4] *= inputs[:, 4:5]
+    ok = np.isfinite(cop_x)
+    cx = np.interp(t, t_f[ok], cop_x[ok])  # held at the first/last loaded value
+    heel_x = spline(f"{side}.Heel")(t)[:, 0]
+    mt_x = spline(f"{side}.MT2")(t)[:, 0]
+    cop_frac = 0.76 * (cx - heel_x) / np.where(np.abs(mt_x - heel_x) > 1e-3, mt_x - heel_x, np.nan)
+    cop_frac[inputs[:, 4] == 0] = np.nan
     if use_cop:
         # centre of pressure (on the ground, y = 0) in the measured shank frame from the knee
-        ok = np.isfinite(cop_x)
-        cx = np.interp(t, t_f[ok], cop_x[ok])  # held at the first/last loaded value
         kp = knee(t)
         rx, ry = cx - kp[:, 0], -kp[:, 1]
         inputs[:, 5] = rx * np.sin(phi_s) - ry * np.cos(phi_s)
         inputs[:, 6] = rx * np.cos(phi_s) + ry * np.sin(phi_s)
         inputs[inputs[:, 4] == 0, 5:7] = (np.nan, 0.0)
     return DesiredMotion(t, h, phi_s, phi_t, dphi_s, dphi_t, ddphi_s, ddphi_t, inputs,
-                         f"{trc.name} + {forces.name}, {side} leg, {t0:.3f}-{t1:.3f} s", n)
+                         f"{trc.name} + {forces.name}, {side} leg, {t0:.3f}-{t1:.3f} s", n,
+                         cop_frac)

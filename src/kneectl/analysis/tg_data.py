@@ -4,8 +4,9 @@
   shipped): :func:`bovi_cycles`.
 * BMClab walk1/walk2 (CC BY 4.0): one cycle per leg with two contacts on the plates; knee angle
   from markers (flexion = phi_T - phi_S), knee moment by inverse dynamics of the prosthesis model
-  (Table 1 body; N·m divided by the body mass estimated from the plates), vertical force from the
-  plates: :func:`bmclab_cycles`. These build the default table shipped with kneectl.
+  (Table 1 body; N·m divided by the body mass estimated from the plates), localized pressures
+  from the plates' vertical force and centre of pressure (foot model): :func:`bmclab_cycles`.
+  These build the default table shipped with kneectl.
 * C3D trials with Plug-in-Gait outputs and gait events (gait-pig.c3d): :func:`read_c3d_trial`.
 """
 
@@ -72,7 +73,8 @@ def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
             mid = np.flatnonzero(stance > 0)
             mass = float(np.median(fz[mid[len(mid) // 4: 3 * len(mid) // 4]])) / 9.81
             foot_off = float(cyc[np.flatnonzero(stance > 0)[-1]])
-            p = cycle_pressures(cyc, fz / (mass * 9.81), foot_off, 0.5)
+            cop = m.cop_foot_fraction[: n + 1] if m.cop_foot_fraction is not None else None
+            p = cycle_pressures(cyc, fz / (mass * 9.81), foot_off, 0.5, cop)
             knee = np.degrees(m.phi_t[: n + 1] - m.phi_s[: n + 1])
             cadence = 120.0 / m.period_s
             out.append(TrainingCycle(f"bmclab:{trial}:{side}", "CTW", cadence, cyc, knee,

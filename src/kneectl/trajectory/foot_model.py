@@ -9,8 +9,10 @@ force between the two sensor sites of the patent's Table 1 - calcaneus at 0.14 L
 
 and each localized pressure is its share of the vertical force in body weights.
 
-When the COP is not recorded (normative curves), it is modelled as moving linearly over the
-stance phase from the heel sensor (0.14 L) at foot strike to 0.90 L (toe region) at foot off.
+The BMClab trials give the COP from the force plates (projected on the heel-to-second-metatarsal
+axis, the metatarsal marker standing for the MP site). When the COP is not recorded (normative
+curves), it is modelled as moving linearly over the stance phase from the heel sensor (0.14 L)
+at foot strike to 0.90 L (toe region) at foot off.
 
 What this model cannot capture: the toes' load (beyond the MP site it all goes to MP), any
 medio-lateral distribution, the real (non-linear, person-specific) COP path, flat-foot or
@@ -46,14 +48,19 @@ def modelled_cop(cycle_fraction: FloatArray, foot_off_fraction: float) -> FloatA
 
 
 def cycle_pressures(cycle_fraction: FloatArray, fz_bw: FloatArray, foot_off_fraction: float,
-                    contralateral_strike_fraction: float) -> FloatArray:
+                    contralateral_strike_fraction: float,
+                    cop_fraction: FloatArray | None = None) -> FloatArray:
     """(n, 4) localized pressures over a gait cycle: ipsilateral heel, ipsilateral MP,
     contralateral heel, contralateral MP (body weights). The contralateral foot repeats the
-    ipsilateral curves shifted by the contralateral foot-strike time."""
+    ipsilateral curves shifted by the contralateral foot-strike time. ``cop_fraction``: the
+    measured COP along the foot (fraction of L, NaN in swing); default: the linear model."""
     c = np.asarray(cycle_fraction, float)
     fz = np.asarray(fz_bw, float)
-    ih, im = split_heel_mp(fz, modelled_cop(c, foot_off_fraction))
+    if cop_fraction is None:
+        cop = modelled_cop(c, foot_off_fraction)
+    else:
+        cop = np.where(np.isfinite(cop_fraction), cop_fraction, COP_AT_FOOT_OFF)
+    ih, im = split_heel_mp(fz, cop)
     cc = np.mod(c - contralateral_strike_fraction, 1.0)
-    fz_c = np.interp(cc, c, fz)
-    ch, cm = split_heel_mp(fz_c, modelled_cop(cc, foot_off_fraction))
+    ch, cm = split_heel_mp(np.interp(cc, c, fz), np.interp(cc, c, cop))
     return np.column_stack((ih, im, ch, cm))
