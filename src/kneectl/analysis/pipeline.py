@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +13,7 @@ from typing import Any, Literal
 import numpy as np
 
 from kneectl._config import package_data_path
+from kneectl.analysis._io import atomic_write_bytes
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.recognition.gait_events import cadence_steps_per_min
 from kneectl.recognition.phase import load_phase_tables
@@ -134,12 +134,6 @@ def summary(run: RecognitionRun) -> dict[str, Any]:
     }
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def events_csv(run: RecognitionRun) -> str:
     rows: list[tuple[float, str, str]] = []
     (hl, hr), (tl, tr) = run.heel_strike_times, run.toe_off_times
@@ -184,16 +178,16 @@ def write_outputs(run: RecognitionRun, out_dir: str | Path, plot: bool = True) -
     written = []
     buf = io.BytesIO()
     pq.write_table(frames_table(run), buf)
-    _atomic_write_bytes(out / "frames.parquet", buf.getvalue())
+    atomic_write_bytes(out / "frames.parquet", buf.getvalue())
     written.append(out / "frames.parquet")
-    _atomic_write_bytes(out / "events.csv", events_csv(run).encode())
+    atomic_write_bytes(out / "events.csv", events_csv(run).encode())
     written.append(out / "events.csv")
-    _atomic_write_bytes(out / "summary.json",
+    atomic_write_bytes(out / "summary.json",
                         (json.dumps(summary(run), indent=2, allow_nan=False) + "\n").encode())
     written.append(out / "summary.json")
     if plot:
         from kneectl.analysis.plots import timeline_png
 
-        _atomic_write_bytes(out / "timeline.png", timeline_png(run))
+        atomic_write_bytes(out / "timeline.png", timeline_png(run))
         written.append(out / "timeline.png")
     return written

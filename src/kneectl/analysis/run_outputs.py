@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from kneectl.analysis._io import atomic_write_bytes
 from kneectl.analysis.pipeline import sample_path
 from kneectl.analysis.trajectory_run import default_table_path
 from kneectl.recognition.config import load_prm_config
@@ -71,9 +71,7 @@ def write_run(res: LoopResult, summary: dict[str, Any], out: Path) -> list[Path]
                        ("summary.json", (json.dumps(summary, indent=2) + "\n").encode()),
                        ("loop.png", _plot(res))):
         path = out / name
-        tmp = path.with_name(f".{name}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        atomic_write_bytes(path, data)
         written.append(path)
     return written
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,12 +12,13 @@ import numpy as np
 
 from kneectl import __version__
 from kneectl._config import package_data_path
+from kneectl.analysis._io import atomic_write_bytes
 from kneectl.errors import InputError
 from kneectl.recognition.gait_events import CadenceEstimator
 from kneectl.recognition.portion import Portion
 from kneectl.trajectory.build import TrainingCycle, build_table
 from kneectl.trajectory.generator import generate_batch
-from kneectl.trajectory.table import CompiledTable, TableFile, flag_names, load_table, save_table
+from kneectl.trajectory.table import CompiledTable, TableFile, flag_names, load_table, table_json
 
 DEFAULT_TABLE = "tg_default_table.json"
 SOURCES = ("bmclab", "bovi")
@@ -55,9 +55,7 @@ def build(data_dir: Path, names: Sequence[str], out: Path, n_phases: int = 25,
                         order_static=order_static,
                         created_by=f"kneectl {__version__} table build {' '.join(names)}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    save_table(table, tmp)
-    os.replace(tmp, out)
+    atomic_write_bytes(out, table_json(table).encode())
     return table
 
 
@@ -179,11 +177,9 @@ def write_trajectory(tr: TrajectoryRun, out_dir: Path, mass_kg: float | None) ->
     buf = io.BytesIO()
     pq.write_table(pa.table(cols), buf)
     p1 = out_dir / "trajectory.parquet"
-    tmp = p1.with_name(".trajectory.parquet.tmp")
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, p1)
+    atomic_write_bytes(p1, buf.getvalue())
     p2 = out_dir / "trajectory.png"
-    p2.write_bytes(_plot(tr))
+    atomic_write_bytes(p2, _plot(tr))
     return [p1, p2]
 
 

@@ -230,6 +230,11 @@ def validate_gaitpdb(folder: Path) -> tuple[list[str], dict[str, float]]:
 
 
 def write_validation_report(data: Path, out: Path) -> str:
+    """Re-run every validation on ``data`` and write the Markdown report to ``out``."""
+    from kneectl.errors import InputError
+
+    if not data.is_dir():
+        raise InputError(f"{data}: data folder not found (the report is left as it was)")
     t0 = time.perf_counter()
     lines = ["# kneectl validation on real recordings", "",
              "Regenerate with `make validate` (runs `kneectl validate`). Every number below is "

@@ -32,7 +32,7 @@ from kneectl.recognition.gait_events import (
     ContactEvents,
     detect_contacts,
 )
-from kneectl.recognition.phase import encode_phase_batch, load_phase_tables
+from kneectl.recognition.phase import encode_phase_batch
 from kneectl.recognition.portion import (
     EVENT_BIT,
     AvailabilityReport,
@@ -119,7 +119,6 @@ class _Plan:
                                                 config.enable_experimental)
         self.initial_portion = Portion[table.initial]
         self.all_sensors = all(available)
-        self.phase_labels = load_phase_tables()
         self.dcoef = second_order_coefficients(config.preprocess.derivative_filter.cutoff_hz,
                                                config.preprocess.derivative_filter.damping, self.fs)
         p = config.portion
@@ -236,7 +235,8 @@ class PhaseRecognizer:
             states = (sm[0].step(codes[0]) if av[0] else -1, sm[1].step(codes[1]) if av[1] else -1,
                       sm[2].step(codes[2]) if av[2] else -1, sm[3].step(codes[3]) if av[3] else -1)
             phase = 0
-        # gait events on normalized, unfiltered pressures
+        # gait events on normalized, unfiltered pressures; left and right are written out (not
+        # a loop over sides) because this is the per-frame hot path
         k = self._k
         hs_l = hs_r = to_l = to_r = False
         heel, foot = self._heel, self._foot

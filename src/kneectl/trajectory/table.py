@@ -137,8 +137,13 @@ def load_table(path: str | Path) -> TableFile:
         raise ConfigError(f"{p}: field '{field}': {err['msg']}") from None
 
 
+def table_json(table: TableFile) -> str:
+    """The table's file content (JSON, one space of indent: readable and diff-able)."""
+    return json.dumps(table.model_dump(), indent=1) + "\n"
+
+
 def save_table(table: TableFile, path: str | Path) -> None:
-    Path(path).write_text(json.dumps(table.model_dump(), indent=1) + "\n")
+    Path(path).write_text(table_json(table))
 
 
 def _horner(c: list[float], x: float) -> float:
