@@ -120,7 +120,9 @@ def _load_cached(path: str) -> SensorStateTables:
 
 
 @lru_cache(maxsize=64)
-def _compile(rules_json: str) -> tuple[int, ...]:
+def _compile(rules_json: str) -> tuple[tuple[int, ...], bool]:
+    """Transition table ``next[state * 32 + code]`` and whether it is state independent (the
+    next state depends on the events only, so the batch form is one vectorized lookup)."""
     rules = [StateRule.model_validate(r) for r in json.loads(rules_json)]
     table = []
     for s in range(N_STATES):
@@ -133,7 +135,9 @@ def _compile(rules_json: str) -> tuple[int, ...]:
                     nxt = SHORT_NAMES[r.next]
                     break
             table.append(nxt)
-    return tuple(table)
+    independent = all(table[s * N_CODES + c] == table[c]
+                      for s in range(N_STATES) for c in range(N_CODES))
+    return tuple(table), independent
 
 
 class SensorStateMachine:
@@ -154,15 +158,10 @@ class SensorStateMachine:
 
     def __init__(self, rules: list[StateRule], initial: int = 7) -> None:
         key = json.dumps([r.model_dump(by_alias=True) for r in rules])
-        table = _compile(key)
-        self.table: tuple[int, ...] = table
+        self.table: tuple[int, ...]
+        self.table, self.state_independent = _compile(key)
         self._initial = initial
         self.state = initial
-        # True when the next state depends on the events only (every rule is "from any" and
-        # the rules cover all codes): the batch form can then be a single vectorized lookup.
-        self.state_independent = all(
-            table[s * N_CODES + c] == table[c] for s in range(N_STATES) for c in range(N_CODES)
-        )
 
     def reset(self) -> None:
         self.state = self._initial

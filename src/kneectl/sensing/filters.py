@@ -113,36 +113,40 @@ def initial_state(b2: float, a2: float, x0: float) -> tuple[float, float]:
     return x0, x0 * b2 - x0 * a2
 
 
-def filter_batch(coefficients: FilterCoefficients, x: FloatArray, x0: float | None = None,
-                 ) -> FloatArray:
+def filter_batch(coefficients: FilterCoefficients, x: FloatArray,
+                 x0: float | FloatArray | None = None) -> FloatArray:
     """Equation 4 over a whole array (any leading shape, filtering the last axis).
 
     Uses ``scipy.signal.lfilter`` when SciPy is installed (a fast path, bit-identical to
     :class:`SecondOrderFilter`); otherwise a pure-Python loop of the same recurrence.
-    ``x0`` starts every row in steady state at that value (``None``: zero state).
+    ``x0`` starts the rows in steady state at that value - one value for all rows or one per
+    row (``None``: zero state).
     """
     b, a = coefficients
     xs = np.ascontiguousarray(x, dtype=np.float64)
     zi = None
     if x0 is not None:
-        z = initial_state(b[2], a[2], x0)
-        zi = np.broadcast_to(np.asarray(z, dtype=np.float64), xs.shape[:-1] + (2,)).copy()
+        v = np.broadcast_to(np.asarray(x0, dtype=np.float64), xs.shape[:-1])
+        zi = np.stack((v, v * b[2] - v * a[2]), axis=-1)
     try:
         from scipy.signal import lfilter
     except ImportError:  # pragma: no cover - exercised in tests by forcing the fallback
-        return _filter_loop(coefficients, xs, x0)
+        return _filter_loop(coefficients, xs, None if zi is None else zi[..., 0])
     if zi is None:
         return np.asarray(lfilter(b, a, xs, axis=-1), dtype=np.float64)
     y, _ = lfilter(b, a, xs, axis=-1, zi=zi)
     return np.asarray(y, dtype=np.float64)
 
 
-def _filter_loop(coefficients: FilterCoefficients, xs: FloatArray, x0: float | None) -> FloatArray:
+def _filter_loop(coefficients: FilterCoefficients, xs: FloatArray,
+                 x0: float | FloatArray | None) -> FloatArray:
     flat = xs.reshape(-1, xs.shape[-1])
+    starts = None if x0 is None else np.broadcast_to(np.asarray(x0, float),
+                                                     xs.shape[:-1]).reshape(-1)
     out = np.empty_like(flat)
     for r in range(flat.shape[0]):
         f = SecondOrderFilter(coefficients)
-        f.reset(x0)
+        f.reset(None if starts is None else float(starts[r]))
         row = out[r]
         for k, v in enumerate(flat[r].tolist()):
             row[k] = f.step(v)

@@ -218,9 +218,7 @@ def preprocess_batch(config: PreprocessConfig, sampling_rate_hz: float,
     dc = second_order_coefficients(config.derivative_filter.cutoff_hz,
                                    config.derivative_filter.damping, fs)
     xt = np.ascontiguousarray(x.T)
-    f = np.empty_like(xt)
-    for j in range(4):
-        f[j] = filter_batch(rc, xt[j], x0=float(xt[j, 0]))
+    f = filter_batch(rc, xt, x0=xt[:, 0])  # each row starts in steady state at its first frame
     d1 = filter_batch(dc, _diff_rows(f, fs))
     d2 = filter_batch(dc, _diff_rows(d1, fs))
     d3 = filter_batch(dc, _diff_rows(d2, fs))
