@@ -19,7 +19,7 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 def main() -> int:
     table = CompiledTable(load_table(default_table_path()))
-    for mode in ("time", "static"):
+    for mode in ("time", "static", "linear"):
         tg = TrajectoryGenerator(table, 1000.0, "right", mode)
         clock = time.perf_counter_ns
         samples = []

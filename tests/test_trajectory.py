@@ -203,3 +203,36 @@ def test_tg_validation_targets(shared_data: Path) -> None:
     assert st["loso_angle_rmse_mean_deg"] <= 5.0
     assert st["loso_moment_rmse_mean"] <= 0.15
     assert st["peaks_in_band"] >= 0.8 * st["peaks_total"]
+
+
+def test_linear_variant_fits_per_binary_code() -> None:
+    # a curve whose relation to the pressures changes with the contralateral foot's contact:
+    # the FIG. 20-21 breakdown by binary code fits it where one linear law cannot
+    c = np.linspace(0, 1, 401)
+    fz = np.where(c < 0.6, np.sin(np.pi * c / 0.6), 0.0)
+    p = cycle_pressures(c, fz, 0.6, 0.5)
+    contra_on = (p[:, 2] + p[:, 3]) >= 0.02
+    ang = np.where(contra_on, 40.0 * p[:, 0], 5.0 + 10.0 * p[:, 1])
+    cyc = TrainingCycle("pw", "CTW", 100.0, c, ang, np.zeros_like(c), p)
+    t = build_table([cyc], [SRC], n_phases=1, linear_variant=True, min_code_samples=5)
+    e = t.entries[0]
+    assert e.by_code is not None and len(e.by_code) >= 2
+    ct = CompiledTable(t)
+    err_static, err_linear = [], []
+    for k in range(0, 401, 7):
+        pr = tuple(float(v) for v in p[k])
+        a_s, _, _ = ct.evaluate("CTW", 0, c[k], 100.0, pr, "static")  # type: ignore[arg-type]
+        a_l, _, _ = ct.evaluate("CTW", 0, c[k], 100.0, pr, "linear")  # type: ignore[arg-type]
+        err_static.append(abs(a_s - ang[k]))
+        err_linear.append(abs(a_l - ang[k]))
+    assert np.mean(err_linear) < 0.5 * np.mean(err_static)
+
+
+def test_table_rejects_bad_binary_code(tmp_path: Path) -> None:
+    data = json.loads(default_table_path().read_text())
+    e = next(x for x in data["entries"] if x.get("by_code"))
+    e["by_code"]["99"] = next(iter(e["by_code"].values()))
+    p = tmp_path / "t.json"
+    p.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="not a 4-bit code"):
+        load_table(p)

@@ -57,7 +57,7 @@ def _bias(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _table(cycles: list[TrainingCycle]) -> CompiledTable:
-    return CompiledTable(build_table(cycles, [BOVI_SOURCE]))
+    return CompiledTable(build_table(cycles, [BOVI_SOURCE], linear_variant=True))
 
 
 def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
@@ -65,8 +65,9 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
     level = [c for c in bovi if c.portion == "CTW"]
     rows = ["| held out | portion | cadence (steps/min) | angle RMSE time (deg) | "
             "moment RMSE time (N·m/kg) | angle RMSE static | moment RMSE static | "
+            "angle RMSE linear variant | "
             "peak stance flexion pred / band (deg) | peak swing flexion pred / band (deg) | "
-            "flags |", "|" + "---|" * 10]
+            "flags |", "|" + "---|" * 11]
     stats: dict[str, list[float]] = {"angle": [], "moment": [], "angle_in": [], "moment_in": []}
     from kneectl.analysis.normative import load_bovi
 
@@ -80,6 +81,8 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         a, m, f = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle)
         sa, sm, _ = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle,
                                   held.pressures, "static")
+        la, _, _ = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle,
+                                 held.pressures, "linear")
         ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, held.knee_moment_nm_per_kg)
         stats["angle"].append(ra)
         stats["moment"].append(rm)
@@ -98,7 +101,8 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
             cells.append(f"{pk:.1f} / {band:.1f} +- {half:.1f}{'' if ok else ' (out)'}")
         rows.append(f"| {held.label} | CTW | {held.cadence_steps_per_min:.1f} | {ra:.2f} | "
                     f"{rm:.3f} | {_rmse(sa, held.knee_angle_deg):.2f} | "
-                    f"{_rmse(sm, held.knee_moment_nm_per_kg):.3f} | {cells[0]} | {cells[1]} | "
+                    f"{_rmse(sm, held.knee_moment_nm_per_kg):.3f} | "
+                    f"{_rmse(la, held.knee_angle_deg):.2f} | {cells[0]} | {cells[1]} | "
                     f"{'speed clamped' if f & SPEED_CLAMPED else ''} |")
     for held in [c for c in bovi if c.portion in ("CGU", "CGD")]:
         train = [c for c in bovi if not (c.portion == held.portion and c.label == held.label)]
@@ -106,7 +110,7 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         a, m, f = predict_cycle(tab, held.portion, held.cadence_steps_per_min, held.cycle)
         rows.append(f"| {held.label} (other age group's {held.portion}) | {held.portion} | "
                     f"{held.cadence_steps_per_min:.1f} | {_rmse(a, held.knee_angle_deg):.2f} | "
-                    f"{_rmse(m, held.knee_moment_nm_per_kg):.3f} | | | | | "
+                    f"{_rmse(m, held.knee_moment_nm_per_kg):.3f} | | | | | | "
                     f"{'speed clamped' if f & SPEED_CLAMPED else ''} |")
     bmc = bmclab_cycles(data_dir)
     trial_rows = ["| held-out trial | reference | cadence | angle RMSE (deg) | angle bias (deg) "
@@ -163,7 +167,8 @@ def tg_markdown(data_dir: Path) -> list[str]:
     return [
         "## Trajectory Generator (knee angle and moment)", "",
         "Tables built by regression (25 phases per cycle, cubic time equations, linear static "
-        "characteristics on foot-model pressures) and evaluated on data they were not built from "
+        "characteristics on foot-model pressures, and FIG. 20-21's linear variant per binary "
+        "pressure code) and evaluated on data they were not built from "
         "(see `kneectl.analysis.tg_validation`). Targets: angle RMSE <= "
         f"{ANGLE_TARGET_DEG:g} deg, moment RMSE <= {MOMENT_TARGET:g} N·m/kg.", "",
         f"- leave-one-speed-out, level walking, mean over the 10 held-out curves: angle "

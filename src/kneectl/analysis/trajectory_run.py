@@ -49,10 +49,10 @@ def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCy
 
 
 def build(data_dir: Path, names: Sequence[str], out: Path, n_phases: int = 25,
-          order_time: int = 3, order_static: int = 1) -> TableFile:
+          order_time: int = 3, order_static: int = 1, linear_variant: bool = True) -> TableFile:
     cycles, sources = table_sources(data_dir, names)
     table = build_table(cycles, sources, n_phases=n_phases, order_time=order_time,
-                        order_static=order_static,
+                        order_static=order_static, linear_variant=linear_variant,
                         created_by=f"kneectl {__version__} table build {' '.join(names)}")
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out, table_json(table).encode())
@@ -93,6 +93,10 @@ def show(table: TableFile, portion: str | None = None, phase: int = 0) -> str:
     lines.append("  knee moment (N·m/kg) = " + " + ".join(
         f"{a:+.4g} tau^{i}" for i, a in enumerate(e.time.moment))
         + f"   (fit RMSE {e.rmse_moment_nm_per_kg:.4f})")
+    if e.by_code:
+        lines.append(f"  linear variant (FIG. 20-21): {len(e.by_code)} binary pressure codes "
+                     f"({', '.join(sorted(e.by_code, key=int))}), threshold "
+                     f"{table.binary_threshold_bw:g} BW")
     if e.static is not None:
         lines.append("  static angle (deg) = " + f"{e.static.angle[0]:+.4g} + " + " + ".join(
             f"{a:+.4g} x{j + 1}" for j, a in enumerate(e.static.angle[1:]))

@@ -223,6 +223,8 @@ def table_build(
     order: Annotated[int, typer.Option(help="Polynomial order of the time equations.")] = 3,
     static_order: Annotated[int, typer.Option(
         help="Polynomial order per pressure of the static characteristics.")] = 1,
+    linear_variant: Annotated[bool, typer.Option(
+        help="Add FIG. 20-21's linear fits per binary pressure code.")] = True,
 ) -> None:
     """Build a lookup table by regression (patent FIG. 19) from real gait data."""
     import time
@@ -230,7 +232,7 @@ def table_build(
     from kneectl.analysis.trajectory_run import build
 
     t0 = time.perf_counter()
-    table = build(data, sources or ["bmclab"], out, phases, order, static_order)
+    table = build(data, sources or ["bmclab"], out, phases, order, static_order, linear_variant)
     typer.echo(f"wrote {out}: {len(table.entries)} entries from "
                f"{sum(len(s.cycles) for s in table.sources)} cycles in "
                f"{time.perf_counter() - t0:.2f} s")
@@ -258,6 +260,7 @@ class Side(StrEnum):
 class TGMode(StrEnum):
     time = "time"
     static = "static"
+    linear = "linear"
 
 
 @app.command()
@@ -271,7 +274,8 @@ def trajectory(
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
     layout: Annotated[str | None, typer.Option(help="Sensor layout (PRM inputs).")] = None,
     mode: Annotated[TGMode, typer.Option(
-        help="time-dependent equations or static characteristics (needs pressures).")] = (
+        help="time-dependent equations, static characteristics or the FIG. 20-21 linear "
+             "variant (the last two need pressures).")] = (
         TGMode.time),
 ) -> None:
     """Knee angle and moment from the Trajectory Generator, per frame.

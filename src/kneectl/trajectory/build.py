@@ -76,11 +76,27 @@ def _static_design(p: FloatArray, pmin: FloatArray, pmax: FloatArray, order: int
     return np.column_stack(cols)
 
 
+def _fit_static(p: FloatArray, ya: FloatArray, ym: FloatArray, order: int, ridge: float,
+                ) -> tuple[StaticFit, float, float]:
+    pmin, pmax = p.min(axis=0), p.max(axis=0)
+    d = _static_design(p, pmin, pmax, order)
+    sa, sm = _ridge(d, ya, ridge), _ridge(d, ym, ridge)
+    fit = StaticFit(angle=sa.tolist(), moment=sm.tolist(), pmin=pmin.tolist(), pmax=pmax.tolist())
+    return (fit, float(np.sqrt(np.mean((d @ sa - ya) ** 2))),
+            float(np.sqrt(np.mean((d @ sm - ym) ** 2))))
+
+
 def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_phases: int = 25,
                 order_time: int = 3, order_static: int = 1, ridge: float = 1e-6,
                 samples_per_cycle: int = 1000, merge_steps_per_min: float = 1.0,
-                created_by: str = "kneectl table build") -> TableFile:
-    """Fit every (portion, phase, speed) cell of the table from the training cycles."""
+                created_by: str = "kneectl table build", linear_variant: bool = False,
+                binary_threshold_bw: float = 0.02, min_code_samples: int = 10) -> TableFile:
+    """Fit every (portion, phase, speed) cell of the table from the training cycles.
+
+    ``linear_variant`` adds FIG. 20-21's breakdown: within each cell, a linear static
+    characteristic per binary-formatted pressure code (pressure j >= ``binary_threshold_bw``
+    sets bit j), for the codes with at least ``min_code_samples`` samples.
+    """
     grid = (np.arange(samples_per_cycle) + 0.5) / samples_per_cycle
     # group cycles into speed bins per portion
     bins: dict[tuple[str, float], list[TrainingCycle]] = {}
@@ -115,21 +131,25 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
             rmse_m = float(np.sqrt(np.mean((a @ cm - ym) ** 2)))
             static = None
             s_ra = s_rm = None
+            by_code: dict[str, StaticFit] | None = None
             if all(r[2] is not None for r in res):
                 p = np.concatenate([r[2][sel] for r in res])  # type: ignore[index]
-                pmin, pmax = p.min(axis=0), p.max(axis=0)
-                d = _static_design(p, pmin, pmax, order_static)
-                sa, sm = _ridge(d, ya, ridge), _ridge(d, ym, ridge)
-                static = StaticFit(angle=sa.tolist(), moment=sm.tolist(), pmin=pmin.tolist(),
-                                   pmax=pmax.tolist())
-                s_ra = float(np.sqrt(np.mean((d @ sa - ya) ** 2)))
-                s_rm = float(np.sqrt(np.mean((d @ sm - ym) ** 2)))
+                static, s_ra, s_rm = _fit_static(p, ya, ym, order_static, ridge)
+                if linear_variant:
+                    bits = (p >= binary_threshold_bw).astype(int)
+                    codes = bits[:, 0] | bits[:, 1] << 1 | bits[:, 2] << 2 | bits[:, 3] << 3
+                    by_code = {}
+                    for code in np.unique(codes):
+                        cs = codes == code
+                        if cs.sum() >= min_code_samples:
+                            by_code[str(int(code))] = _fit_static(p[cs], ya[cs], ym[cs], 1,
+                                                                  ridge)[0]
             cell_entries.append(Entry(
                 portion=portion, phase=ph, speed_steps_per_min=speed,
                 time=TimeFit(angle=ca.tolist(), moment=cm.tolist()), static=static,
                 n_samples=int(t.size), n_cycles=len(group), rmse_angle_deg=rmse_a,
                 rmse_moment_nm_per_kg=rmse_m, static_rmse_angle_deg=s_ra,
-                static_rmse_moment_nm_per_kg=s_rm))
+                static_rmse_moment_nm_per_kg=s_rm, by_code=by_code or None))
         for ph in range(n_phases):
             e = cell_entries[ph]
             if e is None:
@@ -149,6 +169,7 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
     return TableFile(format=FORMAT, version=VERSION, created_by=created_by,
                      sources=list(sources), units=units, n_phases=n_phases,
                      order_time=order_time, order_static=order_static, ridge=ridge,
+                     binary_threshold_bw=binary_threshold_bw,
                      body_weight_normalization=(
                          "moments divided by body mass (N·m/kg); pressures normalized per entry "
                          "to [0, 1] (block 502/506), so the table is independent of body weight"),

@@ -41,16 +41,18 @@ class TrajectoryGenerator:
     sampling_rate_hz : float
     prosthetic_side : {"left", "right"}
         Which foot's pressures are ipsilateral.
-    mode : {"time", "static"}
-        Time-dependent equations or static characteristics (falls back to time, flagged).
+    mode : {"time", "static", "linear"}
+        Time-dependent equations, static characteristics, or the FIG. 20-21 linear variant
+        (static characteristics per binary pressure code); without pressures or fits these fall
+        back to the time equations, flagged.
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases")
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time") -> None:
-        if mode not in ("time", "static"):
-            raise ValueError(f"mode must be 'time' or 'static', got '{mode}'")
+        if mode not in ("time", "static", "linear"):
+            raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         self.table = table
         self.fs = float(sampling_rate_hz)
         self.mode = mode

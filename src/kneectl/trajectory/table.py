@@ -82,6 +82,10 @@ class Entry(StrictModel):
     rmse_moment_nm_per_kg: float
     static_rmse_angle_deg: float | None = None
     static_rmse_moment_nm_per_kg: float | None = None
+    by_code: dict[str, StaticFit] | None = None
+    """FIG. 20-21 linear variant: linear static characteristics per binary-formatted pressure
+    code (bit j set when pressure j >= the table's ``binary_threshold_bw``; key = the code in
+    decimal)."""
     fallback: str | None = None
 
 
@@ -100,6 +104,7 @@ class TableFile(StrictModel):
     order_time: int = Field(ge=0)
     order_static: int = Field(ge=1)
     ridge: float = Field(ge=0)
+    binary_threshold_bw: float = 0.02
     body_weight_normalization: str
     portion_fallbacks: dict[str, Fallback]
     entries: list[Entry] = Field(min_length=1)
@@ -118,6 +123,11 @@ class TableFile(StrictModel):
                 k = 1 + 4 * self.order_static
                 if len(e.static.angle) != k or len(e.static.moment) != k:
                     raise ValueError(f"entries.{i}.static: need {k} coefficients")
+            for code, fit in (e.by_code or {}).items():
+                if not code.isdigit() or not 0 <= int(code) < 16:
+                    raise ValueError(f"entries.{i}.by_code: key '{code}' is not a 4-bit code")
+                if len(fit.angle) != 5 or len(fit.moment) != 5:
+                    raise ValueError(f"entries.{i}.by_code.{code}: need 5 coefficients")
         return self
 
 
@@ -170,6 +180,10 @@ class CompiledTable:
             self.cells[key] = ([e.speed_steps_per_min for e in es], es)
         self.portions = sorted({e.portion for e in table.entries})
         self.fallbacks = table.portion_fallbacks
+        self.binary_threshold = table.binary_threshold_bw
+        # linear variant: per entry id, code -> fit (int keys for the hot path)
+        self._codes: dict[int, dict[int, StaticFit]] = {
+            id(e): {int(k): v for k, v in e.by_code.items()} for e in table.entries if e.by_code}
 
     def resolve(self, portion: str, phase: int) -> tuple[str, int, float | None, int]:
         """(portion, phase, forced tau or None, flags) actually used for a requested cell."""
@@ -211,11 +225,18 @@ class CompiledTable:
 
     def _entry(self, e: Entry, tau: float, pressures: tuple[float, float, float, float] | None,
                mode: str) -> tuple[float, float, int]:
-        if mode == "static":
+        if mode in ("static", "linear"):
             if e.static is None or pressures is None:
                 return _horner(e.time.angle, tau), _horner(e.time.moment, tau), STATIC_UNAVAILABLE
             st = e.static
             n = self.order_static
+            if mode == "linear":
+                thr = self.binary_threshold
+                code = ((pressures[0] >= thr) | (pressures[1] >= thr) << 1
+                        | (pressures[2] >= thr) << 2 | (pressures[3] >= thr) << 3)
+                fit = self._codes.get(id(e), {}).get(code)
+                if fit is not None:
+                    st, n = fit, 1
             ya = st.angle[0]
             ym = st.moment[0]
             for j in range(4):
