@@ -236,3 +236,23 @@ def test_table_rejects_bad_binary_code(tmp_path: Path) -> None:
     p.write_text(json.dumps(data))
     with pytest.raises(ConfigError, match="not a 4-bit code"):
         load_table(p)
+
+
+def test_c3d_strikes_from_force_plates_match_events(shared_data: Path) -> None:
+    from kneectl.analysis.tg_data import read_c3d_trial
+
+    f = shared_data / "c3d-org-gait-samples" / "gait-pig.c3d"
+    ev = read_c3d_trial(f, "right", "event")
+    pl = read_c3d_trial(f, "right", "plates")
+    assert pl.strike_source == "force-plate contacts"
+    for side in ("left", "right"):
+        assert pl.strikes[side].size >= 1
+        for t in pl.strikes[side]:
+            assert np.min(np.abs(ev.strikes[side] - t)) <= 1.0 / 50  # within a point frame
+
+
+def test_trajectory_cli_on_c3d_without_events(tmp_path: Path, shared_data: Path) -> None:
+    r = kneectl("trajectory", str(shared_data / "c3d-org-gait-samples" / "gait-raw.c3d"),
+                "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "force-plate contacts" in r.stdout

@@ -147,7 +147,7 @@ def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | No
         return TrajectoryRun(str(path), tr.t, portion, cad, out, tr.knee_angle_deg,
                              tr.knee_moment_nm_per_kg,
                              "no plantar pressures: time-dependent equations, gait events from "
-                             "the C3D EVENT group, portion CTW")
+                             f"the {tr.strike_source}, portion CTW")
     from kneectl.analysis.pipeline import run_recognition
 
     run = run_recognition(path, fmt, layout)
