@@ -69,11 +69,11 @@ def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
             cyc = (m.t[: n + 1] - m.t[0]) / m.period_s
             stance = m.inputs[: n + 1, 4]
             fz = m.inputs[: n + 1, 3]
-            # body mass: while this foot is in single support its force is body weight; use the
-            # median vertical force over the middle of stance (within ~10 %)
+            # body mass: over a whole stride the mean vertical ground reaction equals body
+            # weight; the plates see both feet over the cycle (checked: >= 99 % of its frames)
+            mass = _trial_mass_kg(d / f"{trial}.forces", float(m.t[0]), float(m.t[n]))
             mid = np.flatnonzero(stance > 0)
-            mass = float(np.median(fz[mid[len(mid) // 4: 3 * len(mid) // 4]])) / 9.81
-            foot_off = float(cyc[np.flatnonzero(stance > 0)[-1]])
+            foot_off = float(cyc[mid[-1]])
             cop = m.cop_foot_fraction[: n + 1] if m.cop_foot_fraction is not None else None
             p = cycle_pressures(cyc, fz / (mass * 9.81), foot_off, 0.5, cop)
             knee = np.degrees(m.phi_t[: n + 1] - m.phi_s[: n + 1])
@@ -81,6 +81,20 @@ def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
             out.append(TrainingCycle(f"bmclab:{trial}:{side}", "CTW", cadence, cyc, knee,
                                      u1[: n + 1] / mass, p))
     return out
+
+
+def _trial_mass_kg(forces: Path, t0: float, t1: float) -> float:
+    """Body mass (kg) from the mean total vertical force of all plates over [t0, t1)."""
+    from kneectl.analysis.gait_input import _read_forces
+
+    rate, data, cols = _read_forces(forces)
+    t = (data[:, 0] - 1) / rate
+    fy = sum(data[:, cols.index(c)] for c in cols if c.startswith("FY"))
+    sel = (t >= t0) & (t < t1)
+    if float(np.mean(fy[sel] > 20.0)) < 0.99:
+        raise InputError(f"{forces}: the plates do not cover the cycle {t0:.3f}-{t1:.3f} s "
+                         "(cannot estimate the body mass)")
+    return float(np.mean(fy[sel])) / 9.81
 
 
 @dataclass(frozen=True)
