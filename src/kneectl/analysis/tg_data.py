@@ -89,7 +89,7 @@ def _trial_mass_kg(forces: Path, t0: float, t1: float) -> float:
 
     rate, data, cols = _read_forces(forces)
     t = (data[:, 0] - 1) / rate
-    fy = sum(data[:, cols.index(c)] for c in cols if c.startswith("FY"))
+    fy = np.sum([data[:, cols.index(c)] for c in cols if c.startswith("FY")], axis=0)
     sel = (t >= t0) & (t < t1)
     if float(np.mean(fy[sel] > 20.0)) < 0.99:
         raise InputError(f"{forces}: the plates do not cover the cycle {t0:.3f}-{t1:.3f} s "
