@@ -112,3 +112,33 @@ def test_heel_strikes_match_fixture_reference(gaitndd_fixture: Path) -> None:
     dt = np.array([np.min(np.abs(det - r)) for r in ref])
     assert np.all(dt < 0.05)
     assert np.median(dt) <= 0.010
+
+
+def test_streaming_holds_nonfinite_samples_like_batch_hold() -> None:
+    from kneectl.sensing.recording import hold_nonfinite
+
+    cfg, rec, lp, cal = _prepare(sample_path())
+    raw = lp.raw.copy()
+    raw[1000, 0] = np.nan
+    raw[1500:1503, 2] = np.inf
+    held = raw.copy()
+    for j in range(4):
+        hold_nonfinite(held[:, j])
+    batch, _ = recognize_batch(cfg, cal, rec.sampling_rate_hz, held, lp.available)
+    pr = PhaseRecognizer(cfg, cal, rec.sampling_rate_hz, lp.available)
+    out = [pr.step(tuple(r)) for r in raw.tolist()]
+    assert np.array_equal(np.array([o.states for o in out]), batch.states)
+    assert np.array_equal(np.array([o.portion for o in out]), batch.portion)
+    faults = np.flatnonzero([o.sensor_fault for o in out])
+    assert faults.tolist() == [1000, 1500, 1501, 1502]
+    assert all(np.isfinite(o.f).all() for o in out)
+
+
+def test_footswitch_hold_uses_the_last_valid_sample(gaitndd_fixture: Path) -> None:
+    cfg, rec, lp, cal = _prepare(gaitndd_fixture)
+    raw = lp.raw.copy()          # MP columns are NaN by design (no such sensor)
+    raw[5000, 0] = np.nan
+    pr = PhaseRecognizer(cfg, cal, rec.sampling_rate_hz, lp.available)
+    out = [pr.step(tuple(r)) for r in raw.tolist()]
+    assert [k for k, o in enumerate(out) if o.sensor_fault] == [5000]
+    assert out[5000].f[0] == out[4999].f[0]

@@ -58,7 +58,9 @@ class Recognition(NamedTuple):
     ``f`` normalized pressures (block 106, fraction of standing total); ``states`` decimal labels
     (-1 = no sensor); ``phase`` 40-bit word (0 = unavailable); ``portion`` a :class:`Portion`
     value; ``heel_strike`` / ``toe_off`` per foot (left, right) this frame; ``contact`` per foot;
-    ``cadence_steps_per_min`` latest Equation 5 estimate (NaN before two strikes).
+    ``cadence_steps_per_min`` latest Equation 5 estimate (NaN before two strikes);
+    ``sensor_fault`` True when this frame's raw pressures had a non-finite value, which was
+    replaced by the last valid one (sample-and-hold, as ``nan_policy="hold"`` does in batch).
     """
 
     f: tuple[float, float, float, float]
@@ -69,6 +71,7 @@ class Recognition(NamedTuple):
     toe_off: tuple[bool, bool]
     contact: tuple[bool, bool]
     cadence_steps_per_min: float
+    sensor_fault: bool = False
 
 
 class BatchRecognition(NamedTuple):
@@ -204,6 +207,8 @@ class PhaseRecognizer:
         self._last_btw = -(10**12)
         self._last_hs = [-(10**12), -(10**12)]
         self._foot_swung = [False, False]
+        # before any valid frame, a missing sample is taken as the sensor's zero value
+        self._last_raw: tuple[float, float, float, float] = self._zero
         self._latched = 0  # bits of latched events (at-strike and at-contact events)
 
     def step(self, raw: tuple[float, float, float, float],
@@ -218,6 +223,16 @@ class PhaseRecognizer:
         z = self._zero
         w = plan.cal.weight
         av = plan.available
+        fault = False
+        if not (raw[0] == raw[0] and raw[1] == raw[1] and raw[2] == raw[2] and raw[3] == raw[3]
+                and abs(raw[0]) + abs(raw[1]) + abs(raw[2]) + abs(raw[3]) < math.inf):
+            # a non-finite sample would poison the filters for good: hold the last valid frame
+            # (missing sensors are NaN by design and are not faults)
+            fault = any(av[j] and not math.isfinite(raw[j]) for j in range(4))
+            last = self._last_raw
+            raw = tuple(raw[j] if math.isfinite(raw[j]) else last[j]  # type: ignore[assignment]
+                        for j in range(4))
+        self._last_raw = raw
         x = ((raw[0] - z[0]) / w if av[0] else 0.0, (raw[1] - z[1]) / w if av[1] else 0.0,
              (raw[2] - z[2]) / w if av[2] else 0.0, (raw[3] - z[3]) / w if av[3] else 0.0)
         pre = self._pre
@@ -286,7 +301,7 @@ class PhaseRecognizer:
         portion = self._portion.step(mask)
         self._k = k + 1
         return Recognition(x, states, phase, portion, hs,
-                           (to_l, to_r), contact, self._cadence.cadence_steps_per_min)
+                           (to_l, to_r), contact, self._cadence.cadence_steps_per_min, fault)
 
     def _pressure_events(self, feat: Features, f: tuple[float, ...], hs: tuple[bool, bool],
                          contact: tuple[bool, bool]) -> int:
