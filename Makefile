@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table clean
+.PHONY: setup run test lint typecheck bench validate popovic study table compat-numpy1 clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -50,6 +50,12 @@ popovic: $(STAMP)
 
 validate: $(STAMP)
 	$(BIN)/kneectl validate --data ../shared/data --out docs/validation.md
+
+## The suite on NumPy 1.26 (the oldest NumPy the core supports; pyarrow < 18 for it)
+compat-numpy1:
+	test -x .venv-np1/bin/python || $(PY) -m venv .venv-np1
+	.venv-np1/bin/python -m pip install -q "numpy==1.26.4" "pyarrow<18" -e '.[dev]'
+	.venv-np1/bin/python -m pytest
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info

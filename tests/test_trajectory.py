@@ -193,7 +193,18 @@ def test_packaged_table_matches_a_fresh_build(tmp_path: Path, shared_data: Path)
                    str(shared_data)).returncode == 0
     fresh = json.loads(out.read_text())
     shipped = json.loads(default_table_path().read_text())
-    assert fresh == shipped
+
+    def same(a: object, b: object) -> bool:
+        # equal up to the last bits of the regression (BLAS and NumPy versions differ)
+        if isinstance(a, dict) and isinstance(b, dict):
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+        if isinstance(a, list) and isinstance(b, list):
+            return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+        if isinstance(a, float) and isinstance(b, float):
+            return abs(a - b) <= 1e-7 * max(1.0, abs(a), abs(b))
+        return a == b
+
+    assert same(fresh, shipped), "the packaged table is stale: run `make table`"
 
 
 def test_tg_validation_targets(shared_data: Path) -> None:
