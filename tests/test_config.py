@@ -47,3 +47,11 @@ def test_unknown_event_in_portion_rule(tmp_path: Path) -> None:
     p.write_text('[[rules]]\nfrom = "STA"\nto = "BTW"\nwhen = ["NOPE"]\n')
     with pytest.raises(ConfigError, match=r"portions.toml: field 'rules.0.when'"):
         load_portion_table(p)
+
+
+def test_safety_and_regulator_configs_load_and_match_defaults() -> None:
+    from kneectl.regulation.pid import load_regulator_config
+    from kneectl.runtime.safety import SafetyConfig, load_safety_config
+
+    assert load_safety_config() == SafetyConfig()
+    assert load_regulator_config().output_limit_nm == 80.0

@@ -16,7 +16,7 @@ from kneectl.recognition.config import load_prm_config
 from kneectl.recognition.portion import Portion
 from kneectl.regulation.pid import load_regulator_config
 from kneectl.runtime.loop import LoopResult, run_loop
-from kneectl.runtime.safety import SafetyConfig
+from kneectl.runtime.safety import load_safety_config
 from kneectl.sensing.calibration import calibrate
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.sources import read_recording
@@ -38,7 +38,8 @@ def run_closed_loop(path: Path | None, mass_kg: float, inject_nan_at_s: float | 
     if inject_nan_at_s is not None:
         faults[int(round(inject_nan_at_s * rec.sampling_rate_hz))] = "nan"
     res = run_loop(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, tab,
-                   load_regulator_config(), SafetyConfig(), mass_kg, None, faults_at=faults)
+                   load_regulator_config(), load_safety_config(), mass_kg, None,
+                   faults_at=faults)
     res.t = res.t + float(rec.t[0])
     summary = {
         "input": str(p), "duration_s": round(rec.duration_s, 3),

@@ -23,10 +23,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from kneectl._config import StrictModel
+from pathlib import Path
+
+from kneectl._config import StrictModel, load_model, package_data_path
 
 
 class SafetyConfig(StrictModel):
+    """Thresholds of the supervisor (``data/safety.toml``)."""
+
     min_angle_rad: float = -0.15
     max_angle_rad: float = 2.1
     max_tracking_error_rad: float = 0.35
@@ -35,6 +39,12 @@ class SafetyConfig(StrictModel):
     max_step_s: float = 0.002
     brake_stiffness_nm_per_rad: float = 600.0
     brake_damping_nms_per_rad: float = 20.0
+
+
+def load_safety_config(path: str | Path | None = None) -> SafetyConfig:
+    """``kneectl/data/safety.toml`` (or another file), validated."""
+    p = Path(path) if path is not None else package_data_path("safety.toml")
+    return load_model(SafetyConfig, p)
 
 
 @dataclass(frozen=True, slots=True)
