@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from kneectl.analysis.gait_input import DesiredMotion, load_bmclab_cycle
-from kneectl.plant.model import AKPModel, GaitInput, joint_energy, load_popovic_data
+from kneectl.plant.model import AKPModel, GaitInput, State, joint_energy, load_popovic_data
 from kneectl.regulation.optimal_tracking import HorizonTracker, PaperOptimalTracker
 from kneectl.regulation.pid import ImpedanceController, ImpedanceParams
 
@@ -84,7 +84,7 @@ def simulate(model: AKPModel, motion: DesiredMotion, method: str, limit_nm: floa
     last = motion.t.size - 1  # targets beyond the cycle come from the recording after it
     inputs = [GaitInput(*row) for row in motion.inputs.tolist()]
     z = np.column_stack((motion.phi_s, motion.dphi_s, motion.phi_t, motion.dphi_t))
-    x = tuple(float(v) for v in z[0])
+    x: State = (float(z[0, 0]), float(z[0, 1]), float(z[0, 2]), float(z[0, 3]))
     xs = np.empty((n + 1, 4))
     us = np.empty((n, 2))
     hf = np.empty((n, 2))
@@ -94,25 +94,26 @@ def simulate(model: AKPModel, motion: DesiredMotion, method: str, limit_nm: floa
     dt = h / substeps
     for k in range(n):
         inp = inputs[k]
-        a = model.affine_terms(x, inp)  # type: ignore[arg-type]
+        a = model.affine_terms(x, inp)
         if method == "paper":
             j = min(k + 2, last)
-            u = paper.step(x, a, float(z[j, 0]), float(z[j, 2]))  # type: ignore[arg-type]
+            u = paper.step(x, a, float(z[j, 0]), float(z[j, 2]))
         elif method == "horizon":
             idx = [min(k + j, last) for j in range(horizon)]
-            terms = [a] + [model.affine_terms(tuple(z[i]), inputs[i]) for i in idx[1:]]
+            terms = [a] + [model.affine_terms((float(z[i, 0]), float(z[i, 1]), float(z[i, 2]),
+                                               float(z[i, 3])), inputs[i]) for i in idx[1:]]
             nxt = [min(k + 1 + j, last) for j in range(horizon)]
             u = hor.step(x, terms, z[nxt, 0], z[nxt, 2])  # type: ignore[arg-type]
         else:
             raise ValueError(f"unknown method '{method}' (paper or horizon)")
         us[k] = u
-        dx = model.derivative(x, u, inp)  # type: ignore[arg-type]
-        hf[k] = model.hip_force(x, (dx[1], dx[3]), inp)  # type: ignore[arg-type]
+        dx = model.derivative(x, u, inp)
+        hf[k] = model.hip_force(x, (dx[1], dx[3]), inp)
         if plant == "euler":
-            x = model.step_euler(x, u, inp, h)  # type: ignore[arg-type]
+            x = model.step_euler(x, u, inp, h)
         else:
             for _ in range(substeps):
-                x = model.step_rk4(x, u, inp, dt)  # type: ignore[arg-type]
+                x = model.step_rk4(x, u, inp, dt)
         xs[k + 1] = x
     return SimResult(method, float(limit_nm), motion.cycle(motion.t), xs, us, hf, motion)
 

@@ -47,6 +47,8 @@ from numpy.typing import NDArray
 from kneectl._config import StrictModel, load_model, package_data_path
 
 FloatArray = NDArray[np.float64]
+State = tuple[float, float, float, float]
+"""(phi_S, dphi_S, phi_T, dphi_T): rad, rad/s."""
 
 
 class BodyParams(StrictModel):
@@ -186,15 +188,18 @@ class AKPModel:
     def step_rk4(self, x: tuple[float, float, float, float], u: tuple[float, float],
                  inp: GaitInput, dt: float) -> tuple[float, float, float, float]:
         """One classical Runge-Kutta step with u and the inputs held over ``dt`` (ZOH)."""
+        def add(a: State, k: State, c: float) -> State:
+            return (a[0] + c * k[0], a[1] + c * k[1], a[2] + c * k[2], a[3] + c * k[3])
+
         k1 = self.derivative(x, u, inp)
-        x2 = tuple(x[i] + 0.5 * dt * k1[i] for i in range(4))
-        k2 = self.derivative(x2, u, inp)  # type: ignore[arg-type]
-        x3 = tuple(x[i] + 0.5 * dt * k2[i] for i in range(4))
-        k3 = self.derivative(x3, u, inp)  # type: ignore[arg-type]
-        x4 = tuple(x[i] + dt * k3[i] for i in range(4))
-        k4 = self.derivative(x4, u, inp)  # type: ignore[arg-type]
-        return tuple(x[i] + dt / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])  # type: ignore
-                     for i in range(4))
+        k2 = self.derivative(add(x, k1, 0.5 * dt), u, inp)
+        k3 = self.derivative(add(x, k2, 0.5 * dt), u, inp)
+        k4 = self.derivative(add(x, k3, dt), u, inp)
+        c = dt / 6.0
+        return (x[0] + c * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+                x[1] + c * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
+                x[2] + c * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]),
+                x[3] + c * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3]))
 
     def step_euler(self, x: tuple[float, float, float, float], u: tuple[float, float],
                    inp: GaitInput, dt: float) -> tuple[float, float, float, float]:

@@ -45,7 +45,13 @@ from kneectl.recognition.portion import (
 from kneectl.recognition.states import SensorStateMachine, SensorStateTables, load_state_tables
 from kneectl.sensing.calibration import Calibration
 from kneectl.sensing.filters import SecondOrderFilter, filter_batch, second_order_coefficients
-from kneectl.sensing.preprocess import FR_BIN, Features, Preprocessor, preprocess_batch
+from kneectl.sensing.preprocess import (
+    FR_BIN,
+    BatchFeatures,
+    Features,
+    Preprocessor,
+    preprocess_batch,
+)
 from kneectl.sensing.recording import FloatArray
 
 HEEL, MP = 0, 1
@@ -533,13 +539,13 @@ def recognize_batch(config: PRMConfig, calibration: Calibration, sampling_rate_h
                             masks), plan.report
 
 
-def _event_masks_batch(plan: _Plan, feats: object, x: FloatArray, hs: np.ndarray,
+def _event_masks_batch(plan: _Plan, feats: BatchFeatures, x: FloatArray, hs: np.ndarray,
                        contact: np.ndarray, seg: np.ndarray, heel_events: Sequence[ContactEvents],
                        foot_rises: list[np.ndarray], aux: dict[str, FloatArray],
                        n: int) -> np.ndarray:
     p = plan.config.portion
     b = EVENT_BIT
-    codes = feats.codes  # type: ignore[attr-defined]
+    codes = feats.codes
     zv = plan.config.preprocess.thresholds.zv_fr
     m = np.zeros(n, dtype=np.int64)
 
@@ -562,7 +568,7 @@ def _event_masks_batch(plan: _Plan, feats: object, x: FloatArray, hs: np.ndarray
             put(f"FR_HIGH_{name}_{rname}", ~low)
         put(f"SUM_BIN_{name}", (x[:, 2 * side] + x[:, 2 * side + 1]) / 2.0 >= zv)
         put(f"STILL_CONTACT_{name}", contact[:, side] & (seg[:, side] >= plan.still_frames))
-    put("STA_BIN", feats.sta_bin)  # type: ignore[attr-defined]
+    put("STA_BIN", feats.sta_bin)
     he_leg = heel_events[leg]
     rises = he_leg.rises
     if rises.size:
@@ -603,7 +609,7 @@ def _event_masks_batch(plan: _Plan, feats: object, x: FloatArray, hs: np.ndarray
         put("TURNING", np.abs(aux["gyro_yaw_pelvis"]) >= p.turn_rate_rad_s)
     if not (plan.has_aux or plan.has_mp):
         return m  # the streaming face computes no latched events then either
-    d1 = feats.d1  # type: ignore[attr-defined]
+    d1 = feats.d1
     put("HEEL_FAST_LOADING_prost", _held(n, prost_strikes,
                                          d1[prost_strikes, 2 * prost] >= p.fast_heel_loading_per_s))
     for side, name in ((leg, "leg"), (prost, "prost")):

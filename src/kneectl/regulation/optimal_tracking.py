@@ -21,7 +21,7 @@ clipped to the torque limits. Counted as in the paper it is a few tens of multip
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,19 +30,27 @@ FloatArray = NDArray[np.float64]
 
 
 class Affine(Protocol):
-    p1: float
-    p2: float
-    g1: float
-    g2: float
-    g3: float
-    g4: float
+    """Eq. 10-11's terms at one state: dd(phi_S) = P1 + G1 u1 + G2 u2, dd(phi_T) = P2 + G3 u1 +
+    G4 u2 (rad/s^2, rad/s^2 per N·m)."""
+
+    @property
+    def p1(self) -> float: ...
+    @property
+    def p2(self) -> float: ...
+    @property
+    def g1(self) -> float: ...
+    @property
+    def g2(self) -> float: ...
+    @property
+    def g3(self) -> float: ...
+    @property
+    def g4(self) -> float: ...
 
 
 class AffineModel(Protocol):
     """What a model-based controller needs from the plant: Eq. 10-11's affine terms."""
 
-    def affine_terms(self, x: tuple[float, float, float, float], inp: NamedTuple) -> Affine:
-        ...
+    def affine_terms(self, x: tuple[float, float, float, float], inp: Any) -> Affine: ...
 
 
 class PaperOptimalTracker:
