@@ -21,6 +21,7 @@ Processing (stated, and tested in ``tests/test_plant.py``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -154,12 +155,29 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
         extra -= 1
     t = t0 + h * np.arange(n + 1 + extra)
 
-    def spline(name: str) -> CubicSpline:
-        return CubicSpline(t_m, filt[name], axis=0)
+    def sagittal(name: str) -> Sagittal:
+        sp = CubicSpline(t_m, filt[name][:, :2], axis=0)  # lab X forward, Y up
+        return lambda tt, k: np.asarray(sp(tt, k))
 
-    hip, knee, ankle = spline(f"{side}.GTR"), spline(f"{side}.Knee"), spline(f"{side}.Ankle")
+    return build_motion(t, h, n, sagittal(f"{side}.GTR"), sagittal(f"{side}.Knee"),
+                        sagittal(f"{side}.Ankle"), t_f, fx, fy, contact, cop_x, use_cop,
+                        sagittal(f"{side}.Heel"), sagittal(f"{side}.MT2"),
+                        f"{trc.name} + {forces.name}, {side} leg, {t0:.3f}-{t1:.3f} s")
 
-    def angle(prox: CubicSpline, dist: CubicSpline) -> tuple[FloatArray, FloatArray, FloatArray]:
+
+Sagittal = Callable[[FloatArray, int], FloatArray]
+"""Position (k = 0), velocity (1) or acceleration (2) of a point, (n, 2): forward, up (m)."""
+
+
+def build_motion(t: FloatArray, h: float, n: int, hip: Sagittal, knee: Sagittal,
+                 ankle: Sagittal, t_f: FloatArray, fx: FloatArray, fy: FloatArray,
+                 contact: FloatArray, cop_x: FloatArray, use_cop: bool, heel: Sagittal | None,
+                 mt: Sagittal | None, source: str) -> DesiredMotion:
+    """Segment angles, their derivatives and the model inputs on the grid ``t`` from sagittal
+    joint trajectories and one foot's ground reaction (forward ``fx``, up ``fy``, N; forward
+    ``cop_x``, m, NaN when unloaded) sampled at ``t_f``."""
+
+    def angle(prox: Sagittal, dist: Sagittal) -> tuple[FloatArray, FloatArray, FloatArray]:
         d0, d1, d2 = (dist(t, k) - prox(t, k) for k in (0, 1, 2))
         dx, dy = d0[:, 0], -d0[:, 1]          # forward, downward components
         phi = np.arctan2(dx, dy)
@@ -183,17 +201,19 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
     inputs[:, 2:4] *= inputs[:, 4:5]
     ok = np.isfinite(cop_x)
     cx = np.interp(t, t_f[ok], cop_x[ok])  # held at the first/last loaded value
-    heel_x = spline(f"{side}.Heel")(t)[:, 0]
-    mt_x = spline(f"{side}.MT2")(t)[:, 0]
-    cop_frac = 0.76 * (cx - heel_x) / np.where(np.abs(mt_x - heel_x) > 1e-3, mt_x - heel_x, np.nan)
-    cop_frac[inputs[:, 4] == 0] = np.nan
+    cop_frac = None
+    if heel is not None and mt is not None:
+        heel_x = heel(t, 0)[:, 0]
+        mt_x = mt(t, 0)[:, 0]
+        span = np.where(np.abs(mt_x - heel_x) > 1e-3, mt_x - heel_x, np.nan)
+        cop_frac = 0.76 * (cx - heel_x) / span
+        cop_frac[inputs[:, 4] == 0] = np.nan
     if use_cop:
         # centre of pressure (on the ground, y = 0) in the measured shank frame from the knee
-        kp = knee(t)
+        kp = knee(t, 0)
         rx, ry = cx - kp[:, 0], -kp[:, 1]
         inputs[:, 5] = rx * np.sin(phi_s) - ry * np.cos(phi_s)
         inputs[:, 6] = rx * np.cos(phi_s) + ry * np.sin(phi_s)
         inputs[inputs[:, 4] == 0, 5:7] = (np.nan, 0.0)
     return DesiredMotion(t, h, phi_s, phi_t, dphi_s, dphi_t, ddphi_s, ddphi_t, inputs,
-                         f"{trc.name} + {forces.name}, {side} leg, {t0:.3f}-{t1:.3f} s", n,
-                         cop_frac)
+                         source, n, cop_frac)
