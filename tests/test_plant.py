@@ -108,3 +108,17 @@ def test_motion_inputs_are_plausible(shared_data: Path) -> None:
     assert 45 < knee.max() < 75 and knee.min() > -10
     assert 600 < mo.inputs[:, 3].max() < 1100  # vertical GRF (N)
     assert np.abs(mo.inputs[:, :2]).max() < 10  # hip accelerations (m/s^2)
+
+
+def test_c3d_trial_as_model_input(shared_data: Path) -> None:
+    from kneectl.analysis.gait_input import load_c3d_cycle
+
+    mo = load_c3d_cycle(shared_data / "c3d-org-gait-samples" / "gait-pig.c3d", "right")
+    assert 0.9 < mo.period_s < 1.0                   # 1.036 -> 2.000 s (EVENT group)
+    stance = mo.cycle(mo.inputs[:, 4])
+    assert 0.55 < stance.mean() < 0.65 and stance[0] == 1
+    knee = np.degrees(mo.phi_t - mo.phi_s)
+    assert 45 < knee.max() < 65
+    u1, u2 = AKPModel().inverse_dynamics(mo.phi_s, mo.phi_t, mo.dphi_s, mo.dphi_t, mo.ddphi_s,
+                                         mo.ddphi_t, mo.inputs)
+    assert 10 < np.abs(u1).max() < 80 and 20 < np.abs(u2).max() < 120

@@ -168,3 +168,13 @@ def test_study_cli_writes_table(tmp_path: Path, shared_data: Path) -> None:
                          text=True, timeout=60)
     assert bad.returncode != 0 and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_study_on_the_c3d_trial(shared_data: Path) -> None:
+    from kneectl.analysis.torque_study import run_study
+
+    res, _, _ = run_study(shared_data, limits=(45.0, 80.0), trial="gait-pig")
+    by = {(r.method, r.limit_nm): r for r in res}
+    for lim in (45.0, 80.0):
+        assert by[("horizon", lim)].rms_shank_deg <= by[("paper", lim)].rms_shank_deg + 1e-3
+    assert by[("paper", 80.0)].rms_shank_deg < 0.5

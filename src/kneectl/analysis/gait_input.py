@@ -217,3 +217,93 @@ def build_motion(t: FloatArray, h: float, n: int, hip: Sagittal, knee: Sagittal,
         inputs[inputs[:, 4] == 0, 5:7] = (np.nan, 0.0)
     return DesiredMotion(t, h, phi_s, phi_t, dphi_s, dphi_t, ddphi_s, ddphi_t, inputs,
                          source, n, cop_frac)
+
+
+def load_c3d_cycle(path: str | Path, side: str = "right", h_s: float = 0.005,
+                   use_cop: bool = True, lookahead_s: float = 0.1) -> DesiredMotion:
+    """One gait cycle of model inputs from a Plug-in-Gait C3D trial (e.g. gait-pig.c3d).
+
+    Hip, knee and ankle joint centres are Plug-in-Gait's femur proximal point, femur origin and
+    tibia origin (``{R,L}FEP``, ``{R,L}FEO``, ``{R,L}TIO``; their distances match the segment
+    lengths); the sagittal plane is the lab's X (walking direction) and Z (up). The cycle runs
+    between two foot strikes of ``side`` from the EVENT group; the ground reaction comes from
+    the force plate(s) that foot loads (ezc3d's force-platform data: force and centre of
+    pressure in the lab frame, reversed when the plate reports the action on it). Markers are
+    low-passed at 6 Hz and forces at 20 Hz as for the BMClab trials.
+    """
+    from scipy.interpolate import CubicSpline
+    from scipy.signal import butter, filtfilt
+
+    from kneectl.analysis.tg_data import read_c3d_trial
+
+    p = Path(path)
+    trial = read_c3d_trial(p, side, "event")
+    import ezc3d
+
+    c = ezc3d.c3d(str(p), extract_forceplat_data=True)
+    labels = [str(s) for s in c["parameters"]["POINT"]["LABELS"]["value"]]
+    pts = c["data"]["points"]
+    prefix = "R" if side == "right" else "L"
+
+    def series(name: str) -> FloatArray:
+        for i, lab in enumerate(labels):
+            if lab.split(":")[-1] == prefix + name:
+                xyz = pts[:3, i, :].T / 1000.0
+                return np.asarray(xyz[:, [0, 2]], dtype=np.float64)
+        raise InputError(f"{p}: no Plug-in-Gait point '{prefix}{name}'")
+
+    rate = trial.rate_hz
+    strikes = trial.strikes[side]
+    if strikes.size < 2:
+        raise InputError(f"{p}: fewer than two '{side}' foot strikes in the EVENT group")
+    t0, t1 = float(strikes[0]), float(strikes[1])
+    raw = {n: series(n) for n in ("FEP", "FEO", "TIO")}
+    # Plug-in-Gait leaves gaps (NaN) where markers were lost: keep the finite run around t0
+    finite = np.all([np.isfinite(v).all(axis=1) for v in raw.values()], axis=0)
+    k0 = int(np.argmin(np.abs(trial.t - t0)))
+    if not finite[k0]:
+        raise InputError(f"{p}: joint centres missing at the cycle start ({t0:.3f} s)")
+    a = k0 - int(np.argmin(finite[k0::-1])) + 1 if not finite[: k0 + 1].all() else 0
+    b = k0 + int(np.argmin(finite[k0:])) if not finite[k0:].all() else finite.size
+    if trial.t[b - 1] < t1:
+        raise InputError(f"{p}: joint centres missing before the cycle end ({t1:.3f} s)")
+    t_m = trial.t[a:b]
+    bm, am = butter(4, 6.0 / (rate / 2))
+    filt = {n: filtfilt(bm, am, v[a:b], axis=0) for n, v in raw.items()}
+    arate = float(c["parameters"]["ANALOG"]["RATE"]["value"][0])
+    plates = c["data"]["platform"]
+    n_an = np.asarray(plates[0]["force"]).shape[1]
+    t_f = np.arange(n_an) / arate
+    bf, af = butter(4, 20.0 / (arate / 2))
+    fx = np.zeros(n_an)
+    fy = np.zeros(n_an)
+    cop_x = np.full(n_an, np.nan)
+    for plate in plates:
+        f = np.asarray(plate["force"], dtype=np.float64)
+        cop = np.asarray(plate["center_of_pressure"], dtype=np.float64) / 1000.0
+        on = np.abs(f[2]) > 20.0
+        if not on.any():
+            continue
+        if not t0 - 0.05 <= np.flatnonzero(on)[0] / arate <= t0 + 0.05:
+            continue  # not this foot's strike at the cycle start
+        sign = -1.0 if np.median(f[2][on]) < 0 else 1.0  # reaction on the foot: up positive
+        fx += filtfilt(bf, af, sign * f[0]) * on
+        fy += filtfilt(bf, af, sign * f[2]) * on
+        cop_x = np.where(on, cop[0], cop_x)
+    contact = fy > 20.0
+    if not contact.any():
+        raise InputError(f"{p}: no force plate loaded by the {side} foot at {t0:.3f} s")
+    n = int(round((t1 - t0) / h_s))
+    h = (t1 - t0) / n
+    extra = int(round(lookahead_s / h))
+    while extra and t1 + extra * h > min(t_m[-1], t_f[-1]):
+        extra -= 1
+    t = t0 + h * np.arange(n + 1 + extra)
+
+    def sagittal(name: str) -> Sagittal:
+        sp = CubicSpline(t_m, filt[name], axis=0)
+        return lambda tt, k: np.asarray(sp(tt, k))
+
+    return build_motion(t, h, n, sagittal("FEP"), sagittal("FEO"), sagittal("TIO"), t_f, fx,
+                        fy, contact, cop_x, use_cop, None, None,
+                        f"{p.name}, {side} leg, {t0:.3f}-{t1:.3f} s")

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kneectl.analysis.gait_input import DesiredMotion, load_bmclab_cycle
+from kneectl.analysis.gait_input import DesiredMotion, load_bmclab_cycle, load_c3d_cycle
 from kneectl.plant.model import AKPModel, GaitInput, State, joint_energy, load_popovic_data
 from kneectl.regulation.optimal_tracking import HorizonTracker, PaperOptimalTracker
 from kneectl.regulation.pid import ImpedanceController, ImpedanceParams
@@ -118,14 +118,33 @@ def simulate(model: AKPModel, motion: DesiredMotion, method: str, limit_nm: floa
     return SimResult(method, float(limit_nm), motion.cycle(motion.t), xs, us, hf, motion)
 
 
+TRIALS = ("walk1", "walk2", "gait-pig")
+
+
+def load_trial(data_dir: Path, trial: str, h_s: float = 0.005) -> DesiredMotion:
+    """The desired motion and inputs of a named trial (see :func:`run_study`)."""
+    from kneectl.errors import InputError
+
+    if trial == "gait-pig":
+        return load_c3d_cycle(data_dir / "c3d-org-gait-samples" / "gait-pig.c3d", "right",
+                              h_s=h_s, lookahead_s=0.1)
+    if trial not in ("walk1", "walk2"):
+        raise InputError(f"unknown trial '{trial}' (known: {', '.join(TRIALS)})")
+    d = data_dir / "bmclab-bmc-gait"
+    return load_bmclab_cycle(d / f"{trial}.trc", d / f"{trial}.forces", h_s=h_s,
+                             lookahead_s=0.3)
+
+
 def run_study(data_dir: Path, limits: tuple[float, ...] = DEFAULT_LIMITS,
               methods: tuple[str, ...] = ("paper", "horizon"), trial: str = "walk2",
               h_s: float = 0.005, plant: str = "euler",
               ) -> tuple[list[SimResult], DesiredMotion, float]:
-    """Run every (method, limit) pair; returns the results, the input motion and the time (s)."""
-    d = data_dir / "bmclab-bmc-gait"
-    motion = load_bmclab_cycle(d / f"{trial}.trc", d / f"{trial}.forces", h_s=h_s,
-                               lookahead_s=0.3)
+    """Run every (method, limit) pair; returns the results, the input motion and the time (s).
+
+    ``trial``: ``walk1`` / ``walk2`` (BMClab, right leg) or ``gait-pig`` (C3D.ORG sample,
+    right leg, Plug-in-Gait joint centres).
+    """
+    motion = load_trial(data_dir, trial, h_s)
     model = AKPModel()
     t0 = time.perf_counter()
     results = [simulate(model, motion, m, lim, plant=plant) for m in methods for lim in limits]
@@ -298,6 +317,11 @@ def write_popovic_doc(data_dir: Path, path: Path) -> str:
     ref, motion, secs = run_study(data_dir, trial="walk2", plant="euler")
     rk4, _, _ = run_study(data_dir, trial="walk2", plant="rk4")
     w1, motion1, _ = run_study(data_dir, trial="walk1", plant="euler")
+    pig, motion_pig, _ = run_study(data_dir, trial="gait-pig", plant="euler")
+    w_pig = AKPModel().inverse_dynamics(motion_pig.phi_s, motion_pig.phi_t, motion_pig.dphi_s,
+                                        motion_pig.dphi_t, motion_pig.ddphi_s,
+                                        motion_pig.ddphi_t, motion_pig.inputs)
+    cp = slice(0, motion_pig.n_cycle + 1)
     model = AKPModel()
     u1, u2 = model.inverse_dynamics(motion.phi_s, motion.phi_t, motion.dphi_s, motion.dphi_t,
                                     motion.ddphi_s, motion.ddphi_t, motion.inputs)
@@ -346,7 +370,8 @@ cubic splines for derivatives. Inverse dynamics of this motion with Table 1's bo
 (published adult walking: knee about -0.5..+0.8 N·m/kg, hip about -1..+1 N·m/kg, i.e. tens of
 N·m: the same order). `walk1` needs knee {v1[c1].min():.1f} to {v1[c1].max():.1f} and hip
 {v2[c1].min():.1f} to {v2[c1].max():.1f} N·m; its peak hip torque exceeds 80 N·m, so it cannot
-reproduce the paper's "80 N·m does not saturate"; it is reported below as a second subject.
+reproduce the paper's "80 N·m does not saturate"; it is reported below as a second subject, and
+the C3D.ORG trial gait-pig.c3d (Plug-in-Gait joint centres) as a third.
 Why walk2 is the default: like the paper's data, its required torques stay below the largest
 limit of the study.
 
@@ -387,6 +412,13 @@ controller stays smooth:
 ## Second subject: walk1 (discrete plant)
 
 {comparison_markdown(w1)}
+
+## Third subject: C3D.ORG gait-pig.c3d (discrete plant)
+{motion_pig.source}; joint centres from Plug-in-Gait (femur proximal point, femur origin, tibia
+origin), 50 Hz points, plates at 800 Hz. Inverse dynamics: knee {w_pig[0][cp].min():.1f} to
+{w_pig[0][cp].max():.1f} N·m, hip {w_pig[1][cp].min():.1f} to {w_pig[1][cp].max():.1f} N·m.
+
+{comparison_markdown(pig)}
 
 ## The patent's regulators on the model (knee tracking, 1 kHz)
 The knee follows walk2's knee angle while the "amputee" (inverse-dynamics hip torque + PD)

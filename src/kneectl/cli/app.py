@@ -170,7 +170,8 @@ def torque_limits(
         help="paper = Appendix A optimal tracking; horizon = receding-horizon QP; both.")] = (
         StudyMethod.both),
     trial: Annotated[str, typer.Option(
-        help="BMClab trial (walk1 or walk2) giving the desired motion and inputs.")] = "walk2",
+        help="Trial giving the desired motion and inputs: walk1, walk2 (BMClab) or gait-pig "
+             "(C3D.ORG).")] = "walk2",
     plant: Annotated[PlantKind, typer.Option(
         help="euler = the paper's discrete model (Eq. A4); rk4 = continuous model, RK4.")] = (
         PlantKind.euler),
