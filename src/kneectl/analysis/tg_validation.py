@@ -3,9 +3,9 @@
 * leave-one-speed-out on the Bovi et al. level-walking curves (5 speed classes x 2 age groups):
   the table is built from the other nine curves and predicts the held-out one at its cadence;
   stairs (one curve per age group): leave-one-group-out;
-* leave-one-trial-out on the BMClab cycles (table: Bovi + the other BMClab cycles) and the C3D
-  trial gait-pig.c3d (table: Bovi + all BMClab cycles; Plug-in-Gait knee angle and moment as
-  reference, gait events from the file);
+* leave-one-trial-out on the BMClab cycles (table: Bovi + the cycles of the other BMClab trial;
+  both legs of the held-out trial are left out) and the C3D trial gait-pig.c3d (table: Bovi + all
+  BMClab cycles; Plug-in-Gait knee angle and moment as reference, gait events from the file);
 * peak stance flexion (max over 0-40 % of the cycle) and peak swing flexion (max over 60-100 %)
   of each held-out level-walking prediction against that curve's mean +- 1 SD.
 
@@ -119,7 +119,9 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
     trial_angle: list[float] = []
     trial_moment: list[float] = []
     for held in bmc:
-        tab = _table(bovi + [c for c in bmc if c.label != held.label])
+        # leave the whole trial out (both legs of walk1, say), not only this cycle
+        trial = held.label.rsplit(":", 1)[0]
+        tab = _table(bovi + [c for c in bmc if c.label.rsplit(":", 1)[0] != trial])
         a, m, _ = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle)
         ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, held.knee_moment_nm_per_kg)
         trial_angle.append(ra)
@@ -177,8 +179,10 @@ def tg_markdown(data_dir: Path) -> list[str]:
         f"{st['loso_angle_rmse_inside_deg']:.2f} deg, {st['loso_moment_rmse_inside']:.3f})",
         f"- held-out trials (BMClab cycles, C3D gait-pig cycles), mean: angle "
         f"**{st['trial_angle_rmse_mean_deg']:.2f} deg**, moment "
-        f"**{st['trial_moment_rmse_mean']:.3f} N·m/kg**; a large part of the angle error on "
-        "gait-pig is a constant offset of its Plug-in-Gait knee angle (column 'bias'), the "
-        "subject's knee-marker calibration, not a shape error",
+        f"**{st['trial_moment_rmse_mean']:.3f} N·m/kg** (targets missed); most of the angle "
+        "error is a constant offset per subject (column 'bias': the held-out subjects flex the "
+        "knee less in stance than the normative groups, and marker-based knee angles carry "
+        "their own zero), the shape error left after removing it is 1.8-2.9 deg; the BMClab "
+        "reference moments are inverse dynamics with the Table 1 body, not measurements",
         f"- peak stance / swing flexion inside the held-out mean +- 1 SD: "
         f"{st['peaks_in_band']} of {st['peaks_total']}", ""] + rows + [""]
