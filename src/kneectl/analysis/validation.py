@@ -139,9 +139,9 @@ def _fmt(x: float, spec: str = ".1f") -> str:
 
 def validate_gaitndd(folder: Path) -> tuple[list[str], dict[str, float]]:
     rows = ["| record | calibration | repaired samples | reference strikes | matched (50 ms) | "
-            "median abs dt (ms) | median dt (ms) | precision | walking share | cadence | "
-            "quiet standing (s) | as STA |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "median abs dt (ms) | median dt (ms) | precision | toe-offs matched (50 ms) | "
+            "toe-off median dt (ms) | walking share | cadence | quiet standing (s) | as STA |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     ctrl_ref = ctrl_match = 0
     all_dt: list[float] = []
     worst = 1.0
@@ -151,10 +151,14 @@ def validate_gaitndd(folder: Path) -> tuple[list[str], dict[str, float]]:
         ts_path = folder / f"{name}.ts"
         if not ts_path.exists():
             continue
-        ref = np.loadtxt(ts_path)[:, 0]
+        table = np.loadtxt(ts_path)
+        ref = table[:, 0]
+        # toe-off of each stride: its start (end - stride interval) + its stance time
+        ref_to = table[:, 0] - table[:, 1] + table[:, 7]
         run = run_recognition(hea, nan_policy="hold")
         hl, hr = run.heel_strike_times
         m = match_strikes(hl, ref)
+        mt = match_strikes(run.toe_off_times[0], ref_to)
         ws = walking_share(run, [ref])
         cad, _ = cadence_steps_per_min(hl, hr)
         qs, qshare = standing_share(run)
@@ -168,6 +172,7 @@ def validate_gaitndd(folder: Path) -> tuple[list[str], dict[str, float]]:
                     f"{run.recording.meta.get('repaired_samples', '0')} | {m.n_reference} | "
                     f"{100 * m.share:.2f} % | {_fmt(1000 * m.median_abs_dt_s)} | "
                     f"{_fmt(1000 * m.median_dt_s)} | {_fmt(100 * m.precision)} % | "
+                    f"{100 * mt.share:.1f} % | {_fmt(1000 * mt.median_dt_s)} | "
                     f"{_fmt(100 * ws, '.2f')} % | {_fmt(cad)} | {qs:.1f} | {_pct(qshare)} |")
     stats = {"controls_pooled_share": ctrl_match / ctrl_ref if ctrl_ref else float("nan"),
              "controls_worst_share": worst_ctrl, "all_worst_share": worst,
@@ -254,7 +259,11 @@ def write_validation_report(data: Path, out: Path) -> str:
                   f"{100 * st['controls_worst_share']:.2f} %",
                   f"- every record >= {100 * st['all_worst_share']:.2f} % (target >= 98 %)",
                   f"- largest per-record median |dt|: {1000 * st['worst_median_abs_dt_s']:.1f} "
-                  "ms (target <= 10 ms)", ""] + rows + [""]
+                  "ms (target <= 10 ms)",
+                  "- toe-offs (not a target; reference = stride start + stance time from the "
+                  "`.ts`): the detector fires when the foot has unloaded by 85 % of its range, "
+                  "so it leads the reference end of contact by a few tens of ms on slowly "
+                  "unloading feet", ""] + rows + [""]
     if pdb.is_dir():
         rows, st = validate_gaitpdb(pdb)
         lines += ["## PRM cadence on gaitpdb (100 Hz insoles)", "",
