@@ -145,6 +145,9 @@ class _Plan:
                     b[f"FR_LOW_{nm}_heel"], b[f"FR_HIGH_{nm}_heel"], b[f"FR_LOW_{nm}_mp"],
                     b[f"FR_HIGH_{nm}_mp"], b[f"SUM_BIN_{nm}"], b[f"STILL_CONTACT_{nm}"]))
             for side, nm in ((leg, "leg"), (prost, "prost")))
+        self.gyro_bits = ((b["STATIC_GR_leg"], b["GR_POS_leg"]),
+                          (b["STATIC_GR_prost"], b["GR_POS_prost"]))
+        self.forefoot_bits = ((leg, b["FOREFOOT_FIRST_leg"]), (prost, b["FOREFOOT_FIRST_prost"]))
         self.b_sta = b["STA_BIN"]
         self.b_typical = b["TYPICAL_SWING_leg"]
         self.has_aux = bool(aux & {"gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle",
@@ -356,19 +359,16 @@ class PhaseRecognizer:
         fs = plan.fs
         m = 0
         # derivative = derivative filter of the backward difference (as for the pressures)
-        d = {}
-        for name, v in (("gyro_leg", g_leg), ("gyro_prost", g_prost), ("knee", knee)):
-            prev = self._prev_aux[name]
-            if math.isnan(prev):
-                prev = v
-            d[name] = self._dfilt[name].step((v - prev) * fs) if not math.isnan(v) else 0.0
-            self._prev_aux[name] = v
-        for name, v in (("leg", g_leg), ("prost", g_prost)):
+        dg_leg = self._aux_derivative("gyro_leg", g_leg, fs)
+        dg_prost = self._aux_derivative("gyro_prost", g_prost, fs)
+        dknee = self._aux_derivative("knee", knee, fs)
+        for v, dv, (b_static, b_pos) in ((g_leg, dg_leg, plan.gyro_bits[0]),
+                                         (g_prost, dg_prost, plan.gyro_bits[1])):
             if not math.isnan(v):
-                if abs(v) <= p.zero_speed_rad_s and abs(d[f"gyro_{name}"]) <= p.zero_accel_rad_s2:
-                    m |= b[f"STATIC_GR_{name}"]
+                if abs(v) <= p.zero_speed_rad_s and abs(dv) <= p.zero_accel_rad_s2:
+                    m |= b_static
                 if v > 0.0:
-                    m |= b[f"GR_POS_{name}"]
+                    m |= b_pos
         if not math.isnan(g_leg) and abs(g_leg) >= p.btw_swing_speed_rad_s:
             self._last_btw = k
         if k - self._last_btw <= plan.btw_window:
@@ -380,11 +380,18 @@ class PhaseRecognizer:
                 m |= b["PKA_ETW"] | b["PKA_STA"]
             if knee > p.sit_knee_rad:
                 m |= b["PKA_SIT"]
-            if -d["knee"] >= p.sup_ramp_rad_s:
+            if -dknee >= p.sup_ramp_rad_s:
                 m |= b["PKA_SUP_RAMP"]
         if not math.isnan(yaw) and abs(yaw) >= p.turn_rate_rad_s:
             m |= b["TURNING"]
         return m | self._latched_events(feat, x, hs, knee)
+
+    def _aux_derivative(self, name: str, v: float, fs: float) -> float:
+        prev = self._prev_aux[name]
+        if math.isnan(prev):
+            prev = v
+        self._prev_aux[name] = v
+        return self._dfilt[name].step((v - prev) * fs) if not math.isnan(v) else 0.0
 
     def _latched_events(self, feat: Features, x: tuple[float, ...], hs: tuple[bool, bool],
                         knee: float) -> int:
@@ -407,10 +414,9 @@ class PhaseRecognizer:
                     lat |= b["KNEE_EXTENDED_STRIKE"]
             if feat.d1[2 * prost] >= p.fast_heel_loading_per_s:
                 lat |= b["HEEL_FAST_LOADING_prost"]
-        for side, name in ((plan.leg, "leg"), (prost, "prost")):
+        for side, bit in plan.forefoot_bits:
             fd = self._foot[side]
             if fd is not None and fd.in_contact and fd.frames_in_segment == 0 and k > 0:
-                bit = b[f"FOREFOOT_FIRST_{name}"]
                 lat &= ~bit
                 if x[2 * side + 1] > x[2 * side]:
                     lat |= bit
