@@ -250,7 +250,7 @@ def test_table_rejects_bad_binary_code(tmp_path: Path) -> None:
 
 
 def test_c3d_strikes_from_force_plates_match_events(shared_data: Path) -> None:
-    from kneectl.analysis.tg_data import read_c3d_trial
+    from kneectl.analysis.c3d import read_c3d_trial
 
     f = shared_data / "c3d-org-gait-samples" / "gait-pig.c3d"
     ev = read_c3d_trial(f, "right", "event")

@@ -81,7 +81,7 @@ def _read_trc(path: Path) -> tuple[FloatArray, dict[str, FloatArray]]:
     return t, markers
 
 
-def _read_forces(path: Path) -> tuple[float, FloatArray, list[str]]:
+def read_cortex_forces(path: Path) -> tuple[float, FloatArray, list[str]]:
     try:
         lines = path.read_text().splitlines()
         rate = float(next(ln for ln in lines if ln.startswith("SampleRate")).split("=")[1])
@@ -101,7 +101,6 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
     ``use_cop``: apply the ground reaction at the measured centre of pressure (in the shank
     frame) instead of the paper's shank end (L_S below the knee).
     """
-    from scipy.interpolate import CubicSpline
     from scipy.signal import butter, filtfilt
 
     trc, forces = Path(trc), Path(forces)
@@ -116,7 +115,7 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
     bm, am = butter(4, 6.0 / (fs_m / 2))
     filt = {name: filtfilt(bm, am, mk[name], axis=0) for name in need}
 
-    rate, fdata, cols = _read_forces(forces)
+    rate, fdata, cols = read_cortex_forces(forces)
     t_f = (fdata[:, 0] - 1) / rate
     bf, af = butter(4, 20.0 / (rate / 2))
     n_plates = sum(1 for c in cols if c.startswith("FY"))
@@ -148,16 +147,10 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
     t0, t1 = float(t_f[onsets[0]]), float(t_f[onsets[1]])
     if t1 > t_m[-1] or t0 < t_m[0]:
         raise InputError(f"{trc}: markers do not cover the cycle {t0:.3f}-{t1:.3f} s")
-    n = int(round((t1 - t0) / h_s))
-    h = (t1 - t0) / n
-    extra = int(round(lookahead_s / h))
-    while extra and t1 + extra * h > min(t_m[-1], t_f[-1]):
-        extra -= 1
-    t = t0 + h * np.arange(n + 1 + extra)
+    t, h, n = _cycle_grid(t0, t1, h_s, lookahead_s, min(t_m[-1], t_f[-1]))
 
     def sagittal(name: str) -> Sagittal:
-        sp = CubicSpline(t_m, filt[name][:, :2], axis=0)  # lab X forward, Y up
-        return lambda tt, k: np.asarray(sp(tt, k))
+        return _spline(t_m, filt[name][:, :2])  # lab X forward, Y up
 
     return build_motion(t, h, n, sagittal(f"{side}.GTR"), sagittal(f"{side}.Knee"),
                         sagittal(f"{side}.Ankle"), t_f, fx, fy, contact, cop_x, use_cop,
@@ -167,6 +160,26 @@ def load_bmclab_cycle(trc: str | Path, forces: str | Path, side: str = "R",
 
 Sagittal = Callable[[FloatArray, int], FloatArray]
 """Position (k = 0), velocity (1) or acceleration (2) of a point, (n, 2): forward, up (m)."""
+
+
+def _spline(t: FloatArray, xy: FloatArray) -> Sagittal:
+    """A cubic spline through a (n, 2) sagittal trajectory, as a :data:`Sagittal`."""
+    from scipy.interpolate import CubicSpline
+
+    sp = CubicSpline(t, xy, axis=0)
+    return lambda tt, k: np.asarray(sp(tt, k))
+
+
+def _cycle_grid(t0: float, t1: float, h_s: float, lookahead_s: float,
+                t_end: float) -> tuple[FloatArray, float, int]:
+    """Uniform grid over the cycle [t0, t1] (N steps of about ``h_s``) plus up to
+    ``lookahead_s`` beyond it, within the recording (``t_end``); returns (t, h, N)."""
+    n = int(round((t1 - t0) / h_s))
+    h = (t1 - t0) / n
+    extra = int(round(lookahead_s / h))
+    while extra and t1 + extra * h > t_end:
+        extra -= 1
+    return t0 + h * np.arange(n + 1 + extra), h, n
 
 
 def build_motion(t: FloatArray, h: float, n: int, hip: Sagittal, knee: Sagittal,
@@ -231,10 +244,9 @@ def load_c3d_cycle(path: str | Path, side: str = "right", h_s: float = 0.005,
     pressure in the lab frame, reversed when the plate reports the action on it). Markers are
     low-passed at 6 Hz and forces at 20 Hz as for the BMClab trials.
     """
-    from scipy.interpolate import CubicSpline
     from scipy.signal import butter, filtfilt
 
-    from kneectl.analysis.tg_data import read_c3d_trial
+    from kneectl.analysis.c3d import read_c3d_trial
 
     p = Path(path)
     trial = read_c3d_trial(p, side, "event")
@@ -293,17 +305,9 @@ def load_c3d_cycle(path: str | Path, side: str = "right", h_s: float = 0.005,
     contact = fy > 20.0
     if not contact.any():
         raise InputError(f"{p}: no force plate loaded by the {side} foot at {t0:.3f} s")
-    n = int(round((t1 - t0) / h_s))
-    h = (t1 - t0) / n
-    extra = int(round(lookahead_s / h))
-    while extra and t1 + extra * h > min(t_m[-1], t_f[-1]):
-        extra -= 1
-    t = t0 + h * np.arange(n + 1 + extra)
+    t, h, n = _cycle_grid(t0, t1, h_s, lookahead_s, min(t_m[-1], t_f[-1]))
 
-    def sagittal(name: str) -> Sagittal:
-        sp = CubicSpline(t_m, filt[name], axis=0)
-        return lambda tt, k: np.asarray(sp(tt, k))
-
-    return build_motion(t, h, n, sagittal("FEP"), sagittal("FEO"), sagittal("TIO"), t_f, fx,
-                        fy, contact, cop_x, use_cop, None, None,
+    return build_motion(t, h, n, _spline(t_m, filt["FEP"]), _spline(t_m, filt["FEO"]),
+                        _spline(t_m, filt["TIO"]), t_f, fx, fy, contact, cop_x, use_cop, None,
+                        None,
                         f"{p.name}, {side} leg, {t0:.3f}-{t1:.3f} s")

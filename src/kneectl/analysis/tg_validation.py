@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kneectl.analysis.tg_data import BOVI_SOURCE, bmclab_cycles, bovi_cycles, read_c3d_trial
+from kneectl.analysis.c3d import read_c3d_trial
+from kneectl.analysis.tg_data import BOVI_SOURCE, bmclab_cycles, bovi_cycles
 from kneectl.trajectory.build import TrainingCycle, build_table
 from kneectl.trajectory.table import SPEED_CLAMPED, CompiledTable
 

@@ -21,6 +21,7 @@ import time
 from collections.abc import Hashable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -160,6 +161,14 @@ def table_csv(results: list[SimResult]) -> str:
     return buf.getvalue()
 
 
+def _save_cycle_figure(plt: Any, fig: Any, axes: Any, path: Path) -> Path:
+    axes[-1].set_xlabel("gait cycle (%)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def plot_figures(results: list[SimResult], out: Path, show_limits: tuple[float, ...] = (
         80, 60, 50, 40)) -> list[Path]:
     import matplotlib
@@ -185,12 +194,7 @@ def plot_figures(results: list[SimResult], out: Path, show_limits: tuple[float, 
             ax.set_ylabel(f"{r.limit_nm:g} N·m limit\ntorque (N·m)", fontsize=8)
         axes[0].legend(fontsize=7)
         axes[0].set_title(f"Fig. 3 analogue ({method}): driving torques, {m.source}", fontsize=9)
-        axes[-1].set_xlabel("gait cycle (%)")
-        fig.tight_layout()
-        p = out / f"fig3_torques_{method}.png"
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
-        written.append(p)
+        written.append(_save_cycle_figure(plt, fig, axes, out / f"fig3_torques_{method}.png"))
         fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
         for j, (col, name) in enumerate(((0, "phi_S shank"), (2, "phi_T thigh"))):
             ax = axes[j]
@@ -202,12 +206,7 @@ def plot_figures(results: list[SimResult], out: Path, show_limits: tuple[float, 
         axes[0].legend(fontsize=7, ncol=5)
         axes[0].set_title(f"Fig. 4 analogue ({method}): segment angles from the vertical",
                           fontsize=9)
-        axes[-1].set_xlabel("gait cycle (%)")
-        fig.tight_layout()
-        p = out / f"fig4_angles_{method}.png"
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
-        written.append(p)
+        written.append(_save_cycle_figure(plt, fig, axes, out / f"fig4_angles_{method}.png"))
         fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
         for r in sel:
             axes[0].plot(pct[:-1], r.hip_force[:, 1], lw=1, label=f"{r.limit_nm:g} N·m")
@@ -218,12 +217,7 @@ def plot_figures(results: list[SimResult], out: Path, show_limits: tuple[float, 
         axes[0].legend(fontsize=7, ncol=5)
         axes[0].set_title(f"Fig. 5 analogue ({method}): socket force on the leg at the hip",
                           fontsize=9)
-        axes[-1].set_xlabel("gait cycle (%)")
-        fig.tight_layout()
-        p = out / f"fig5_hip_forces_{method}.png"
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
-        written.append(p)
+        written.append(_save_cycle_figure(plt, fig, axes, out / f"fig5_hip_forces_{method}.png"))
     return written
 
 

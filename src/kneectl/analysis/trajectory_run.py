@@ -132,7 +132,7 @@ def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | No
                    layout: str | None, mode: str = "time") -> TrajectoryRun:
     table = CompiledTable(load_table(table_path or default_table_path()))
     if path.suffix.lower() == ".c3d" or fmt == "c3d":
-        from kneectl.analysis.tg_data import read_c3d_trial
+        from kneectl.analysis.c3d import read_c3d_trial
 
         tr = read_c3d_trial(path, side)
         n = tr.t.size

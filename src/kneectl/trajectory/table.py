@@ -152,9 +152,6 @@ def table_json(table: TableFile) -> str:
     return json.dumps(table.model_dump(), indent=1) + "\n"
 
 
-def save_table(table: TableFile, path: str | Path) -> None:
-    Path(path).write_text(table_json(table))
-
 
 def _horner(c: list[float], x: float) -> float:
     y = 0.0
