@@ -214,6 +214,51 @@ def test_tg_validation_targets(shared_data: Path) -> None:
     assert st["loso_angle_rmse_mean_deg"] <= 5.0
     assert st["loso_moment_rmse_mean"] <= 0.15
     assert st["peaks_in_band"] >= 0.8 * st["peaks_total"]
+    # leave-one-trial-out on the gait-lab trials (the shipped table's recipe)
+    assert st["trial_cycles"] >= 7 and st["trial_cycles_moment"] >= 6
+    assert st["trial_angle_rmse_mean_deg"] <= 5.0
+    assert st["trial_moment_rmse_mean"] <= 0.15
+
+
+def test_inverse_dynamics_follows_plug_in_gait(shared_data: Path) -> None:
+    from kneectl.analysis.tg_validation import inverse_dynamics_check
+
+    for _, corr, mass_kg, _ in inverse_dynamics_check(shared_data):
+        assert corr > 0.95
+        assert 50.0 < mass_kg < 90.0  # an adult's mass: N·m over N·m/kg
+
+
+def test_c3d_moment_reference_only_on_plates(shared_data: Path) -> None:
+    from kneectl.analysis.c3d import read_c3d_trial
+    from kneectl.analysis.tg_data import c3d_cycles
+
+    f = shared_data / "c3d-org-gait-samples" / "gait-pig.c3d"
+    left = read_c3d_trial(f, "left")
+    ok = left.moment_reference_valid()
+    # left strikes 0.57 (plate 1), 1.52 (no plate), 2.48: only the first cycle is valid
+    assert ok[(left.t >= 0.58) & (left.t < 1.52)].all()
+    assert not ok[left.t >= 1.52].any() and not ok[left.t < 0.56].any()
+    cycles = c3d_cycles(f)
+    assert [c.knee_moment_nm_per_kg is not None for c in cycles] == [True, True, False]
+
+
+def test_build_with_angle_only_and_partial_cycles() -> None:
+    full = synthetic(100.0, 50.0)
+    # the same motion recorded only over 0-70 % of the cycle, no moment, at another cadence
+    c = full.cycle[full.cycle <= 0.7]
+    part = TrainingCycle("part", "CTW", 110.0, c, 50.0 * np.sin(np.pi * c) ** 2, None, None)
+    t = build_table([full, part], [SRC])
+    ct = CompiledTable(t)
+    at110 = [e for e in t.entries if e.speed_steps_per_min == 110.0]
+    # no moment in the 110 bin: taken from the 100 bin, marked
+    assert all(e.fallback and "moment from 100.0" in e.fallback for e in at110)
+    # phases beyond 70 % had no samples: marked, never extrapolated from the last sample
+    late = [e for e in at110 if e.phase >= 18]
+    assert late and all("too few samples" in (e.fallback or "") for e in late)
+    a, m, f = ct.evaluate("CTW", 5, 0.5, 110.0, None, "time")
+    assert f & FALLBACK_ENTRY
+    assert a == pytest.approx(50.0 * np.sin(np.pi * 5.5 / 25) ** 2, abs=0.05)
+    assert m == pytest.approx(0.1 * np.cos(2 * np.pi * 5.5 / 25), abs=0.01)
 
 
 def test_linear_variant_fits_per_binary_code() -> None:

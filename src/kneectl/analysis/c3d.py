@@ -3,7 +3,7 @@ plates), with ezc3d (an analysis extra, imported lazily)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,13 +22,31 @@ class C3DTrial:
     knee_moment_nm_per_kg: np.ndarray | None
     strikes: dict[str, np.ndarray]  # "left"/"right" -> strike times (s)
     strike_source: str = "EVENT group"
+    # "left"/"right" -> (k, 2) force-plate contacts (onset, end) in s; empty without plates
+    plate_contacts: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def moment_reference_valid(self, tolerance_s: float = 0.05) -> np.ndarray:
+        """Frames (bool) where the file's knee moment is a valid reference for ``side``.
+
+        Plug-in-Gait computes joint moments in every frame, but without the ground reaction
+        where the foot is not on a force plate, so a stance off the plates has a near-zero,
+        wrong moment. Valid: the frames of the cycles ``[strike_k, strike_k+1)`` whose strike
+        starts a plate contact of that foot (within ``tolerance_s``).
+        """
+        ok = np.zeros(self.t.size, dtype=bool)
+        st = self.strikes.get(self.side, np.empty(0))
+        on = self.plate_contacts.get(self.side, np.empty((0, 2)))
+        for t0, t1 in zip(st[:-1], st[1:], strict=True):
+            if on.size and np.min(np.abs(on[:, 0] - t0)) <= tolerance_s:
+                ok |= (self.t >= t0) & (self.t < t1)
+        return ok
 
 
-def _plate_strikes(c: Any, labels: list[str], pts: np.ndarray, rate: float,
-                   first: int) -> dict[str, list[float]]:
-    """Foot strikes from force-plate contacts: onsets of |Fz| > 20 N after >= 0.1 s unloaded,
+def _plate_contacts(c: Any, labels: list[str], pts: np.ndarray, rate: float,
+                    first: int) -> dict[str, list[tuple[float, float]]]:
+    """Force-plate contacts per foot, (onset, end) in s: |Fz| > 20 N after >= 0.1 s unloaded,
     the foot being the one whose ankle marker is nearest the contact's centre of pressure."""
-    out: dict[str, list[float]] = {"left": [], "right": []}
+    out: dict[str, list[tuple[float, float]]] = {"left": [], "right": []}
     arate = float(c["parameters"]["ANALOG"]["RATE"]["value"][0])
 
     def ankle(prefix: str) -> int | None:
@@ -53,7 +71,7 @@ def _plate_strikes(c: Any, labels: list[str], pts: np.ndarray, rate: float,
             dist = {s: (np.hypot(*(pts[:2, i, frame] - cop[:2, mid])) if i is not None
                         else np.inf) for s, i in ia.items()}
             if np.isfinite(min(dist.values())):
-                out[min(dist, key=lambda s: dist[s])].append(k / arate)
+                out[min(dist, key=lambda s: dist[s])].append((k / arate, end / arate))
     return out
 
 
@@ -102,10 +120,13 @@ def read_c3d_trial(path: str | Path, side: str = "right", events: str = "auto") 
                                 strict=False):
             if str(lab).strip().lower() == "foot strike":
                 strikes[str(ctx).strip().lower()].append(float(tm))
+    contacts = _plate_contacts(c, labels, pts, rate, first)
     if not strikes[side] and events != "event":
-        strikes = _plate_strikes(c, labels, pts, rate, first)
+        strikes = {k: [on for on, _ in v] for k, v in contacts.items()}
         source = "force-plate contacts"
     if not strikes[side]:
         raise InputError(f"{p}: no '{side}' foot strikes (EVENT group or force plates)")
     return C3DTrial(p, side, t, rate, angle, moment,
-                    {k: np.sort(np.asarray(v)) for k, v in strikes.items()}, source)
+                    {k: np.sort(np.asarray(v)) for k, v in strikes.items()}, source,
+                    {k: np.asarray(sorted(v), dtype=float).reshape(-1, 2)
+                     for k, v in contacts.items()})

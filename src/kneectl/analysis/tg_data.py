@@ -7,7 +7,11 @@
   (Table 1 body; N·m divided by the body mass estimated from the plates), localized pressures
   from the plates' vertical force and centre of pressure (foot model): :func:`bmclab_cycles`.
   These build the default table shipped with kneectl.
-* C3D trials with Plug-in-Gait outputs and gait events are read by :mod:`kneectl.analysis.c3d`.
+* C3D trials with Plug-in-Gait outputs and gait events (gait-pig.c3d, C3D.ORG sample: no licence
+  stated, local tables and validation only): one cycle per pair of consecutive foot strikes of
+  each side, knee angle and moment from the file; the moment only for cycles whose stance is on
+  a force plate (elsewhere Plug-in-Gait's moment lacks the ground reaction), no pressures (the
+  feet leave the plates): :func:`c3d_cycles`.
 """
 
 from __future__ import annotations
@@ -37,6 +41,44 @@ BMCLAB_SOURCE = Source(
     licence="CC BY 4.0 (Marcos Duarte / BMClab, https://github.com/BMClab/BMC)",
     citation="Duarte M. Notes on Scientific Computing for Biomechanics and Motor Control",
     cycles=[])
+C3D_FILE = "c3d-org-gait-samples/gait-pig.c3d"
+C3D_SOURCE = Source(
+    name="C3D.ORG sample gait-pig.c3d (Vicon Plug-in-Gait angles and moments, EVENT group)",
+    files=[C3D_FILE], licence="none stated (C3D.ORG public sample file): local use only",
+    citation="C3D.ORG sample files, https://www.c3d.org", cycles=[])
+
+
+def c3d_cycles(path: Path) -> list[TrainingCycle]:
+    """Level-walking cycles of a Plug-in-Gait C3D trial, both sides (see the module docstring).
+
+    Cadence (steps/min): 60 over the median interval between consecutive strikes of either
+    foot. Samples where the file's angle is missing (NaN gaps) are dropped.
+    """
+    from kneectl.analysis.c3d import read_c3d_trial
+
+    out = []
+    for side in ("right", "left"):
+        tr = read_c3d_trial(path, side)
+        if tr.knee_angle_deg is None or tr.knee_moment_nm_per_kg is None:
+            raise InputError(f"{path}: no Plug-in-Gait knee angle/moment for the {side} side")
+        both = np.sort(np.concatenate((tr.strikes["left"], tr.strikes["right"])))
+        if both.size < 2:
+            raise InputError(f"{path}: fewer than two foot strikes in the trial")
+        cadence = 60.0 / float(np.median(np.diff(both)))
+        valid = tr.moment_reference_valid()
+        st = tr.strikes[side]
+        for t0, t1 in zip(st[:-1], st[1:], strict=True):
+            sel = (tr.t >= t0) & (tr.t < t1)
+            ok = sel & np.isfinite(tr.knee_angle_deg)
+            if ok.sum() < 10:
+                continue
+            cyc = (tr.t[ok] - t0) / (t1 - t0)
+            moment = None
+            if valid[ok].all() and np.isfinite(tr.knee_moment_nm_per_kg[ok]).all():
+                moment = tr.knee_moment_nm_per_kg[ok]
+            out.append(TrainingCycle(f"{path.name}:{side}:{t0:.2f}-{t1:.2f}s", "CTW", cadence,
+                                     cyc, tr.knee_angle_deg[ok], moment, None))
+    return out
 
 
 def bovi_cycles(data_dir: Path) -> list[TrainingCycle]:

@@ -3,9 +3,13 @@
 * leave-one-speed-out on the Bovi et al. level-walking curves (5 speed classes x 2 age groups):
   the table is built from the other nine curves and predicts the held-out one at its cadence;
   stairs (one curve per age group): leave-one-group-out;
-* leave-one-trial-out on the BMClab cycles (table: Bovi + the cycles of the other BMClab trial;
-  both legs of the held-out trial are left out) and the C3D trial gait-pig.c3d (table: Bovi + all
-  BMClab cycles; Plug-in-Gait knee angle and moment as reference, gait events from the file);
+* leave-one-trial-out on the gait-lab trials - BMClab walk1 and walk2 (knee angle from markers,
+  moment by inverse dynamics) and the C3D trial gait-pig.c3d (Plug-in-Gait knee angle and
+  moment, gait events from the file; moment only for the cycles whose stance is on a force
+  plate): the table is built from the other trials (every cycle of the held-out trial, both
+  legs, is left out), and once more with the Bovi curves added (the cross-laboratory case);
+* kneectl's inverse dynamics against Plug-in-Gait's knee moment on gait-pig (the check behind
+  the BMClab reference moments);
 * peak stance flexion (max over 0-40 % of the cycle) and peak swing flexion (max over 60-100 %)
   of each held-out level-walking prediction against that curve's mean +- 1 SD.
 
@@ -19,10 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from kneectl.analysis.c3d import read_c3d_trial
-from kneectl.analysis.tg_data import BOVI_SOURCE, bmclab_cycles, bovi_cycles
+from kneectl.analysis.tg_data import (
+    BOVI_SOURCE,
+    C3D_FILE,
+    bmclab_cycles,
+    bovi_cycles,
+    c3d_cycles,
+)
 from kneectl.trajectory.build import TrainingCycle, build_table
-from kneectl.trajectory.table import SPEED_CLAMPED, CompiledTable
+from kneectl.trajectory.table import SPEED_CLAMPED, CompiledTable, flag_names
 
 ANGLE_TARGET_DEG = 5.0
 MOMENT_TARGET = 0.15
@@ -57,8 +66,102 @@ def _bias(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(a[ok] - b[ok])) if ok.any() else float("nan")
 
 
+def _moment(c: TrainingCycle) -> np.ndarray:
+    """The moment of a cycle that must have one (the normative curves)."""
+    if c.knee_moment_nm_per_kg is None:
+        raise ValueError(f"{c.label}: no knee moment")
+    return c.knee_moment_nm_per_kg
+
+
 def _table(cycles: list[TrainingCycle]) -> CompiledTable:
     return CompiledTable(build_table(cycles, [BOVI_SOURCE], linear_variant=True))
+
+
+def _trial_of(c: TrainingCycle) -> str:
+    """The recording a cycle comes from: 'bmclab:walk1:R' -> 'bmclab:walk1', C3D -> the file."""
+    return c.label.rsplit(":", 1)[0] if c.label.startswith("bmclab:") else c.label.split(":")[0]
+
+
+def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
+                     ) -> tuple[list[str], dict[str, float]]:
+    """Leave-one-trial-out over the gait-lab trials (BMClab walk1, walk2, gait-pig.c3d).
+
+    Two tables per held-out trial, both without any cycle of it: (a) the other gait-lab trials
+    only - the recipe of the shipped table, gait-lab data predicting gait-lab data; (b) the same
+    plus the Bovi normative curves, which shows what a second laboratory's knee-angle zero and
+    moment model do to the prediction.
+    """
+    pool = bmclab_cycles(data_dir)
+    c3d = data_dir / C3D_FILE
+    if c3d.exists():
+        pool += c3d_cycles(c3d)
+    rows = ["| held-out cycle | reference | cadence (steps/min) | angle RMSE (deg) | "
+            "moment RMSE (N·m/kg) | flags | angle RMSE, + normative (deg) | angle bias, "
+            "+ normative (deg) | moment RMSE, + normative |", "|" + "---|" * 9]
+    out: dict[str, list[float]] = {k: [] for k in ("a", "m", "a_n", "m_n")}
+    for held in pool:
+        others = [c for c in pool if _trial_of(c) != _trial_of(held)]
+        res = []
+        for train in (others, bovi + others):
+            tab = _table(train)
+            a, m, f = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle)
+            rm = (_rmse(m, held.knee_moment_nm_per_kg)
+                  if held.knee_moment_nm_per_kg is not None else float("nan"))
+            res.append((_rmse(a, held.knee_angle_deg), rm, _bias(a, held.knee_angle_deg), f))
+        (ra, rm, _, f), (ra_n, rm_n, b_n, _) = res
+        out["a"].append(ra)
+        out["a_n"].append(ra_n)
+        if np.isfinite(rm):
+            out["m"].append(rm)
+            out["m_n"].append(rm_n)
+        ref = ("markers + inverse dynamics" if held.label.startswith("bmclab:")
+               else "Plug-in-Gait angle and moment")
+        mcell = f"{rm:.3f}" if np.isfinite(rm) else "- (stance off the plates)"
+        mcell_n = f"{rm_n:.3f}" if np.isfinite(rm_n) else "-"
+        rows.append(f"| {held.label} | {ref} | {held.cadence_steps_per_min:.1f} | {ra:.2f} | "
+                    f"{mcell} | {flag_names(f)} | {ra_n:.2f} | {b_n:+.2f} | {mcell_n} |")
+    return rows, {
+        "trial_angle_rmse_mean_deg": float(np.mean(out["a"])),
+        "trial_angle_rmse_worst_deg": float(np.max(out["a"])),
+        "trial_moment_rmse_mean": float(np.mean(out["m"])),
+        "trial_moment_rmse_worst": float(np.max(out["m"])),
+        "trial_angle_rmse_normative_mean_deg": float(np.mean(out["a_n"])),
+        "trial_moment_rmse_normative_mean": float(np.mean(out["m_n"])),
+        "trial_cycles": float(len(out["a"])), "trial_cycles_moment": float(len(out["m"])),
+    }
+
+
+def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, float]]:
+    """kneectl's inverse dynamics (the model of :mod:`kneectl.plant.model` with the Table 1 body,
+    ground reaction at the measured centre of pressure) against Plug-in-Gait's knee moment on
+    the gait-pig cycles whose stance is on a force plate - the check behind using inverse
+    dynamics as the BMClab reference moment.
+
+    Returns (cycle, correlation, slope in kg, RMSE after the fit in N·m) per cycle: Plug-in-Gait
+    reports N·m/kg and the file holds no body mass, so the slope of kneectl's N·m on it is the
+    implied mass.
+    """
+    from kneectl.analysis.c3d import read_c3d_trial
+    from kneectl.analysis.gait_input import load_c3d_cycle
+    from kneectl.plant.model import AKPModel
+
+    path = data_dir / C3D_FILE
+    model = AKPModel()
+    out = []
+    for side in ("right", "left"):
+        mo = load_c3d_cycle(path, side, h_s=0.005, lookahead_s=0.0)
+        n = mo.n_cycle + 1
+        u1, _ = model.inverse_dynamics(mo.phi_s, mo.phi_t, mo.dphi_s, mo.dphi_t, mo.ddphi_s,
+                                       mo.ddphi_t, mo.inputs)
+        tr = read_c3d_trial(path, side)
+        assert tr.knee_moment_nm_per_kg is not None
+        pig = np.interp(mo.t[:n], tr.t, tr.knee_moment_nm_per_kg)
+        ok = np.isfinite(pig)
+        slope, icpt = np.polyfit(pig[ok], u1[:n][ok], 1)
+        resid = u1[:n][ok] - (slope * pig[ok] + icpt)
+        out.append((mo.source, float(np.corrcoef(pig[ok], u1[:n][ok])[0, 1]), float(slope),
+                    float(np.sqrt(np.mean(resid**2)))))
+    return out
 
 
 def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
@@ -84,7 +187,7 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
                                   held.pressures, "static")
         la, _, _ = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle,
                                  held.pressures, "linear")
-        ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, held.knee_moment_nm_per_kg)
+        ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, _moment(held))
         stats["angle"].append(ra)
         stats["moment"].append(rm)
         if not f & SPEED_CLAMPED:
@@ -102,7 +205,7 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
             cells.append(f"{pk:.1f} / {band:.1f} +- {half:.1f}{'' if ok else ' (out)'}")
         rows.append(f"| {held.label} | CTW | {held.cadence_steps_per_min:.1f} | {ra:.2f} | "
                     f"{rm:.3f} | {_rmse(sa, held.knee_angle_deg):.2f} | "
-                    f"{_rmse(sm, held.knee_moment_nm_per_kg):.3f} | "
+                    f"{_rmse(sm, _moment(held)):.3f} | "
                     f"{_rmse(la, held.knee_angle_deg):.2f} | {cells[0]} | {cells[1]} | "
                     f"{'speed clamped' if f & SPEED_CLAMPED else ''} |")
     for held in [c for c in bovi if c.portion in ("CGU", "CGD")]:
@@ -111,55 +214,15 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         a, m, f = predict_cycle(tab, held.portion, held.cadence_steps_per_min, held.cycle)
         rows.append(f"| {held.label} (other age group's {held.portion}) | {held.portion} | "
                     f"{held.cadence_steps_per_min:.1f} | {_rmse(a, held.knee_angle_deg):.2f} | "
-                    f"{_rmse(m, held.knee_moment_nm_per_kg):.3f} | | | | | | "
+                    f"{_rmse(m, _moment(held)):.3f} | | | | | | "
                     f"{'speed clamped' if f & SPEED_CLAMPED else ''} |")
-    bmc = bmclab_cycles(data_dir)
-    trial_rows = ["| held-out trial | reference | cadence | angle RMSE (deg) | angle bias (deg) "
-                  "| angle RMSE without the bias | moment RMSE (N·m/kg) |",
-                  "|---|---|---|---|---|---|---|"]
-    trial_angle: list[float] = []
-    trial_moment: list[float] = []
-    for held in bmc:
-        # leave the whole trial out (both legs of walk1, say), not only this cycle
-        trial = held.label.rsplit(":", 1)[0]
-        tab = _table(bovi + [c for c in bmc if c.label.rsplit(":", 1)[0] != trial])
-        a, m, _ = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle)
-        ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, held.knee_moment_nm_per_kg)
-        trial_angle.append(ra)
-        trial_moment.append(rm)
-        b = _bias(a, held.knee_angle_deg)
-        trial_rows.append(f"| {held.label} | markers + inverse dynamics (Table 1 body) | "
-                          f"{held.cadence_steps_per_min:.1f} | {ra:.2f} | {b:+.2f} | "
-                          f"{_rmse(a - b, held.knee_angle_deg):.2f} | {rm:.3f} |")
-    c3d = data_dir / "c3d-org-gait-samples" / "gait-pig.c3d"
-    if c3d.exists():
-        tab = _table(bovi + bmc)
-        for side in ("right", "left"):
-            tr = read_c3d_trial(c3d, side)
-            st = tr.strikes[side]
-            both = np.sort(np.concatenate((tr.strikes["left"], tr.strikes["right"])))
-            cad = 60.0 / float(np.median(np.diff(both)))
-            for t0, t1 in zip(st[:-1], st[1:], strict=True):
-                sel = (tr.t >= t0) & (tr.t < t1)
-                cyc = (tr.t[sel] - t0) / (t1 - t0)
-                a, m, _ = predict_cycle(tab, "CTW", cad, cyc)
-                assert tr.knee_angle_deg is not None and tr.knee_moment_nm_per_kg is not None
-                meas = tr.knee_angle_deg[sel]
-                ra = _rmse(a, meas)
-                rm = _rmse(m, tr.knee_moment_nm_per_kg[sel])
-                b = _bias(a, meas)
-                trial_angle.append(ra)
-                trial_moment.append(rm)
-                trial_rows.append(f"| gait-pig.c3d {side} {t0:.2f}-{t1:.2f} s | Plug-in-Gait "
-                                  f"angle and moment | {cad:.1f} | {ra:.2f} | {b:+.2f} | "
-                                  f"{_rmse(a - b, meas):.2f} | {rm:.3f} |")
+    trial_rows, trial = _held_out_trials(data_dir, bovi)
     summary = {
         "loso_angle_rmse_mean_deg": float(np.mean(stats["angle"])),
         "loso_moment_rmse_mean": float(np.mean(stats["moment"])),
         "loso_angle_rmse_inside_deg": float(np.mean(stats["angle_in"])),
         "loso_moment_rmse_inside": float(np.mean(stats["moment_in"])),
-        "trial_angle_rmse_mean_deg": float(np.mean(trial_angle)),
-        "trial_moment_rmse_mean": float(np.mean(trial_moment)),
+        **trial,
         "peaks_in_band": peaks_in_band, "peaks_total": peaks_total,
     }
     return rows + [""] + trial_rows, summary
@@ -167,6 +230,7 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
 
 def tg_markdown(data_dir: Path) -> list[str]:
     rows, st = validate_tg(data_dir)
+    idc = inverse_dynamics_check(data_dir)
     return [
         "## Trajectory Generator (knee angle and moment)", "",
         "Tables built by regression (25 phases per cycle, cubic time equations, linear static "
@@ -178,12 +242,28 @@ def tg_markdown(data_dir: Path) -> list[str]:
         f"**{st['loso_angle_rmse_mean_deg']:.2f} deg**, moment "
         f"**{st['loso_moment_rmse_mean']:.3f} N·m/kg** (speeds inside the remaining bins: "
         f"{st['loso_angle_rmse_inside_deg']:.2f} deg, {st['loso_moment_rmse_inside']:.3f})",
-        f"- held-out trials (BMClab cycles, C3D gait-pig cycles), mean: angle "
-        f"**{st['trial_angle_rmse_mean_deg']:.2f} deg**, moment "
-        f"**{st['trial_moment_rmse_mean']:.3f} N·m/kg** (targets missed); most of the angle "
-        "error is a constant offset per subject (column 'bias': the held-out subjects flex the "
-        "knee less in stance than the normative groups, and marker-based knee angles carry "
-        "their own zero), the shape error left after removing it is 1.8-2.9 deg; the BMClab "
-        "reference moments are inverse dynamics with the Table 1 body, not measurements",
+        f"- leave-one-trial-out on the gait-lab trials (BMClab walk1, walk2, gait-pig.c3d; "
+        "table from the other trials, the shipped table's recipe), mean over "
+        f"{st['trial_cycles']:.0f} held-out cycles: angle "
+        f"**{st['trial_angle_rmse_mean_deg']:.2f} deg** (worst "
+        f"{st['trial_angle_rmse_worst_deg']:.2f}), moment "
+        f"**{st['trial_moment_rmse_mean']:.3f} N·m/kg** over the "
+        f"{st['trial_cycles_moment']:.0f} cycles with a measured stance moment (worst "
+        f"{st['trial_moment_rmse_worst']:.3f}); most held-out cycles need the speed clamp, "
+        "the trials' cadences barely overlap",
+        "- the same with the Bovi normative curves added to each table: angle "
+        f"{st['trial_angle_rmse_normative_mean_deg']:.2f} deg, moment "
+        f"{st['trial_moment_rmse_normative_mean']:.3f} N·m/kg. The angle error is a constant "
+        "offset (column 'bias'): each laboratory's marker protocol puts the knee's zero "
+        "elsewhere (Bovi's curves stay above 7 deg all through stance, BMClab's come down to "
+        "about 0 and gait-pig's Plug-in-Gait angle to -4..-6). The moment error is Bovi's "
+        "moment, which stays near zero in terminal stance where the gait-lab trials (both "
+        "BMClab inverse dynamics and Plug-in-Gait) reach -0.3 to -0.6 N·m/kg. Mixing "
+        "laboratories in one table needs their zeros harmonised, which kneectl does not do",
+        "- the BMClab reference moment is kneectl's inverse dynamics (Table 1 body, ground "
+        "reaction at the measured centre of pressure); on gait-pig it follows Plug-in-Gait's "
+        "moment with correlation " + ", ".join(f"{r:.3f}" for _, r, _, _ in idc) + " (implied "
+        "body mass " + ", ".join(f"{k:.0f}" for _, _, k, _ in idc) + " kg, residual "
+        + ", ".join(f"{e:.1f}" for _, _, _, e in idc) + " N·m)",
         f"- peak stance / swing flexion inside the held-out mean +- 1 SD: "
         f"{st['peaks_in_band']} of {st['peaks_total']}", ""] + rows + [""]

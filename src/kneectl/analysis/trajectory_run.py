@@ -21,7 +21,7 @@ from kneectl.trajectory.generator import generate_batch
 from kneectl.trajectory.table import CompiledTable, TableFile, flag_names, load_table, table_json
 
 DEFAULT_TABLE = "tg_default_table.json"
-SOURCES = ("bmclab", "bovi")
+SOURCES = ("bmclab", "bovi", "c3d")
 
 
 def default_table_path() -> Path:
@@ -29,7 +29,15 @@ def default_table_path() -> Path:
 
 
 def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCycle], list[Any]]:
-    from kneectl.analysis.tg_data import BMCLAB_SOURCE, BOVI_SOURCE, bmclab_cycles, bovi_cycles
+    from kneectl.analysis.tg_data import (
+        BMCLAB_SOURCE,
+        BOVI_SOURCE,
+        C3D_FILE,
+        C3D_SOURCE,
+        bmclab_cycles,
+        bovi_cycles,
+        c3d_cycles,
+    )
 
     cycles: list[TrainingCycle] = []
     sources = []
@@ -40,6 +48,12 @@ def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCy
         elif name == "bovi":
             cs = bovi_cycles(data_dir)
             sources.append(BOVI_SOURCE.model_copy(update={"cycles": [c.label for c in cs]}))
+        elif name == "c3d":
+            f = data_dir / C3D_FILE
+            if not f.exists():
+                raise InputError(f"{f}: no such file (table source 'c3d')")
+            cs = c3d_cycles(f)
+            sources.append(C3D_SOURCE.model_copy(update={"cycles": [c.label for c in cs]}))
         else:
             raise InputError(f"unknown table source '{name}' (known: {', '.join(SOURCES)})")
         cycles += cs
@@ -51,9 +65,13 @@ def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCy
 def build(data_dir: Path, names: Sequence[str], out: Path, n_phases: int = 25,
           order_time: int = 3, order_static: int = 1, linear_variant: bool = True) -> TableFile:
     cycles, sources = table_sources(data_dir, names)
-    table = build_table(cycles, sources, n_phases=n_phases, order_time=order_time,
-                        order_static=order_static, linear_variant=linear_variant,
-                        created_by=f"kneectl {__version__} table build {' '.join(names)}")
+    try:
+        table = build_table(cycles, sources, n_phases=n_phases, order_time=order_time,
+                            order_static=order_static, linear_variant=linear_variant,
+                            created_by=f"kneectl {__version__} table build {' '.join(names)}")
+    except ValueError as exc:
+        raise InputError(f"{data_dir}: cannot build a table from {', '.join(names)}: {exc}"
+                         ) from None
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out, table_json(table).encode())
     return table
@@ -144,10 +162,15 @@ def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | No
         cad = _cadence_from_strikes(n, tr.rate_hz, tr.strikes, float(tr.t[0]))
         portion = np.full(n, int(Portion.CTW), dtype=np.int64)
         out = generate_batch(table, tr.rate_hz, portion, hs, cad, None, side, "time")
+        measured_m = tr.knee_moment_nm_per_kg
+        if measured_m is not None:
+            # the file's moment lacks the ground reaction where the foot is off the plates
+            measured_m = np.where(tr.moment_reference_valid(), measured_m, np.nan)
         return TrajectoryRun(str(path), tr.t, portion, cad, out, tr.knee_angle_deg,
-                             tr.knee_moment_nm_per_kg,
+                             measured_m,
                              "no plantar pressures: time-dependent equations, gait events from "
-                             f"the {tr.strike_source}, portion CTW")
+                             f"the {tr.strike_source}, portion CTW; measured moment only over "
+                             "cycles on a force plate")
     from kneectl.analysis.pipeline import run_recognition
 
     run = run_recognition(path, fmt, layout)

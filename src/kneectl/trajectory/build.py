@@ -8,6 +8,11 @@ per distinct cadence (cycles within ``merge_steps_per_min`` share a bin) - and e
 by least squares with a small ridge penalty (block 510), which keeps sparse cells stable. A cell
 with fewer samples than coefficients is marked and takes its neighbour phase's coefficients,
 never zeros.
+
+A cycle may carry no moment (``knee_moment_nm_per_kg=None``: a C3D stance off the force plates,
+where the file's moment lacks the ground reaction); the angle is fitted from every cycle of the
+bin and the moment from those that have one. A speed bin with no moment at all takes the moment
+coefficients of the nearest speed bin of its portion that has them, marked in ``fallback``.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ class TrainingCycle:
     cadence_steps_per_min: float
     cycle: FloatArray
     knee_angle_deg: FloatArray
-    knee_moment_nm_per_kg: FloatArray
+    knee_moment_nm_per_kg: FloatArray | None  # None: no valid moment for this cycle
     pressures: FloatArray | None = None   # (n, 4) or None
 
 
@@ -86,6 +91,37 @@ def _fit_static(p: FloatArray, ya: FloatArray, ym: FloatArray, order: int, ridge
             float(np.sqrt(np.mean((d @ sm - ym) ** 2))))
 
 
+def _on_grid(grid: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
+    """``y(x)`` linearly interpolated on ``grid``; NaN where the nearest sample of ``x`` is more
+    than 1.5 sample spacings away (outside the cycle's recorded span or inside a gap), so a
+    partly recorded cycle is never extrapolated."""
+    out = np.interp(grid, x, y)
+    if x.size > 1:
+        dx = float(np.median(np.diff(x)))
+        i = np.clip(np.searchsorted(x, grid), 1, x.size - 1)
+        near = np.minimum(np.abs(grid - x[i - 1]), np.abs(grid - x[i]))
+        out[near > 1.5 * dx] = np.nan
+    return np.asarray(out, dtype=np.float64)
+
+
+def _fill_moments(entries: list[Entry], missing: list[int]) -> None:
+    """Moment coefficients of the bins that had no moment: the nearest speed bin of the same
+    portion and phase that has them (marked); a portion without any moment is an error."""
+    lacking = set(missing)
+    for i in missing:
+        e = entries[i]
+        donors = [d for j, d in enumerate(entries) if j not in lacking
+                  and d.portion == e.portion and d.phase == e.phase]
+        if not donors:
+            raise ValueError(f"portion {e.portion}: no training cycle has a knee moment")
+        d = min(donors, key=lambda d: abs(d.speed_steps_per_min - e.speed_steps_per_min))
+        note = f"moment from {d.speed_steps_per_min:.1f} steps/min (no moment in this bin)"
+        entries[i] = e.model_copy(update={
+            "time": TimeFit(angle=e.time.angle, moment=d.time.moment),
+            "rmse_moment_nm_per_kg": d.rmse_moment_nm_per_kg,
+            "fallback": f"{e.fallback}; {note}" if e.fallback else note})
+
+
 def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_phases: int = 25,
                 order_time: int = 3, order_static: int = 1, ridge: float = 1e-6,
                 samples_per_cycle: int = 1000, merge_steps_per_min: float = 1.0,
@@ -107,34 +143,57 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
                 key = (por, cad)
         bins.setdefault(key or (c.portion, c.cadence_steps_per_min), []).append(c)
     entries: list[Entry] = []
+    moment_less: list[int] = []  # indices into entries of bins without any moment
     for (portion, _), group in bins.items():
         speed = float(np.mean([c.cadence_steps_per_min for c in group]))
-        res = [(np.interp(grid, c.cycle, c.knee_angle_deg),
-                np.interp(grid, c.cycle, c.knee_moment_nm_per_kg),
-                None if c.pressures is None else np.column_stack(
-                    [np.interp(grid, c.cycle, c.pressures[:, j]) for j in range(4)]))
-               for c in group]
+        with_m = [c for c in group if c.knee_moment_nm_per_kg is not None]
+        angles = [_on_grid(grid, c.cycle, c.knee_angle_deg) for c in group]
+        moments = [_on_grid(grid, c.cycle, c.knee_moment_nm_per_kg) for c in with_m
+                   if c.knee_moment_nm_per_kg is not None]
+        # static characteristics need pressures and moments for every cycle of the bin
+        press = None
+        if with_m and len(with_m) == len(group) and all(c.pressures is not None for c in group):
+            press = [np.column_stack([_on_grid(grid, c.cycle, c.pressures[:, j])
+                                      for j in range(4)])
+                     for c in group if c.pressures is not None]
         phase_of = np.minimum((grid * n_phases).astype(int), n_phases - 1)
         tau = grid * n_phases - phase_of
         cell_entries: list[Entry | None] = []
+        has_moment = [False] * n_phases
         for ph in range(n_phases):
             sel = phase_of == ph
-            t = np.concatenate([tau[sel]] * len(res))
-            ya = np.concatenate([r[0][sel] for r in res])
-            ym = np.concatenate([r[1][sel] for r in res])
+            t = np.concatenate([tau[sel]] * len(angles))
+            ya = np.concatenate([r[sel] for r in angles])
+            fin = np.isfinite(ya)   # samples outside a cycle's recorded span are not fitted
+            t, ya = t[fin], ya[fin]
             if t.size < order_time + 1:
                 cell_entries.append(None)
                 continue
             a = np.column_stack([t**i for i in range(order_time + 1)])
-            ca, cm = _ridge(a, ya, ridge), _ridge(a, ym, ridge)
+            ca = _ridge(a, ya, ridge)
             rmse_a = float(np.sqrt(np.mean((a @ ca - ya) ** 2)))
-            rmse_m = float(np.sqrt(np.mean((a @ cm - ym) ** 2)))
+            cm_list: list[float] = [0.0] * (order_time + 1)  # replaced below when no moment
+            rmse_m = 0.0
+            tm = np.concatenate([tau[sel]] * len(moments)) if moments else np.empty(0)
+            ym = np.concatenate([r[sel] for r in moments]) if moments else np.empty(0)
+            tm, ym = tm[np.isfinite(ym)], ym[np.isfinite(ym)]
+            if tm.size >= order_time + 1:
+                am = np.column_stack([tm**i for i in range(order_time + 1)])
+                cm = _ridge(am, ym, ridge)
+                cm_list = cm.tolist()
+                has_moment[ph] = True
+                rmse_m = float(np.sqrt(np.mean((am @ cm - ym) ** 2)))
             static = None
             s_ra = s_rm = None
             by_code: dict[str, StaticFit] | None = None
-            if all(r[2] is not None for r in res):
-                p = np.concatenate([r[2][sel] for r in res])  # type: ignore[index]
-                static, s_ra, s_rm = _fit_static(p, ya, ym, order_static, ridge)
+            if press is not None:
+                p = np.concatenate([r[sel] for r in press])
+                ya_all = np.concatenate([r[sel] for r in angles])
+                ym_all = np.concatenate([r[sel] for r in moments])
+                ok = np.isfinite(p).all(axis=1) & np.isfinite(ya_all) & np.isfinite(ym_all)
+                p, ya_s, ym_all = p[ok], ya_all[ok], ym_all[ok]
+            if press is not None and p.shape[0] > 4 * order_static + 1:
+                static, s_ra, s_rm = _fit_static(p, ya_s, ym_all, order_static, ridge)
                 if linear_variant:
                     bits = (p >= binary_threshold_bw).astype(int)
                     codes = bits[:, 0] | bits[:, 1] << 1 | bits[:, 2] << 2 | bits[:, 3] << 3
@@ -142,11 +201,11 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
                     for code in np.unique(codes):
                         cs = codes == code
                         if cs.sum() >= min_code_samples:
-                            by_code[str(int(code))] = _fit_static(p[cs], ya[cs], ym[cs], 1,
-                                                                  ridge)[0]
+                            by_code[str(int(code))] = _fit_static(p[cs], ya_s[cs], ym_all[cs],
+                                                                  1, ridge)[0]
             cell_entries.append(Entry(
                 portion=portion, phase=ph, speed_steps_per_min=speed,
-                time=TimeFit(angle=ca.tolist(), moment=cm.tolist()), static=static,
+                time=TimeFit(angle=ca.tolist(), moment=cm_list), static=static,
                 n_samples=int(t.size), n_cycles=len(group), rmse_angle_deg=rmse_a,
                 rmse_moment_nm_per_kg=rmse_m, static_rmse_angle_deg=s_ra,
                 static_rmse_moment_nm_per_kg=s_rm, by_code=by_code or None))
@@ -160,7 +219,11 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
                 assert src is not None
                 e = src.model_copy(update={"phase": ph, "n_samples": 0,
                                            "fallback": f"phase {near} (too few samples)"})
+                has_moment[ph] = has_moment[near]
+            if not has_moment[ph]:
+                moment_less.append(len(entries))
             entries.append(e)
+    _fill_moments(entries, moment_less)
     units = {"knee_angle": "deg, flexion positive", "knee_moment": "N·m/kg, extension positive",
              "speed": "steps/min (cadence)",
              "time_input": "time within the phase as a fraction of the phase (0..1)",
