@@ -83,7 +83,7 @@ def _trial_of(c: TrainingCycle) -> str:
 
 
 def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
-                     ) -> tuple[list[str], dict[str, float]]:
+                     ) -> tuple[list[str], dict[str, float], list[tuple[str, str, float, float]]]:
     """Leave-one-trial-out over the gait-lab trials (BMClab walk1, walk2, gait-pig.c3d).
 
     Two tables per held-out trial, both without any cycle of it: (a) the other gait-lab trials
@@ -99,6 +99,7 @@ def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
             "moment RMSE (N·m/kg) | flags | angle RMSE, + normative (deg) | angle bias, "
             "+ normative (deg) | moment RMSE, + normative |", "|" + "---|" * 9]
     out: dict[str, list[float]] = {k: [] for k in ("a", "m", "a_n", "m_n")}
+    per = []
     for held in pool:
         others = [c for c in pool if _trial_of(c) != _trial_of(held)]
         res = []
@@ -111,6 +112,7 @@ def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
         (ra, rm, _, f), (ra_n, rm_n, b_n, _) = res
         out["a"].append(ra)
         out["a_n"].append(ra_n)
+        per.append(("leave-one-trial-out (gait-lab trials)", "CTW", ra, rm))
         if np.isfinite(rm):
             out["m"].append(rm)
             out["m_n"].append(rm_n)
@@ -128,7 +130,7 @@ def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
         "trial_angle_rmse_normative_mean_deg": float(np.mean(out["a_n"])),
         "trial_moment_rmse_normative_mean": float(np.mean(out["m_n"])),
         "trial_cycles": float(len(out["a"])), "trial_cycles_moment": float(len(out["m"])),
-    }
+    }, per
 
 
 def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, float]]:
@@ -179,6 +181,7 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
                                        / "bovi2011_mmc3.xls")}
     peaks_in_band = 0
     peaks_total = 0
+    per: list[tuple[str, str, float, float]] = []  # (evaluation, portion, angle, moment)
     for held in level:
         train = [c for c in bovi if c.label != held.label]
         tab = _table(train)
@@ -190,6 +193,7 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, _moment(held))
         stats["angle"].append(ra)
         stats["moment"].append(rm)
+        per.append(("leave-one-speed-out (Bovi)", "CTW", ra, rm))
         if not f & SPEED_CLAMPED:
             stats["angle_in"].append(ra)
             stats["moment_in"].append(rm)
@@ -212,11 +216,21 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         train = [c for c in bovi if not (c.portion == held.portion and c.label == held.label)]
         tab = _table(train)
         a, m, f = predict_cycle(tab, held.portion, held.cadence_steps_per_min, held.cycle)
+        ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, _moment(held))
+        per.append(("leave-one-age-group-out (Bovi)", held.portion, ra, rm))
         rows.append(f"| {held.label} (other age group's {held.portion}) | {held.portion} | "
-                    f"{held.cadence_steps_per_min:.1f} | {_rmse(a, held.knee_angle_deg):.2f} | "
-                    f"{_rmse(m, _moment(held)):.3f} | | | | | | "
+                    f"{held.cadence_steps_per_min:.1f} | {ra:.2f} | {rm:.3f} | | | | | | "
                     f"{'speed clamped' if f & SPEED_CLAMPED else ''} |")
-    trial_rows, trial = _held_out_trials(data_dir, bovi)
+    trial_rows, trial, trial_per = _held_out_trials(data_dir, bovi)
+    per += trial_per
+    portion_rows = ["| evaluation | portion | held-out curves | angle RMSE mean (deg) | "
+                    "moment RMSE mean (N·m/kg) |", "|---|---|---|---|---|"]
+    keys = list(dict.fromkeys((ev, por) for ev, por, _, _ in per))
+    for ev, por in keys + [("all", "all")]:
+        got = [(a, m) for e, p, a, m in per if (e, p) == (ev, por) or ev == "all"]
+        ms = [m for _, m in got if np.isfinite(m)]
+        portion_rows.append(f"| {ev} | {por} | {len(got)} | "
+                            f"{np.mean([a for a, _ in got]):.2f} | {np.mean(ms):.3f} |")
     summary = {
         "loso_angle_rmse_mean_deg": float(np.mean(stats["angle"])),
         "loso_moment_rmse_mean": float(np.mean(stats["moment"])),
@@ -225,7 +239,7 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         **trial,
         "peaks_in_band": peaks_in_band, "peaks_total": peaks_total,
     }
-    return rows + [""] + trial_rows, summary
+    return portion_rows + [""] + rows + [""] + trial_rows, summary
 
 
 def tg_markdown(data_dir: Path) -> list[str]:

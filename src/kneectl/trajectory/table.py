@@ -160,6 +160,17 @@ def _horner(c: list[float], x: float) -> float:
     return y
 
 
+# pmin, 1/span (0 where the span is 0: that input is constant in the entry), angle and moment
+# coefficients, order
+_Static = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...], int]
+
+
+def _compile_static(st: StaticFit, order: int) -> _Static:
+    spans = [hi - lo for lo, hi in zip(st.pmin, st.pmax, strict=True)]
+    return (tuple(st.pmin), tuple(1.0 / d if d > 0 else 0.0 for d in spans),
+            tuple(st.angle), tuple(st.moment), order)
+
+
 class CompiledTable:
     """A table ready for O(1) evaluation: per (portion, phase) the sorted speeds and the
     coefficient lists as plain Python floats."""
@@ -178,9 +189,15 @@ class CompiledTable:
         self.portions = sorted({e.portion for e in table.entries})
         self.fallbacks = table.portion_fallbacks
         self.binary_threshold = table.binary_threshold_bw
-        # linear variant: per entry id, code -> fit (int keys for the hot path)
-        self._codes: dict[int, dict[int, StaticFit]] = {
-            id(e): {int(k): v for k, v in e.by_code.items()} for e in table.entries if e.by_code}
+        # static fits as plain tuples for the hot path (pydantic attribute access per frame
+        # costs more than the arithmetic): per entry id, its fit and, for the linear variant,
+        # code -> fit (order 1)
+        self._static: dict[int, _Static] = {
+            id(e): _compile_static(e.static, table.order_static)
+            for e in table.entries if e.static is not None}
+        self._codes: dict[int, dict[int, _Static]] = {
+            id(e): {int(k): _compile_static(v, 1) for k, v in e.by_code.items()}
+            for e in table.entries if e.by_code}
 
     def resolve(self, portion: str, phase: int) -> tuple[str, int, float | None, int]:
         """(portion, phase, forced tau or None, flags) actually used for a requested cell."""
@@ -223,27 +240,31 @@ class CompiledTable:
     def _entry(self, e: Entry, tau: float, pressures: tuple[float, float, float, float] | None,
                mode: str) -> tuple[float, float, int]:
         if mode in ("static", "linear"):
-            if e.static is None or pressures is None:
+            st = self._static.get(id(e))
+            if st is None or pressures is None:
                 return _horner(e.time.angle, tau), _horner(e.time.moment, tau), STATIC_UNAVAILABLE
-            st = e.static
-            n = self.order_static
             if mode == "linear":
                 thr = self.binary_threshold
                 code = ((pressures[0] >= thr) | (pressures[1] >= thr) << 1
                         | (pressures[2] >= thr) << 2 | (pressures[3] >= thr) << 3)
                 fit = self._codes.get(id(e), {}).get(code)
                 if fit is not None:
-                    st, n = fit, 1
-            ya = st.angle[0]
-            ym = st.moment[0]
+                    st = fit
+            pmin, inv_span, ca, cm, n = st
+            ya = ca[0]
+            ym = cm[0]
             for j in range(4):
-                span = st.pmax[j] - st.pmin[j]
-                x = (pressures[j] - st.pmin[j]) / span if span > 0 else 0.0
+                inv = inv_span[j]
+                x = (pressures[j] - pmin[j]) * inv if inv else 0.0
                 x = 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
+                if n == 1:
+                    ya += ca[1 + j] * x
+                    ym += cm[1 + j] * x
+                    continue
                 p = 1.0
                 for i in range(n):
                     p *= x
-                    ya += st.angle[1 + j * n + i] * p
-                    ym += st.moment[1 + j * n + i] * p
+                    ya += ca[1 + j * n + i] * p
+                    ym += cm[1 + j * n + i] * p
             return ya, ym, 0
         return _horner(e.time.angle, tau), _horner(e.time.moment, tau), 0
