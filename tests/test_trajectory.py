@@ -214,10 +214,33 @@ def test_tg_validation_targets(shared_data: Path) -> None:
     assert st["loso_angle_rmse_mean_deg"] <= 5.0
     assert st["loso_moment_rmse_mean"] <= 0.15
     assert st["peaks_in_band"] >= 0.8 * st["peaks_total"]
+    assert st["schwartz_loso_angle_rmse_mean_deg"] <= 5.0
+    assert st["schwartz_loso_moment_rmse_mean"] <= 0.15
     # leave-one-trial-out on the gait-lab trials (the shipped table's recipe)
     assert st["trial_cycles"] >= 7 and st["trial_cycles_moment"] >= 6
     assert st["trial_angle_rmse_mean_deg"] <= 5.0
     assert st["trial_moment_rmse_mean"] <= 0.15
+
+
+def test_schwartz_reader(shared_data: Path) -> None:
+    from kneectl.analysis.normative import load_schwartz
+
+    f = shared_data / "schwartz2008-speed-normative" / "Schwartz2008.xls"
+    a = load_schwartz(f, 0.74)
+    b = load_schwartz(f, 0.74 * 4)
+    cad = np.array([c.cadence_steps_per_min for c in a])
+    assert np.all(np.diff(cad) > 0)  # very slow ... very fast
+    assert 110 < a[2].cadence_steps_per_min < 135  # free walking of a 10-year-old
+    # cadence ~ L^-1/2: a leg four times as long halves every cadence, ratios unchanged
+    assert np.allclose([c.cadence_steps_per_min for c in b], cad / 2)
+    for c in a:
+        assert c.cycle.size == 51 and c.cycle[0] == 0.0 and c.cycle[-1] == 1.0
+        assert 0.55 <= c.foot_off_fraction <= 0.7
+        assert 40 < c.knee_angle_deg.max() < 70  # swing flexion, degrees
+        assert 0.9 < c.grf_vertical_bw.max() < 1.5  # body weights
+    # sagittal moment (extension positive): extensor peak in loading response grows with speed
+    early = [float(c.knee_moment_nm_per_kg[3:10].max()) for c in a]
+    assert early[-1] > early[0] + 0.2
 
 
 def test_inverse_dynamics_follows_plug_in_gait(shared_data: Path) -> None:

@@ -1,4 +1,5 @@
-"""Readers for the normative gait curves in ``../shared/data`` (Bovi et al. 2011).
+"""Readers for the normative gait curves in ``../shared/data`` (Bovi et al. 2011; Schwartz et
+al. 2008, see :func:`load_schwartz`).
 
 ``bovi2011_mmc3.xls``: mean ± SD over the gait cycle (101 points) per task, for two age groups.
 Curve sheets hold blocks of 101 rows per variable; columns 2-28 are 9 tasks x (-SD, mean, +SD)
@@ -102,4 +103,74 @@ def load_bovi(path: str | Path) -> list[NormativeCycle]:
             strike = float(events.cell_value(strike_row, ev_col)) / 100.0
             out.append(NormativeCycle("bovi2011", group, task, TASK_PORTION[task], cad, cycle,
                                       ang, ang_sd, m, m_sd, fz, off, strike))
+    return out
+
+
+# Schwartz et al. 2008 -------------------------------------------------------------------------
+SCHWARTZ_SPEEDS = ("Very Slow", "Slow", "Free", "Fast", "Very Fast")
+# Leg length (m) that turns the workbook's dimensionless cadence into steps/min. The workbook
+# holds no anthropometrics; 0.74 m is the leg length (about 0.53 x stature) of a 10-year-old of
+# about 1.40 m, the middle of the study's 4-17-year-olds. An assumption, stated in every use:
+# the five speeds keep their ratios whatever the value, so a leave-one-speed-out on Schwartz
+# alone does not depend on it; comparisons with other data sets do (cadence ~ L^-1/2).
+SCHWARTZ_LEG_LENGTH_M = 0.74
+
+
+def load_schwartz(path: str | Path, leg_length_m: float = SCHWARTZ_LEG_LENGTH_M,
+                  ) -> list[NormativeCycle]:
+    """The five walking speeds of Schwartz et al. 2008 (typically developing children).
+
+    Sheets as described in the data's SOURCE.md: per variable 51 rows (0, 0.02, ... 1.00 of the
+    cycle), columns 2-16 = 5 speeds x (-1 SD, mean, +1 SD). Knee angle: "Knee Flex/Extension"
+    (deg, flexion positive); knee moment: the *first* block labelled "Knee Ext/Flexion" (the
+    second, with the same label, changes little with speed and is read as the frontal-plane
+    moment), N·m/kg, extension positive; vertical GRF in body weights (the "% Body Weight"
+    header notwithstanding: stance values are 0.6-1.3). Cadence (steps/min) = the ANOVA sheet's
+    dimensionless cadence (Hof: steps/s over sqrt(g / L)) x sqrt(g / ``leg_length_m``) x 60.
+    """
+    import xlrd
+
+    p = Path(path)
+    try:
+        book = xlrd.open_workbook(str(p))
+    except (OSError, xlrd.XLRDError) as exc:
+        raise InputError(f"{p}: cannot read the workbook ({exc})") from None
+    if not leg_length_m > 0:
+        raise InputError(f"{p}: leg length must be > 0 m, got {leg_length_m}")
+    rot = book.sheet_by_name("Joint Rotations")
+    mom = book.sheet_by_name("Joint Moments")
+    grf = book.sheet_by_name("Ground Reaction Forces")
+    events = book.sheet_by_name("Cycle Events")
+    anova = book.sheet_by_name("ANOVA")
+    knee_r = _block(rot, "Knee Flex/Extension")
+    knee_m = _block(mom, "Knee Ext/Flexion")
+    vert = _block(grf, "Vertical")
+    r_cad = _block(anova, "Dimensionless Cadence")
+    cadence_hat = {}
+    for r in range(r_cad, r_cad + len(SCHWARTZ_SPEEDS)):
+        cadence_hat[str(anova.cell_value(r, 1)).strip()] = float(anova.cell_value(r, 3))
+    ev = {str(events.cell_value(r, 0)).split("[")[0].strip().lower(): r
+          for r in range(2, events.nrows)}
+
+    def curve(sheet: Any, row0: int, s: int) -> tuple[np.ndarray, np.ndarray]:
+        col = 2 + 3 * s
+        lo = np.array([sheet.cell_value(row0 + i, col) for i in range(51)], dtype=np.float64)
+        mean = np.array([sheet.cell_value(row0 + i, col + 1) for i in range(51)],
+                        dtype=np.float64)
+        return mean, np.asarray(mean - lo, dtype=np.float64)
+
+    cycle = np.array([rot.cell_value(knee_r + i, 1) for i in range(51)], dtype=np.float64)
+    scale = np.sqrt(9.81 / leg_length_m) * 60.0
+    out = []
+    for s, speed in enumerate(SCHWARTZ_SPEEDS):
+        if speed not in cadence_hat:
+            raise InputError(f"{p}: sheet 'ANOVA': no dimensionless cadence for '{speed}'")
+        ang, ang_sd = curve(rot, knee_r, s)
+        m, m_sd = curve(mom, knee_m, s)
+        fz, _ = curve(grf, vert, s)
+        off = float(events.cell_value(ev["ipsilateral foot off"], 1 + 2 * s))
+        strike = float(events.cell_value(ev["opposite foot contact"], 1 + 2 * s))
+        out.append(NormativeCycle("schwartz2008", "children", speed, "CTW",
+                                  cadence_hat[speed] * scale, cycle, ang, ang_sd, m, m_sd, fz,
+                                  off, strike))
     return out

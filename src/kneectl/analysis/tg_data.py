@@ -7,6 +7,7 @@
   (Table 1 body; N·m divided by the body mass estimated from the plates), localized pressures
   from the plates' vertical force and centre of pressure (foot model): :func:`bmclab_cycles`.
   These build the default table shipped with kneectl.
+* Schwartz et al. 2008 speed curves (children, no licence: local use only): :func:`schwartz_cycles`.
 * C3D trials with Plug-in-Gait outputs and gait events (gait-pig.c3d, C3D.ORG sample: no licence
   stated, local tables and validation only): one cycle per pair of consecutive foot strikes of
   each side, knee angle and moment from the file; the moment only for cycles whose stance is on
@@ -21,7 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from kneectl.analysis.gait_input import load_bmclab_cycle, read_cortex_forces
-from kneectl.analysis.normative import load_bovi
+from kneectl.analysis.normative import (
+    SCHWARTZ_LEG_LENGTH_M,
+    NormativeCycle,
+    load_bovi,
+    load_schwartz,
+)
 from kneectl.errors import InputError
 from kneectl.plant.model import AKPModel
 from kneectl.trajectory.build import TrainingCycle
@@ -41,6 +47,13 @@ BMCLAB_SOURCE = Source(
     licence="CC BY 4.0 (Marcos Duarte / BMClab, https://github.com/BMClab/BMC)",
     citation="Duarte M. Notes on Scientific Computing for Biomechanics and Motor Control",
     cycles=[])
+SCHWARTZ_FILE = "schwartz2008-speed-normative/Schwartz2008.xls"
+SCHWARTZ_SOURCE = Source(
+    name="Schwartz et al. 2008 (J Biomech 41:1639-1650), electronic addendum Schwartz.xls; "
+         f"cadence from the dimensionless cadence with an assumed leg length of "
+         f"{SCHWARTZ_LEG_LENGTH_M} m",
+    files=[SCHWARTZ_FILE], licence="none stated (Elsevier supplementary material): local use only",
+    citation="Schwartz MH, Rozumalski A, Trost JP. J Biomech 41 (2008) 1639-1650", cycles=[])
 C3D_FILE = "c3d-org-gait-samples/gait-pig.c3d"
 C3D_SOURCE = Source(
     name="C3D.ORG sample gait-pig.c3d (Vicon Plug-in-Gait angles and moments, EVENT group)",
@@ -81,14 +94,25 @@ def c3d_cycles(path: Path) -> list[TrainingCycle]:
     return out
 
 
-def bovi_cycles(data_dir: Path) -> list[TrainingCycle]:
+def _normative_training(curves: list[NormativeCycle]) -> list[TrainingCycle]:
     out = []
-    for c in load_bovi(data_dir / BOVI_FILE):
+    for c in curves:
         p = cycle_pressures(c.cycle, c.grf_vertical_bw, c.foot_off_fraction,
                             c.contralateral_strike_fraction)
         out.append(TrainingCycle(c.label, c.portion, c.cadence_steps_per_min, c.cycle,
                                  c.knee_angle_deg, c.knee_moment_nm_per_kg, p))
     return out
+
+
+def bovi_cycles(data_dir: Path) -> list[TrainingCycle]:
+    return _normative_training(load_bovi(data_dir / BOVI_FILE))
+
+
+def schwartz_cycles(data_dir: Path,
+                    leg_length_m: float = SCHWARTZ_LEG_LENGTH_M) -> list[TrainingCycle]:
+    """Schwartz et al. 2008, five speeds; cadence from the dimensionless cadence and an assumed
+    leg length (see :data:`kneectl.analysis.normative.SCHWARTZ_LEG_LENGTH_M`)."""
+    return _normative_training(load_schwartz(data_dir / SCHWARTZ_FILE, leg_length_m))
 
 
 def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:

@@ -3,6 +3,8 @@
 * leave-one-speed-out on the Bovi et al. level-walking curves (5 speed classes x 2 age groups):
   the table is built from the other nine curves and predicts the held-out one at its cadence;
   stairs (one curve per age group): leave-one-group-out;
+* leave-one-speed-out on the Schwartz et al. curves (5 speeds, children), and each normative set
+  predicted by a table of the other (cross-laboratory);
 * leave-one-trial-out on the gait-lab trials - BMClab walk1 and walk2 (knee angle from markers,
   moment by inverse dynamics) and the C3D trial gait-pig.c3d (Plug-in-Gait knee angle and
   moment, gait events from the file; moment only for the cycles whose stance is on a force
@@ -23,12 +25,16 @@ from pathlib import Path
 
 import numpy as np
 
+from kneectl.analysis.normative import SCHWARTZ_LEG_LENGTH_M, NormativeCycle
 from kneectl.analysis.tg_data import (
+    BOVI_FILE,
     BOVI_SOURCE,
     C3D_FILE,
+    SCHWARTZ_FILE,
     bmclab_cycles,
     bovi_cycles,
     c3d_cycles,
+    schwartz_cycles,
 )
 from kneectl.trajectory.build import TrainingCycle, build_table
 from kneectl.trajectory.table import SPEED_CLAMPED, CompiledTable, flag_names
@@ -166,24 +172,20 @@ def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, floa
     return out
 
 
-def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
-    bovi = bovi_cycles(data_dir)
-    level = [c for c in bovi if c.portion == "CTW"]
-    rows = ["| held out | portion | cadence (steps/min) | angle RMSE time (deg) | "
-            "moment RMSE time (N·m/kg) | angle RMSE static | moment RMSE static | "
-            "angle RMSE linear variant | "
-            "peak stance flexion pred / band (deg) | peak swing flexion pred / band (deg) | "
-            "flags |", "|" + "---|" * 11]
-    stats: dict[str, list[float]] = {"angle": [], "moment": [], "angle_in": [], "moment_in": []}
-    from kneectl.analysis.normative import load_bovi
+def _leave_one_speed_out(level: list[TrainingCycle], pool: list[TrainingCycle],
+                         bands: dict[str, NormativeCycle], name: str,
+                         ) -> tuple[list[str], dict[str, list[float]], tuple[int, int]]:
+    """Each level-walking curve of ``level`` predicted by a table of the rest of ``pool``.
 
-    sd = {c.label: c for c in load_bovi(data_dir / "bovi2011-multitask-normative"
-                                       / "bovi2011_mmc3.xls")}
+    Returns the table rows, the RMSE lists ("angle", "moment"; "angle_in", "moment_in" for the
+    held-out speeds inside the remaining bins) and (peaks in band, peaks).
+    """
+    rows = []
+    stats: dict[str, list[float]] = {"angle": [], "moment": [], "angle_in": [], "moment_in": []}
     peaks_in_band = 0
     peaks_total = 0
-    per: list[tuple[str, str, float, float]] = []  # (evaluation, portion, angle, moment)
     for held in level:
-        train = [c for c in bovi if c.label != held.label]
+        train = [c for c in pool if c.label != held.label]
         tab = _table(train)
         a, m, f = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle)
         sa, sm, _ = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle,
@@ -193,11 +195,10 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, _moment(held))
         stats["angle"].append(ra)
         stats["moment"].append(rm)
-        per.append(("leave-one-speed-out (Bovi)", "CTW", ra, rm))
         if not f & SPEED_CLAMPED:
             stats["angle_in"].append(ra)
             stats["moment_in"].append(rm)
-        ref = sd[held.label]
+        ref = bands[held.label]
         cells = []
         for lo, hi in ((0.0, 0.4), (0.6, 1.0)):
             sel = (held.cycle >= lo) & (held.cycle <= hi)
@@ -212,6 +213,49 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
                     f"{_rmse(sm, _moment(held)):.3f} | "
                     f"{_rmse(la, held.knee_angle_deg):.2f} | {cells[0]} | {cells[1]} | "
                     f"{'speed clamped' if f & SPEED_CLAMPED else ''} |")
+    return rows, stats, (peaks_in_band, peaks_total)
+
+
+def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
+    from kneectl.analysis.normative import load_bovi, load_schwartz
+
+    bovi = bovi_cycles(data_dir)
+    level = [c for c in bovi if c.portion == "CTW"]
+    rows = ["| held out | portion | cadence (steps/min) | angle RMSE time (deg) | "
+            "moment RMSE time (N·m/kg) | angle RMSE static | moment RMSE static | "
+            "angle RMSE linear variant | "
+            "peak stance flexion pred / band (deg) | peak swing flexion pred / band (deg) | "
+            "flags |", "|" + "---|" * 11]
+    sd = {c.label: c for c in load_bovi(data_dir / BOVI_FILE)}
+    per: list[tuple[str, str, float, float]] = []  # (evaluation, portion, angle, moment)
+    r, stats, (peaks_in_band, peaks_total) = _leave_one_speed_out(level, bovi, sd, "Bovi")
+    rows += r
+    per += [("leave-one-speed-out (Bovi)", "CTW", a, m)
+            for a, m in zip(stats["angle"], stats["moment"], strict=True)]
+    sz_stats: dict[str, list[float]] = {}
+    sz_peaks = (0, 0)
+    cross: list[tuple[float, float]] = []
+    cross_rows: list[str] = []
+    if (data_dir / SCHWARTZ_FILE).exists():
+        sz = schwartz_cycles(data_dir)
+        sz_sd = {c.label: c for c in load_schwartz(data_dir / SCHWARTZ_FILE)}
+        r, sz_stats, sz_peaks = _leave_one_speed_out(sz, sz, sz_sd, "Schwartz")
+        rows += r
+        per += [("leave-one-speed-out (Schwartz)", "CTW", a, m)
+                for a, m in zip(sz_stats["angle"], sz_stats["moment"], strict=True)]
+        cross_rows = ["| held out | table from | cadence (steps/min) | angle RMSE (deg) | "
+                      "angle bias (deg) | moment RMSE (N·m/kg) | flags |",
+                      "|---|---|---|---|---|---|---|"]
+        for held_set, train, name in ((sz, bovi, "Bovi (adults)"),
+                                      (level, sz, "Schwartz (children)")):
+            tab = _table(train)
+            for held in held_set:
+                a, m, f = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle)
+                ra, rm = _rmse(a, held.knee_angle_deg), _rmse(m, _moment(held))
+                cross.append((ra, rm))
+                cross_rows.append(f"| {held.label} | {name} | {held.cadence_steps_per_min:.1f} "
+                                  f"| {ra:.2f} | {_bias(a, held.knee_angle_deg):+.2f} | "
+                                  f"{rm:.3f} | {flag_names(f)} |")
     for held in [c for c in bovi if c.portion in ("CGU", "CGD")]:
         train = [c for c in bovi if not (c.portion == held.portion and c.label == held.label)]
         tab = _table(train)
@@ -239,7 +283,17 @@ def validate_tg(data_dir: Path) -> tuple[list[str], dict[str, float]]:
         **trial,
         "peaks_in_band": peaks_in_band, "peaks_total": peaks_total,
     }
-    return portion_rows + [""] + rows + [""] + trial_rows, summary
+    if sz_stats:
+        summary |= {
+            "schwartz_loso_angle_rmse_mean_deg": float(np.mean(sz_stats["angle"])),
+            "schwartz_loso_moment_rmse_mean": float(np.mean(sz_stats["moment"])),
+            "schwartz_loso_angle_rmse_inside_deg": float(np.mean(sz_stats["angle_in"])),
+            "schwartz_loso_moment_rmse_inside": float(np.mean(sz_stats["moment_in"])),
+            "schwartz_peaks_in_band": sz_peaks[0], "schwartz_peaks_total": sz_peaks[1],
+            "cross_angle_rmse_mean_deg": float(np.mean([a for a, _ in cross])),
+            "cross_moment_rmse_mean": float(np.mean([m for _, m in cross]))}
+    return (portion_rows + [""] + rows + [""] + trial_rows
+            + ([""] + cross_rows if cross_rows else []), summary)
 
 
 def tg_markdown(data_dir: Path) -> list[str]:
@@ -252,10 +306,25 @@ def tg_markdown(data_dir: Path) -> list[str]:
         "pressure code) and evaluated on data they were not built from "
         "(see `kneectl.analysis.tg_validation`). Targets: angle RMSE <= "
         f"{ANGLE_TARGET_DEG:g} deg, moment RMSE <= {MOMENT_TARGET:g} N·m/kg.", "",
-        f"- leave-one-speed-out, level walking, mean over the 10 held-out curves: angle "
+        f"- leave-one-speed-out on Bovi et al. 2011, level walking, mean over the 10 held-out "
+        "curves: angle "
         f"**{st['loso_angle_rmse_mean_deg']:.2f} deg**, moment "
         f"**{st['loso_moment_rmse_mean']:.3f} N·m/kg** (speeds inside the remaining bins: "
         f"{st['loso_angle_rmse_inside_deg']:.2f} deg, {st['loso_moment_rmse_inside']:.3f})",
+        *([f"- leave-one-speed-out on Schwartz et al. 2008 (children, 5 speeds; cadence from "
+           "the dimensionless cadence with an assumed leg length of "
+           f"{SCHWARTZ_LEG_LENGTH_M} m, which this comparison does not depend on): angle "
+           f"**{st['schwartz_loso_angle_rmse_mean_deg']:.2f} deg**, moment "
+           f"**{st['schwartz_loso_moment_rmse_mean']:.3f} N·m/kg** (inside the remaining "
+           f"bins: {st['schwartz_loso_angle_rmse_inside_deg']:.2f} deg, "
+           f"{st['schwartz_loso_moment_rmse_inside']:.3f}); peaks in band "
+           f"{st['schwartz_peaks_in_band']} of {st['schwartz_peaks_total']}",
+           "- across the two normative sets (a table from one predicting the other; this one "
+           f"does depend on the assumed leg length): angle "
+           f"{st['cross_angle_rmse_mean_deg']:.2f} deg, moment "
+           f"{st['cross_moment_rmse_mean']:.3f} N·m/kg, mostly a 3-6 deg offset of the knee's "
+           "zero between the two laboratories (last table)"]
+          if "schwartz_loso_angle_rmse_mean_deg" in st else []),
         f"- leave-one-trial-out on the gait-lab trials (BMClab walk1, walk2, gait-pig.c3d; "
         "table from the other trials, the shipped table's recipe), mean over "
         f"{st['trial_cycles']:.0f} held-out cycles: angle "
@@ -279,5 +348,6 @@ def tg_markdown(data_dir: Path) -> list[str]:
         "moment with correlation " + ", ".join(f"{r:.3f}" for _, r, _, _ in idc) + " (implied "
         "body mass " + ", ".join(f"{k:.0f}" for _, _, k, _ in idc) + " kg, residual "
         + ", ".join(f"{e:.1f}" for _, _, _, e in idc) + " N·m)",
-        f"- peak stance / swing flexion inside the held-out mean +- 1 SD: "
+        f"- peak stance / swing flexion of the Bovi leave-one-speed-out inside the held-out "
+        "mean +- 1 SD: "
         f"{st['peaks_in_band']} of {st['peaks_total']}", ""] + rows + [""]

@@ -21,7 +21,7 @@ from kneectl.trajectory.generator import generate_batch
 from kneectl.trajectory.table import CompiledTable, TableFile, flag_names, load_table, table_json
 
 DEFAULT_TABLE = "tg_default_table.json"
-SOURCES = ("bmclab", "bovi", "c3d")
+SOURCES = ("bmclab", "bovi", "schwartz", "c3d")
 
 
 def default_table_path() -> Path:
@@ -34,9 +34,11 @@ def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCy
         BOVI_SOURCE,
         C3D_FILE,
         C3D_SOURCE,
+        SCHWARTZ_SOURCE,
         bmclab_cycles,
         bovi_cycles,
         c3d_cycles,
+        schwartz_cycles,
     )
 
     cycles: list[TrainingCycle] = []
@@ -48,6 +50,9 @@ def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCy
         elif name == "bovi":
             cs = bovi_cycles(data_dir)
             sources.append(BOVI_SOURCE.model_copy(update={"cycles": [c.label for c in cs]}))
+        elif name == "schwartz":
+            cs = schwartz_cycles(data_dir)
+            sources.append(SCHWARTZ_SOURCE.model_copy(update={"cycles": [c.label for c in cs]}))
         elif name == "c3d":
             f = data_dir / C3D_FILE
             if not f.exists():

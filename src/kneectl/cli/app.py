@@ -217,8 +217,9 @@ app.add_typer(table_app, name="table")
 def table_build(
     out: Annotated[Path, typer.Option("--out", "-o", help="Table file to write (JSON).")],
     sources: Annotated[list[str] | None, typer.Argument(
-        help="Training data: bmclab (CC BY 4.0; the shipped default), bovi (normative "
-             "curves) and c3d (gait-pig.c3d); bovi and c3d state no licence: local use only.",
+        help="Training data: bmclab (CC BY 4.0; the shipped default), bovi and schwartz "
+             "(normative curves) and c3d (gait-pig.c3d); all but bmclab state no licence: "
+             "local use only.",
         show_default=False)] = None,
     data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
     phases: Annotated[int, typer.Option(help="Phases per gait cycle.")] = 25,
