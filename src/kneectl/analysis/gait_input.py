@@ -311,3 +311,114 @@ def load_c3d_cycle(path: str | Path, side: str = "right", h_s: float = 0.005,
                         _spline(t_m, filt["TIO"]), t_f, fx, fy, contact, cop_x, use_cop, None,
                         None,
                         f"{p.name}, {side} leg, {t0:.3f}-{t1:.3f} s")
+
+
+@dataclass(frozen=True)
+class LimbCycle:
+    """One gait cycle of a single-limb trial: the model inputs and the subject's body mass."""
+
+    motion: DesiredMotion
+    body_mass_kg: float
+    foot_off_fraction: float
+
+
+def load_bmclab_limb_cycle(path: str | Path, h_s: float = 0.005,
+                           rigid_tolerance_mm: float = 15.0) -> LimbCycle:
+    """One gait cycle from a BMClab single-limb file (``BiomecII2018_gait_d.txt`` / ``_n.txt``).
+
+    The file (tab-separated, about 150 Hz) holds one leg's anatomical landmarks (mm) and one
+    force plate (N; Fy vertical, COP in mm). Sagittal plane: lab X (walking direction) and Y
+    (up). Joint centres: hip = femoral head (FH), knee = midpoint of the epicondyles (LE, ME),
+    ankle = midpoint of the malleoli (LM, MM); foot: calcaneus (CA) to first metatarsal head
+    (FM). A pair whose distance is not rigid (range over the trial > ``rigid_tolerance_mm``) is
+    not averaged: its lateral landmark alone is used, and the source string says so (``_n``'s
+    medial epicondyle jumps, LE-ME 160-334 mm; in ``_d`` it is 124-132 mm). Filters as
+    :func:`load_bmclab_cycle` (6 Hz markers, 20 Hz forces, zero lag).
+
+    The cycle runs from the plate contact's onset (vertical force > 20 N) to the next heel
+    strike, which is off the plate: the first instant after the swing's highest heel when the
+    calcaneus marker's forward speed is back down to its value at the plate strike (the
+    calcaneus *height* is not a usable criterion: it is back at its strike height 0.1 s before
+    the strike, while the foot still swings forward). ``_d`` ends before that (its heel still
+    moves at 1.11 m/s, 0.81 at its first strike) and raises :class:`InputError`. Body mass
+    (kg): the stance's vertical impulse is half a stride's body-weight impulse in symmetric
+    gait, m = 2 * int(Fy dt) / (g T).
+    """
+    from scipy.signal import butter, filtfilt
+
+    p = Path(path)
+    try:
+        lines = p.read_text().splitlines()
+        names = lines[0].split("\t")
+        data = np.array([[float(v) if v.strip() else np.nan for v in ln.split("\t")]
+                         for ln in lines[1:] if ln.strip()], dtype=np.float64)
+    except (OSError, ValueError, IndexError) as exc:
+        raise InputError(f"{p}: cannot read the single-limb file ({exc})") from None
+    need = ("Time", "FHx", "LEx", "MEx", "LMx", "MMx", "CAx", "FMx", "Fx", "Fy", "COPx")
+    for name in need:
+        if name not in names:
+            raise InputError(f"{p}: no column '{name}'")
+    if data.shape[1] != len(names) or not np.isfinite(data).all():
+        raise InputError(f"{p}: rows with missing or extra values")
+
+    def col(name: str) -> FloatArray:
+        return data[:, names.index(name)]
+
+    t = col("Time")
+    # the Time column is rounded to 1 ms (steps of 6 and 7 ms): a uniform grid at its mean rate
+    rate = (t.size - 1) / (t[-1] - t[0])
+    t = t[0] + np.arange(t.size) / rate
+    bm, am = butter(4, 6.0 / (rate / 2))
+    bf, af = butter(4, 20.0 / (rate / 2))
+
+    def point(*labels: str) -> FloatArray:
+        xy = np.mean([np.column_stack((col(f"{n}x"), col(f"{n}y"))) for n in labels], axis=0)
+        return np.asarray(filtfilt(bm, am, xy / 1000.0, axis=0), dtype=np.float64)
+
+    notes = []
+
+    def centre(lateral: str, medial: str) -> FloatArray:
+        d = np.linalg.norm(np.column_stack([col(lateral + a) - col(medial + a) for a in "xyz"]),
+                           axis=1)
+        if float(d.max() - d.min()) > rigid_tolerance_mm:
+            notes.append(f"{lateral} alone ({lateral}-{medial} {d.min():.0f}-{d.max():.0f} mm)")
+            return point(lateral)
+        return point(lateral, medial)
+
+    hip, knee, ankle = point("FH"), centre("LE", "ME"), centre("LM", "MM")
+    heel, mt = point("CA"), point("FM")
+    fy_raw = col("Fy")
+    contact = fy_raw > 20.0
+    if not contact.any():
+        raise InputError(f"{p}: the force plate is never loaded (Fy <= 20 N)")
+    on = int(np.argmax(contact))
+    off = on + int(np.argmax(~contact[on:])) if (~contact[on:]).any() else contact.size - 1
+    if off == contact.size - 1:
+        raise InputError(f"{p}: the foot does not leave the plate")
+    # the next strike: after the swing's highest heel, the instant the heel's forward speed
+    # has dropped back to its value at the plate strike (the same kinematic state as at t0)
+    heel_v = _spline(t, heel)(t, 1)[:, 0]
+    v0 = heel_v[on]
+    top = off + int(np.argmax(heel[off:, 1]))
+    back = np.flatnonzero(heel_v[top:] <= v0)
+    if back.size == 0:
+        raise InputError(f"{p}: the recording ends before the next heel strike (the heel "
+                         f"still moves forward at {heel_v[-1]:.2f} m/s, {v0:.2f} at the strike)")
+    k1 = top + int(back[0])
+    # the crossing between frames, for a cycle period finer than one frame
+    y0, y1 = heel_v[k1 - 1], heel_v[k1]
+    t1 = float(t[k1 - 1] + (t[k1] - t[k1 - 1]) * (y0 - v0) / (y0 - y1))
+    t0 = float(t[on])
+    period = t1 - t0
+    fy = filtfilt(bf, af, fy_raw) * contact
+    fx = filtfilt(bf, af, col("Fx")) * contact
+    load = fy_raw * contact
+    impulse = float(np.sum(0.5 * (load[1:] + load[:-1]) * np.diff(t)))  # N·s, trapezoidal
+    mass = 2.0 * impulse / (9.81 * period)
+    cop_x = np.where(contact, col("COPx") / 1000.0, np.nan)
+    grid, h, n = _cycle_grid(t0, t1, h_s, 0.0, float(t[-1]))
+    motion = build_motion(grid, h, n, _spline(t, hip), _spline(t, knee), _spline(t, ankle), t,
+                          fx, fy, contact, cop_x, True, _spline(t, heel), _spline(t, mt),
+                          f"{p.name}, {t0:.3f}-{t1:.3f} s"
+                          + (f" ({'; '.join(notes)})" if notes else ""))
+    return LimbCycle(motion, mass, float((t[off] - t0) / period))

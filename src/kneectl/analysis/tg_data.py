@@ -6,6 +6,11 @@
   from markers (flexion = phi_T - phi_S), knee moment by inverse dynamics of the prosthesis model
   (Table 1 body; N·m divided by the body mass estimated from the plates), localized pressures
   from the plates' vertical force and centre of pressure (foot model): :func:`bmclab_cycles`.
+  BMClab's single-limb class trials BiomecII2018_gait_d/_n (CC BY 4.0; ``_d`` ends before its
+  second heel strike, so only ``_n`` gives a cycle): one cycle each, knee
+  angle from the femoral head, epicondyles and malleoli, moment by the same inverse dynamics
+  (mass from the stance impulse), the contralateral foot's pressures modelled half a cycle
+  later (see :func:`kneectl.analysis.gait_input.load_bmclab_limb_cycle`).
   These build the default table shipped with kneectl.
 * Schwartz et al. 2008 speed curves (children, no licence: local use only): :func:`schwartz_cycles`.
 * C3D trials with Plug-in-Gait outputs and gait events (gait-pig.c3d, C3D.ORG sample: no licence
@@ -21,7 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kneectl.analysis.gait_input import load_bmclab_cycle, read_cortex_forces
+from kneectl.analysis.gait_input import (
+    load_bmclab_cycle,
+    load_bmclab_limb_cycle,
+    read_cortex_forces,
+)
 from kneectl.analysis.normative import (
     SCHWARTZ_LEG_LENGTH_M,
     NormativeCycle,
@@ -40,10 +49,13 @@ BOVI_SOURCE = Source(
     files=[BOVI_FILE], licence="none stated (Elsevier supplementary material): local use only",
     citation="Bovi G, Rabuffetti M, Mazzoleni P, Ferrarin M. Gait Posture 33 (2011) 6-13",
     cycles=[])
+BMCLAB_LIMB_FILES = ("BiomecII2018_gait_d.txt", "BiomecII2018_gait_n.txt")
 BMCLAB_SOURCE = Source(
-    name="BMClab BMC repository, walk1/walk2 markers and force plates",
+    name="BMClab BMC repository, walk1/walk2 markers and force plates, and the single-limb "
+         "class trials BiomecII2018_gait_d/_n (landmarks and one force plate)",
     files=["bmclab-bmc-gait/walk1.trc", "bmclab-bmc-gait/walk1.forces",
-           "bmclab-bmc-gait/walk2.trc", "bmclab-bmc-gait/walk2.forces"],
+           "bmclab-bmc-gait/walk2.trc", "bmclab-bmc-gait/walk2.forces"]
+    + [f"bmclab-bmc-gait/{f}" for f in BMCLAB_LIMB_FILES],
     licence="CC BY 4.0 (Marcos Duarte / BMClab, https://github.com/BMClab/BMC)",
     citation="Duarte M. Notes on Scientific Computing for Biomechanics and Motor Control",
     cycles=[])
@@ -144,6 +156,26 @@ def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
             cadence = 120.0 / m.period_s
             out.append(TrainingCycle(f"bmclab:{trial}:{side}", "CTW", cadence, cyc, knee,
                                      u1[: n + 1] / mass, p))
+    for name in BMCLAB_LIMB_FILES:
+        f = d / name
+        if not f.exists():
+            continue
+        try:
+            lc = load_bmclab_limb_cycle(f)
+        except InputError:
+            continue  # _d ends before its second heel strike: no complete cycle
+        m = lc.motion
+        n = m.n_cycle
+        u1, _ = model.inverse_dynamics(m.phi_s, m.phi_t, m.dphi_s, m.dphi_t, m.ddphi_s,
+                                       m.ddphi_t, m.inputs)
+        cyc = (m.t[: n + 1] - m.t[0]) / m.period_s
+        fz = m.inputs[: n + 1, 3]
+        cop = m.cop_foot_fraction[: n + 1] if m.cop_foot_fraction is not None else None
+        # one leg only: the contralateral foot is modelled half a cycle later (symmetric gait)
+        p = cycle_pressures(cyc, fz / (lc.body_mass_kg * 9.81), lc.foot_off_fraction, 0.5, cop)
+        knee = np.degrees(m.phi_t[: n + 1] - m.phi_s[: n + 1])
+        out.append(TrainingCycle(f"bmclab:{f.stem}:limb", "CTW", 120.0 / m.period_s, cyc, knee,
+                                 u1[: n + 1] / lc.body_mass_kg, p))
     return out
 
 

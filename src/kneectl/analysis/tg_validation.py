@@ -5,11 +5,12 @@
   stairs (one curve per age group): leave-one-group-out;
 * leave-one-speed-out on the Schwartz et al. curves (5 speeds, children), and each normative set
   predicted by a table of the other (cross-laboratory);
-* leave-one-trial-out on the gait-lab trials - BMClab walk1 and walk2 (knee angle from markers,
-  moment by inverse dynamics) and the C3D trial gait-pig.c3d (Plug-in-Gait knee angle and
-  moment, gait events from the file; moment only for the cycles whose stance is on a force
-  plate): the table is built from the other trials (every cycle of the held-out trial, both
-  legs, is left out), and once more with the Bovi curves added (the cross-laboratory case);
+* leave-one-trial-out on the gait-lab trials - BMClab walk1, walk2 and the single-limb class
+  trial BiomecII2018_gait_n (knee angle from markers, moment by inverse dynamics) and the C3D
+  trial gait-pig.c3d (Plug-in-Gait knee angle and moment, gait events from the file; moment
+  only for the cycles whose stance is on a force plate): the table is built from the other
+  trials (every cycle of the held-out trial, both legs, is left out), and once more with the
+  Bovi curves added (the cross-laboratory case);
 * kneectl's inverse dynamics against Plug-in-Gait's knee moment on gait-pig (the check behind
   the BMClab reference moments);
 * peak stance flexion (max over 0-40 % of the cycle) and peak swing flexion (max over 60-100 %)
@@ -90,7 +91,8 @@ def _trial_of(c: TrainingCycle) -> str:
 
 def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
                      ) -> tuple[list[str], dict[str, float], list[tuple[str, str, float, float]]]:
-    """Leave-one-trial-out over the gait-lab trials (BMClab walk1, walk2, gait-pig.c3d).
+    """Leave-one-trial-out over the gait-lab trials (BMClab walk1, walk2, BiomecII2018_gait_n,
+    gait-pig.c3d).
 
     Two tables per held-out trial, both without any cycle of it: (a) the other gait-lab trials
     only - the recipe of the shipped table, gait-lab data predicting gait-lab data; (b) the same
@@ -325,15 +327,19 @@ def tg_markdown(data_dir: Path) -> list[str]:
            f"{st['cross_moment_rmse_mean']:.3f} N·m/kg, mostly a 3-6 deg offset of the knee's "
            "zero between the two laboratories (last table)"]
           if "schwartz_loso_angle_rmse_mean_deg" in st else []),
-        f"- leave-one-trial-out on the gait-lab trials (BMClab walk1, walk2, gait-pig.c3d; "
+        f"- leave-one-trial-out on the gait-lab trials (BMClab walk1, walk2, BiomecII2018_gait_n, "
+        "gait-pig.c3d; "
         "table from the other trials, the shipped table's recipe), mean over "
         f"{st['trial_cycles']:.0f} held-out cycles: angle "
         f"**{st['trial_angle_rmse_mean_deg']:.2f} deg** (worst "
         f"{st['trial_angle_rmse_worst_deg']:.2f}), moment "
         f"**{st['trial_moment_rmse_mean']:.3f} N·m/kg** over the "
         f"{st['trial_cycles_moment']:.0f} cycles with a measured stance moment (worst "
-        f"{st['trial_moment_rmse_worst']:.3f}); most held-out cycles need the speed clamp, "
-        "the trials' cadences barely overlap",
+        f"{st['trial_moment_rmse_worst']:.3f})"
+        + ("" if st["trial_moment_rmse_mean"] <= MOMENT_TARGET else
+           " - the moment target is missed") + "; with one subject per speed bin, the "
+        "table's speed axis here mostly separates subjects, and several held-out cycles need "
+        "the speed clamp",
         "- the same with the Bovi normative curves added to each table: angle "
         f"{st['trial_angle_rmse_normative_mean_deg']:.2f} deg, moment "
         f"{st['trial_moment_rmse_normative_mean']:.3f} N·m/kg. The angle error is a constant "
