@@ -40,6 +40,7 @@ bench: $(STAMP)
 ## Rebuild the packaged default TG table from the CC BY 4.0 BMClab trials
 table: $(STAMP)
 	$(BIN)/kneectl table build --data ../shared/data --out src/kneectl/data/tg_default_table.json bmclab
+	$(BIN)/kneectl table thigh --data ../shared/data --out src/kneectl/data/thigh_template.json
 
 ## Popović 1991 torque-limit study (out/torque-limits) and its report (docs/popovic1991.md)
 study: $(STAMP)

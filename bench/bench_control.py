@@ -4,6 +4,7 @@
   model's affine terms P, G of Eq. 11 that it needs each step), to compare with the paper's
   98 multiplications, 51 additions, 6 trigonometric functions, < 3 ms on a 68HC11 at 20 ms;
 * microseconds per step of the PID family (target p50 <= 2 us);
+* the closed loop's cost per recording frame, walking leg and knee rig;
 * the whole torque-limit study's run time (target <= 5 s for 10 limits, both methods).
 """
 
@@ -77,6 +78,15 @@ def main() -> int:
                      ("impedance", lambda i: imp.step(0.29, 0.1, "CTW"))):
         p50, p99 = timed(fn)
         print(f"  {name:34s} p50 {p50:.2f} us, p99 {p99:.2f} us")
+    from kneectl.analysis.run_outputs import run_closed_loop
+
+    print("Closed loop on the bundled 40 s sample, per 100 Hz frame (PRM + TG + 10 control "
+          "steps of PID, supervisor and plant):")
+    for leg in ("walking", "rig"):
+        res, _ = run_closed_loop(None, None, None, leg=leg)
+        f50, f99 = np.percentile(res.step_us, 50), np.percentile(res.step_us, 99)
+        print(f"  {leg:8s} p50 {f50:.1f} us, p99 {f99:.1f} us per frame "
+              f"({f50 / 10:.1f} us per 1 kHz step; knee RMS {res.rms_error_deg:.2f} deg)")
     if (SHARED / "bmclab-bmc-gait").is_dir():
         from kneectl.analysis.torque_study import run_study
 

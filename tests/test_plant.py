@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from kneectl._config import package_data_path
 from kneectl.plant.model import AKPModel, GaitInput, joint_energy, load_popovic_data, table1_body
 
 FREE = GaitInput(0.0, 0.0, 0.0, 0.0, 0.0)
@@ -122,3 +123,44 @@ def test_c3d_trial_as_model_input(shared_data: Path) -> None:
     u1, u2 = AKPModel().inverse_dynamics(mo.phi_s, mo.phi_t, mo.dphi_s, mo.dphi_t, mo.ddphi_s,
                                          mo.ddphi_t, mo.inputs)
     assert 10 < np.abs(u1).max() < 80 and 20 < np.abs(u2).max() < 120
+
+
+def test_thigh_template_packaged_and_fresh(tmp_path: Path, shared_data: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    from kneectl.plant.thigh import THIGH_TEMPLATE, load_thigh_template
+
+    tpl = load_thigh_template()
+    phi = np.degrees([tpl.evaluate(c, 1.1)[0] for c in np.linspace(0, 1, 101)])
+    # a walking thigh: forward at heel strike, back in terminal stance, 30-45 deg of swing
+    assert 10 < phi[0] < 25 and -25 < phi.min() < -10 and 30 < np.ptp(phi) < 45
+    assert 0.45 < np.argmin(phi) / 100 < 0.6
+    # derivatives agree with finite differences of the angle (rad/s at a 1.1 s stride)
+    c, h = 0.3, 1e-5
+    fd = (tpl.evaluate(c + h, 1.1)[0] - tpl.evaluate(c - h, 1.1)[0]) / (2 * h * 1.1)
+    assert tpl.evaluate(c, 1.1)[1] == pytest.approx(fd, rel=1e-5)
+    out = tmp_path / "t.json"
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "table", "thigh", "--out",
+                        str(out), "--data", str(shared_data)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    fresh = json.loads(out.read_text())
+    shipped = json.loads(package_data_path(THIGH_TEMPLATE).read_text())
+    assert fresh["cycles"] == shipped["cycles"]
+    assert np.allclose(fresh["cos_rad"], shipped["cos_rad"], atol=1e-9), "run `make table`"
+    assert np.allclose(fresh["sin_rad"], shipped["sin_rad"], atol=1e-9), "run `make table`"
+
+
+def test_thigh_template_validation(tmp_path: Path) -> None:
+    import json
+
+    from kneectl.errors import ConfigError
+    from kneectl.plant.thigh import THIGH_TEMPLATE, load_thigh_template
+
+    data = json.loads(package_data_path(THIGH_TEMPLATE).read_text())
+    data["sin_rad"] = data["sin_rad"][:-1]
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(data))
+    with pytest.raises(ConfigError, match="bad.json"):
+        load_thigh_template(p)

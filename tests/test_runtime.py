@@ -15,20 +15,47 @@ from kneectl.runtime.safety import SafetyConfig, SafetySupervisor
 
 
 def test_closed_loop_on_bundled_recording_tracks_without_faults() -> None:
-    res, summary = run_closed_loop(None, 70.0, None)
-    assert summary["faults"] == []
-    assert res.rms_error_deg < 2.0
-    assert res.knee_deg.max() > 40  # it walks: swing flexion is reached
-    assert not res.safe_state.any()
+    for leg in ("rig", "walking"):
+        res, summary = run_closed_loop(None, None, None, leg=leg)
+        assert summary["faults"] == [], leg
+        assert res.rms_error_deg < 2.0, leg
+        assert res.knee_deg.max() > 40  # it walks: swing flexion is reached
+        assert not res.safe_state.any()
+    assert res.thigh_deg is not None and res.grf_vertical_n is not None
+    # the thigh swings like a walking thigh, the foot carries the body weight in stance
+    walking = res.t > 3.0
+    assert 30 < np.ptp(res.thigh_deg[walking]) < 45
+    assert 0.9 * 83 * 9.81 < res.grf_vertical_n.max() < 1.5 * 83 * 9.81
+    assert 0.3 < np.mean(res.grf_vertical_n[walking] > 0) < 0.8  # stance share of the time
 
 
 def test_injected_nan_drives_to_safe_state_and_is_logged() -> None:
-    res, summary = run_closed_loop(None, 70.0, 12.0)
+    res, summary = run_closed_loop(None, 70.0, 12.0, leg="rig")
     assert [f["code"] for f in summary["faults"]] == ["sensor_nonfinite"]
     k = int(12.0 * 100)
     assert not res.safe_state[k - 1] and res.safe_state[k:].all()  # latched from the fault on
     held = res.knee_deg[k + 50:]
     assert np.ptp(held) < 1.0  # braked: the knee holds still
+
+
+def test_safe_state_holds_the_walking_leg_under_load() -> None:
+    res, summary = run_closed_loop(None, None, 12.0, leg="walking")
+    assert [f["code"] for f in summary["faults"]] == ["sensor_nonfinite"]
+    k = int(12.0 * 100)
+    assert res.safe_state[k:].all()
+    # the amputee walks on: the brake (600 N·m/rad) yields under body weight and the thigh's
+    # swing but the knee neither buckles nor swings freely
+    hold = res.knee_deg[k]
+    assert np.max(np.abs(res.knee_deg[k:] - hold)) < 12.0
+    assert res.knee_deg[k:].max() < 30.0
+
+
+def test_walking_leg_needs_total_foot_forces(gaitndd_fixture: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "run", str(gaitndd_fixture),
+                        "--out", "/tmp/kneectl-test-walking"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode != 0
+    assert len(r.stderr.strip().splitlines()) == 1 and "--leg rig" in r.stderr
 
 
 def test_supervisor_trips_on_range_error_and_saturation() -> None:

@@ -12,21 +12,43 @@ import numpy as np
 from kneectl.analysis._io import atomic_write_bytes
 from kneectl.analysis.pipeline import sample_path
 from kneectl.analysis.trajectory_run import default_table_path
+from kneectl.errors import InputError
+from kneectl.plant.thigh import load_thigh_template
 from kneectl.recognition.config import load_prm_config
 from kneectl.recognition.portion import Portion
 from kneectl.regulation.pid import load_regulator_config
-from kneectl.runtime.loop import LoopResult, run_loop
+from kneectl.runtime.loop import LoopResult, WalkingLeg, run_loop
 from kneectl.runtime.safety import load_safety_config
 from kneectl.sensing.calibration import calibrate
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.sources import read_recording
 from kneectl.trajectory.table import CompiledTable, load_table
 
+# GaCo01's weight in gaitpdb's demographics.txt (the bundled sample's subject)
+SAMPLE_MASS_KG = 83.0
+DEFAULT_MASS_KG = 70.0
 
-def run_closed_loop(path: Path | None, mass_kg: float, inject_nan_at_s: float | None,
+
+def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | None,
                     fmt: str | None = None, layout: str | None = None,
-                    table: Path | None = None) -> tuple[LoopResult, dict[str, Any]]:
+                    table: Path | None = None, leg: str = "walking",
+                    ) -> tuple[LoopResult, dict[str, Any]]:
+    """The closed loop on a recording (default: the bundled sample) with the walking leg or the
+    knee test rig (:mod:`kneectl.runtime.loop`).
+
+    ``mass_kg``: the simulated person's body mass; ``None``: 83 kg for the bundled sample
+    (its subject's), else 70 kg. The walking leg applies the prosthetic foot's recorded total
+    force scaled to that body weight: the insoles' newtons are not absolute (the bundled
+    sample's mean total force is 1.34 x its subject's weight), but over whole strides the two
+    feet's mean total force is the body weight, so ``force * m g / mean(L_total + R_total)``.
+    """
+    if leg not in ("walking", "rig"):
+        raise InputError(f"unknown leg '{leg}' (known: walking, rig)")
     p = path or sample_path()
+    if mass_kg is None:
+        mass_kg = SAMPLE_MASS_KG if path is None else DEFAULT_MASS_KG
+    if not mass_kg > 0:
+        raise InputError(f"body mass must be > 0 kg, got {mass_kg}")
     cfg = load_prm_config()
     rec = read_recording(p, fmt)
     _, lay = resolve_layout(rec, layout)
@@ -37,17 +59,45 @@ def run_closed_loop(path: Path | None, mass_kg: float, inject_nan_at_s: float | 
     faults = {}
     if inject_nan_at_s is not None:
         faults[int(round(inject_nan_at_s * rec.sampling_rate_hz))] = "nan"
+    walking = None
+    if leg == "walking":
+        own = "R_total" if cfg.prosthetic_side == "right" else "L_total"
+        if not {"L_total", "R_total"} <= set(rec.channels):
+            raise InputError(f"{p}: the walking leg needs each foot's total vertical force "
+                             "(channels L_total, R_total, as in gaitpdb); use --leg rig")
+        total = rec.channels["L_total"] + rec.channels["R_total"]
+        ok = np.isfinite(total)
+        if not ok.any() or float(np.mean(total[ok])) <= 0:
+            raise InputError(f"{p}: channels L_total/R_total carry no load")
+        scale = mass_kg * 9.81 / float(np.mean(total[ok]))
+        force = np.nan_to_num(rec.channels[own], nan=0.0) * scale
+        walking = WalkingLeg(load_thigh_template(), force)
     res = run_loop(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, tab,
                    load_regulator_config(), load_safety_config(), mass_kg, None,
-                   faults_at=faults)
+                   faults_at=faults, walking=walking)
     res.t = res.t + float(rec.t[0])
+    ctrl = ~res.safe_state
     summary = {
         "input": str(p), "duration_s": round(rec.duration_s, 3),
-        "simulated_leg": "knee test rig: thigh held vertical, Table 1 shank under gravity, "
-                         "ideal motor limited to the regulator's output limit",
-        "regulator": "PID (patent Eq. 23) at 1 kHz on the TG knee angle",
+        "body_mass_kg": mass_kg,
+        "simulated_leg": (
+            "walking leg: Popović's thigh/shank model (Table 1 body), hip fixed, thigh "
+            "replaying the BMClab thigh template locked to the TG's gait cycle, the prosthetic "
+            "foot's recorded force (scaled to the body weight) applied at a foot-model centre "
+            "of pressure towards the hip; ideal motor limited to the regulator's output limit"
+            if walking is not None else
+            "knee test rig: thigh held vertical, Table 1 shank under gravity, ideal motor "
+            "limited to the regulator's output limit"),
+        "regulator": "PID (patent Eq. 23) at 1 kHz on the TG knee angle"
+                     + (" + the TG moment as feed-forward" if walking is not None else ""),
         "knee_rms_error_deg": None if np.isnan(res.rms_error_deg) else round(
             res.rms_error_deg, 3),
+        "knee_max_error_deg": round(float(np.max(np.abs(
+            res.knee_deg[ctrl] - res.desired_deg[ctrl]))), 3) if ctrl.any() else None,
+        "knee_torque_peak_nm": round(float(np.max(np.abs(res.torque_nm))), 2),
+        "knee_torque_saturated_s": round(float(np.sum(
+            np.abs(res.torque_nm) >= load_regulator_config().output_limit_nm * (1 - 1e-9)))
+            / rec.sampling_rate_hz, 3),
         "safe_state_s": round(float(res.safe_state.sum()) / rec.sampling_rate_hz, 3),
         "faults": [{"t": f.t, "code": f.code, "detail": f.detail} for f in res.faults],
         "loop_step_us_p50": round(float(np.percentile(res.step_us, 50)), 2),
@@ -62,9 +112,14 @@ def write_run(res: LoopResult, summary: dict[str, Any], out: Path) -> list[Path]
 
     out.mkdir(parents=True, exist_ok=True)
     names = np.array([p.name for p in Portion])
-    table = pa.table({"t": res.t, "portion": names[res.portion.astype(np.int64)],
-                      "knee_desired_deg": res.desired_deg, "knee_deg": res.knee_deg,
-                      "knee_torque_flexion_nm": res.torque_nm, "safe_state": res.safe_state})
+    cols = {"t": res.t, "portion": names[res.portion.astype(np.int64)],
+            "knee_desired_deg": res.desired_deg, "knee_deg": res.knee_deg,
+            "knee_torque_flexion_nm": res.torque_nm, "safe_state": res.safe_state}
+    if res.thigh_deg is not None:
+        cols["thigh_deg"] = res.thigh_deg
+    if res.grf_vertical_n is not None:
+        cols["grf_vertical_n"] = res.grf_vertical_n
+    table = pa.table(cols)
     written = []
     for name, data in (("loop.parquet", _parquet(pq, table)),
                        ("faults.jsonl", "".join(json.dumps(f) + "\n" for f in
@@ -89,7 +144,9 @@ def _plot(res: LoopResult) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(12, 6), sharex=True)
+    walking = res.thigh_deg is not None
+    fig, axes = plt.subplots(3 if walking else 2, 1, figsize=(12, 8 if walking else 6),
+                             sharex=True)
     axes[0].plot(res.t, res.desired_deg, label="TG set point")
     axes[0].plot(res.t, res.knee_deg, "k--", lw=1, label="simulated knee")
     for f in res.faults:
@@ -97,11 +154,18 @@ def _plot(res: LoopResult) -> bytes:
         axes[0].text(f.t, axes[0].get_ylim()[1] * 0.9, f" {f.code}", color="r", fontsize=8)
     axes[0].set_ylabel("knee flexion (deg)")
     axes[0].legend(fontsize=8, loc="upper right")
-    axes[0].set_title("closed loop PRM -> TG -> PID -> simulated knee (red: fault, safe state)",
-                      fontsize=9)
+    axes[0].set_title("closed loop PRM -> TG -> PID -> simulated "
+                      + ("walking leg" if walking else "knee test rig")
+                      + " (red: fault, safe state)", fontsize=9)
     axes[1].plot(res.t, res.torque_nm, lw=0.8)
     axes[1].set_ylabel("knee torque (N·m, flexion +)")
-    axes[1].set_xlabel("time (s)")
+    if walking and res.thigh_deg is not None and res.grf_vertical_n is not None:
+        axes[2].plot(res.t, res.thigh_deg, label="thigh (deg, knee forward +)")
+        ax = axes[2].twinx()
+        ax.plot(res.t, res.grf_vertical_n, color="0.6", lw=0.8)
+        ax.set_ylabel("vertical force on the foot (N)", color="0.4")
+        axes[2].set_ylabel("thigh (deg)")
+    axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)

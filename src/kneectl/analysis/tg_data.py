@@ -39,6 +39,7 @@ from kneectl.analysis.normative import (
 )
 from kneectl.errors import InputError
 from kneectl.plant.model import AKPModel
+from kneectl.plant.thigh import ThighTemplate
 from kneectl.trajectory.build import TrainingCycle
 from kneectl.trajectory.foot_model import cycle_pressures
 from kneectl.trajectory.table import Source
@@ -189,3 +190,50 @@ def _trial_mass_kg(forces: Path, t0: float, t1: float) -> float:
         raise InputError(f"{forces}: the plates do not cover the cycle {t0:.3f}-{t1:.3f} s "
                          "(cannot estimate the body mass)")
     return float(np.mean(fy[sel])) / 9.81
+
+
+def bmclab_thigh_template(data_dir: Path, harmonics: int = 6, created_by: str = "kneectl",
+                          ) -> ThighTemplate:
+    """The walking-leg simulation's thigh template from the BMClab cycles of the default table.
+
+    Each cycle's thigh angle phi_T (rad, hip joint to knee from the downward vertical) is
+    resampled on 200 points of the cycle, the cycles are averaged, and a Fourier series of
+    ``harmonics`` harmonics is fitted by least squares (numpy).
+    """
+    d = data_dir / "bmclab-bmc-gait"
+    curves = []
+    labels = []
+    for trial in ("walk1", "walk2"):
+        for side in ("R", "L"):
+            try:
+                m = load_bmclab_cycle(d / f"{trial}.trc", d / f"{trial}.forces", side=side,
+                                      lookahead_s=0.0)
+            except InputError:
+                continue
+            curves.append((m, f"bmclab:{trial}:{side}"))
+    for name in BMCLAB_LIMB_FILES:
+        try:
+            curves.append((load_bmclab_limb_cycle(d / name).motion, f"bmclab:{name}"))
+        except InputError:
+            continue
+    if not curves:
+        raise InputError(f"{d}: no BMClab cycle to build the thigh template from")
+    grid = np.arange(200) / 200.0
+    rows = []
+    for m, label in curves:
+        n = m.n_cycle
+        rows.append(np.interp(grid, np.linspace(0.0, 1.0, n + 1), m.phi_t[: n + 1]))
+        labels.append(label)
+    y = np.mean(rows, axis=0)
+    cols = [np.ones_like(grid)]
+    for h in range(1, harmonics + 1):
+        cols += [np.cos(2 * np.pi * h * grid), np.sin(2 * np.pi * h * grid)]
+    a = np.column_stack(cols)
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    rmse = float(np.sqrt(np.mean((a @ coef - y) ** 2)))
+    return ThighTemplate(
+        format="kneectl-thigh-template", version=1, created_by=created_by,
+        source=BMCLAB_SOURCE.name + "; thigh = hip joint (GTR marker, or femoral head) to knee",
+        licence=BMCLAB_SOURCE.licence, cycles=labels, a0_rad=float(coef[0]),
+        cos_rad=[float(v) for v in coef[1::2]], sin_rad=[float(v) for v in coef[2::2]],
+        fit_rmse_rad=rmse)

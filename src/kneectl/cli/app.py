@@ -54,7 +54,12 @@ def run(
     input: Annotated[Path | None, typer.Argument(
         help="Recording; omitted: the bundled 40 s gaitpdb sample.", show_default=False)] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path("out/run"),
-    mass: Annotated[float, typer.Option(help="Body mass (kg).")] = 70.0,
+    mass: Annotated[float | None, typer.Option(
+        help="Body mass (kg); default: 83 for the bundled sample (its subject's), else 70.",
+        show_default=False)] = None,
+    leg: Annotated[str, typer.Option(
+        help="Simulated leg: 'walking' (thigh template + the recorded foot force) or 'rig' "
+             "(thigh held still, unloaded knee).")] = "walking",
     inject_nan_at: Annotated[float | None, typer.Option(
         help="Inject a NaN pressure sample at this time (s) to exercise the safe state.")] = None,
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
@@ -63,13 +68,14 @@ def run(
 ) -> None:
     """The main job: the simulated leg driven by a real recording.
 
-    PRM (streaming) -> TG -> the patent's PID at 1 kHz -> a simulated knee, every control step
+    PRM (streaming) -> TG -> the patent's PID at 1 kHz -> a simulated leg (walking leg:
+    thigh template and the recorded foot force; or the knee test rig), every control step
     checked by the safety supervisor. Writes DIR/loop.parquet, DIR/faults.jsonl,
     DIR/summary.json and DIR/loop.png.
     """
     from kneectl.analysis.run_outputs import run_closed_loop, write_run
 
-    res, summary = run_closed_loop(input, mass, inject_nan_at, format, layout, table)
+    res, summary = run_closed_loop(input, mass, inject_nan_at, format, layout, table, leg)
     for p in write_run(res, summary, out):
         typer.echo(f"  wrote {p}")
     rms = summary["knee_rms_error_deg"]
@@ -239,6 +245,25 @@ def table_build(
     typer.echo(f"wrote {out}: {len(table.entries)} entries from "
                f"{sum(len(s.cycles) for s in table.sources)} cycles in "
                f"{time.perf_counter() - t0:.2f} s")
+
+
+@table_app.command("thigh")
+def table_thigh(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Template file to write (JSON).")],
+    data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
+    harmonics: Annotated[int, typer.Option(min=1, max=20,
+                                           help="Fourier harmonics of the fit.")] = 6,
+) -> None:
+    """Build the thigh template the walking-leg simulation replays (`kneectl run --leg
+    walking`), from the CC BY BMClab cycles of the default table."""
+    from kneectl.analysis._io import atomic_write_bytes
+    from kneectl.analysis.tg_data import bmclab_thigh_template
+
+    tpl = bmclab_thigh_template(data, harmonics, f"kneectl {__version__} table thigh")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out, (tpl.model_dump_json(indent=1) + "\n").encode())
+    typer.echo(f"wrote {out}: {len(tpl.cos_rad)} harmonics from {len(tpl.cycles)} cycles, "
+               f"fit RMSE {tpl.fit_rmse_rad:.4f} rad")
 
 
 @table_app.command("show")

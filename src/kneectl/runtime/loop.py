@@ -1,18 +1,32 @@
-"""The closed loop PRM -> TG -> REG -> simulated knee, with the safety supervisor.
+"""The closed loop PRM -> TG -> REG -> simulated leg, with the safety supervisor.
 
-The simulated leg is a knee test rig: the thigh is held vertical and still (hip fixed) and the
-shank-with-foot of Popović's model (Table 1 body) swings below the knee under gravity. Optionally
-(``foot_force_n``) the prosthetic foot's recorded vertical force loads the shank end during its
-contacts - an axially loaded knee, which buckles as soon as the regulator saturates (a test of
-the safe state, not a walking simulation). The knee motor is ideal and limited to
-+-``limit_nm``.
+Two simulated legs, both Popović's thigh/shank model (Table 1 body) with an ideal knee motor
+limited to +-``limit_nm``, hip joint fixed in space:
+
+* **knee test rig** (``walking=None``): the thigh is held vertical and still and the
+  shank-with-foot swings below the knee under gravity. Optionally (``foot_force_n``) the
+  prosthetic foot's recorded vertical force loads the shank end during its contacts - an
+  axially loaded knee, which buckles as soon as the regulator saturates (a test of the safe
+  state, not a walking simulation).
+* **walking leg** (``walking=WalkingLeg(...)``): the amputee's thigh replays a thigh-angle
+  template (:mod:`kneectl.plant.thigh`) locked to the TG's gait cycle (a critically damped
+  second-order follower of bandwidth ``thigh_bandwidth_hz``, so that it starts from standing
+  and changes cadence smoothly; vertical while not walking), the shank's equation carries the
+  thigh's motion (coupling terms of Eq. 9), and in stance the prosthetic foot's recorded
+  vertical force acts at a centre of pressure moved between the Table 1 heel and MP sites by
+  the foot's own heel/MP pressures, directed from there towards the hip joint (the horizontal
+  force an insole cannot measure). The knee has a mechanical extension stop at 0 deg. The TG
+  moment (N·m/kg x body mass) is the regulator's feed-forward.
 
 Per recording frame (the PRM's rate, e.g. 100 Hz): the streaming PRM recognizes the frame, the
-streaming TG gives the desired knee angle and moment (N·m/kg x body mass), and the regulator -
-the patent's PID (Eq. 23; the TG moment as feed-forward only with ``moment_feedforward``, since
-the rig's shank carries no body weight) - runs ``control_substeps`` times
-per frame (1 kHz for 100 Hz data) on the simulated knee, each step checked by the
-:class:`~kneectl.runtime.safety.SafetySupervisor`.
+streaming TG gives the desired knee angle and moment, and the regulator - the patent's PID
+(Eq. 23) - runs ``control_substeps`` times per frame (1 kHz for 100 Hz data) on the simulated
+leg, each step checked by the :class:`~kneectl.runtime.safety.SafetySupervisor`.
+
+What the walking leg is not: the hip does not translate (no vertical oscillation, no hip
+accelerations), the foot is not kinematically constrained by the ground (the ground reaction is
+an applied force), the contralateral leg and the trunk are absent. It exercises the knee under
+body weight and thigh motion, which the rig does not.
 """
 
 from __future__ import annotations
@@ -24,13 +38,54 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kneectl.plant.model import AKPModel, GaitInput
+from kneectl.plant.thigh import ThighTemplate
 from kneectl.recognition.config import PRMConfig
+from kneectl.recognition.portion import Portion
 from kneectl.recognition.prm import PhaseRecognizer
 from kneectl.regulation.pid import PIDRegulator, RegulatorConfig, pid_coefficients
 from kneectl.runtime.safety import FaultRecord, SafetyConfig, SafetySupervisor
 from kneectl.sensing.calibration import Calibration
+from kneectl.trajectory.foot_model import HEEL_SITE, MP_SITE
 from kneectl.trajectory.generator import TrajectoryGenerator
-from kneectl.trajectory.table import CompiledTable
+from kneectl.trajectory.table import NO_GAIT_EVENT, CompiledTable
+
+# portions in which the thigh replays the walking template (level walking; the others hold it
+# vertical: no thigh data for stairs, ramps or sitting)
+_WALKING = frozenset(int(p) for p in (Portion.BTW, Portion.CTW, Portion.ETW, Portion.ECW))
+
+
+@dataclass(frozen=True)
+class WalkingLeg:
+    """The walking-leg simulation's inputs (see the module docstring).
+
+    Parameters
+    ----------
+    thigh : ThighTemplate
+        Thigh angle over the gait cycle.
+    foot_force_n : ndarray, shape (n,)
+        The prosthetic foot's total vertical force per frame (N), e.g. gaitpdb's ``R_total``.
+    foot_length_m : float
+        Foot length; the centre of pressure moves between the Table 1 sites (0.14 and 0.76 of
+        it from the heel).
+    ankle_fraction : float
+        Where the shank's axis meets the foot, as a fraction of the foot length from the heel.
+    thigh_bandwidth_hz : float
+        Bandwidth of the thigh's follower of the template.
+    extension_stop_rad, stop_stiffness_nm_per_rad, stop_damping_nms_per_rad : float
+        The knee's mechanical extension stop (every prosthetic knee has one): below this
+        flexion a stiff spring-damper pushes back. Without it a braked knee under body weight
+        would hyperextend without limit once the brake torque reaches the motor's limit.
+    """
+
+    thigh: ThighTemplate
+    foot_force_n: np.ndarray
+    foot_length_m: float = 0.26
+    ankle_fraction: float = 0.25
+    thigh_bandwidth_hz: float = 6.0
+    extension_stop_rad: float = 0.0
+    stop_stiffness_nm_per_rad: float = 5000.0
+    stop_damping_nms_per_rad: float = 50.0
+
 
 
 @dataclass
@@ -43,6 +98,8 @@ class LoopResult:
     safe_state: np.ndarray
     step_us: np.ndarray
     faults: list[FaultRecord] = field(default_factory=list)
+    thigh_deg: np.ndarray | None = None          # walking leg: thigh angle (deg, knee forward +)
+    grf_vertical_n: np.ndarray | None = None     # walking leg: applied vertical force (N)
 
     @property
     def rms_error_deg(self) -> float:
@@ -57,25 +114,31 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
              reg: RegulatorConfig, safety: SafetyConfig, mass_kg: float = 70.0,
              foot_force_n: np.ndarray | None = None, control_substeps: int = 10,
              faults_at: dict[int, str] | None = None,
-             moment_feedforward: bool = False) -> LoopResult:
+             moment_feedforward: bool = False,
+             walking: WalkingLeg | None = None) -> LoopResult:
     """Run the loop over a recording's raw pressures (n, 4).
 
-    ``foot_force_n`` (n,) is the prosthetic foot's vertical force that loads the rig (default:
-    none). ``faults_at`` injects faults for tests and demonstrations: frame -> ``"nan"``
-    (a NaN pressure sample).
+    ``walking``: the walking leg (its feed-forward is always on); ``None``: the knee test rig,
+    loaded by ``foot_force_n`` (n,) when given, with the TG moment as feed-forward only with
+    ``moment_feedforward``. ``faults_at`` injects faults for tests and demonstrations:
+    frame -> ``"nan"`` (a NaN pressure sample).
     """
     fs = float(sampling_rate_hz)
     n = raw.shape[0]
     dt = 1.0 / (fs * control_substeps)
     prm = PhaseRecognizer(prm_config, calibration, fs, available)
     side = 1 if prm_config.prosthetic_side == "right" else 0
+    heel_col, mp_col = (2, 3) if side == 1 else (0, 1)
     tg = TrajectoryGenerator(table, fs, prm_config.prosthetic_side)
     lim = reg.output_limit_nm
     pid = PIDRegulator(pid_coefficients(reg.pid, dt), -lim, lim)
     sup = SafetySupervisor(safety, dt)
     model = AKPModel()
-    # state: (phi_S, dphi_S, phi_T, dphi_T); thigh fixed at 0, knee flexion = -phi_S
+    body = model.body
+    use_ff = moment_feedforward or walking is not None
+    # state: (phi_S, dphi_S, phi_T, dphi_T) rad, rad/s; knee flexion = phi_T - phi_S
     x = (0.0, 0.0, 0.0, 0.0)
+    w_t = 2.0 * math.pi * walking.thigh_bandwidth_hz if walking is not None else 0.0
     out_t = np.arange(n) / fs
     desired = np.empty(n)
     knee = np.empty(n)
@@ -83,8 +146,13 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     safe = np.zeros(n, dtype=bool)
     portion = np.empty(n, dtype=np.int8)
     step_us = np.empty(n)
+    thigh_out = np.empty(n) if walking is not None else None
+    grf_out = np.empty(n) if walking is not None else None
     faults_at = faults_at or {}
     clock = time.perf_counter
+    frac = 0.0
+    period = 1.0
+    walking_now = False
     for k in range(n):
         t0 = clock()
         row = raw[k]
@@ -99,36 +167,83 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             # set points are kept inside the knee's range of motion (no hyperextension)
             theta_d = min(max(math.radians(o.knee_angle_deg), 0.0), safety.max_angle_rad - 0.1)
             # The TG moment is a walking leg's; on the unloaded rig it would only disturb the
-            # knee, so it is applied as feed-forward only when asked (a loaded leg).
-            ff = -o.knee_moment_nm_per_kg * mass_kg if moment_feedforward else 0.0
+            # knee, so there it is applied as feed-forward only when asked (a loaded leg).
+            ff = -o.knee_moment_nm_per_kg * mass_kg if use_ff else 0.0
             contact = rec.contact[side]
+            cad = rec.cadence_steps_per_min
+            frac = o.cycle_fraction
+            period = 120.0 / cad if cad == cad and cad > 0 else period
+            walking_now = int(rec.portion) in _WALKING and not o.flags & NO_GAIT_EVENT
         else:
             portion[k] = portion[k - 1] if k else 0
             theta_d = desired[k - 1] if k else 0.0
             ff = 0.0
             contact = False
-        fz = float(foot_force_n[k]) if foot_force_n is not None and contact else 0.0
-        inp = GaitInput(0.0, 0.0, 0.0, fz, 1.0 if fz > 0 else 0.0)
+        if walking is None:
+            fz = float(foot_force_n[k]) if foot_force_n is not None and contact else 0.0
+            inp = GaitInput(0.0, 0.0, 0.0, fz, 1.0 if fz > 0 else 0.0)
+        else:
+            f = float(walking.foot_force_n[k])
+            fz = f if contact and f > 20.0 else 0.0
+            heel, mp = frame[heel_col], frame[mp_col]
+            tot = heel + mp
+            share_mp = mp / tot if finite and tot > 0 else 0.5
+            foot = (HEEL_SITE + (MP_SITE - HEEL_SITE) * share_mp - walking.ankle_fraction)
+            cop_forward = foot * walking.foot_length_m
         tau = 0.0
         # the TG runs at the frame rate; the 1 kHz regulator follows a linear ramp between
         # successive set points (a step would kick the derivative term into saturation)
         prev_d = desired[k - 1] if k else theta_d
         for j in range(control_substeps):
-            theta = -x[0]
-            dtheta = -x[1]
+            ps, dps, pt, dpt = x
+            theta = pt - ps
+            dtheta = dpt - dps
             sp = prev_d + (theta_d - prev_d) * (j + 1) / control_substeps
             cmd = pid.step(sp, theta, ff)
             tau = sup.check(k / fs, sp, theta, dtheta, cmd, lim, finite)
-            # thigh held by the rig: the shank's own equation (Eq. 9, first row, with the
-            # thigh still), integrated semi-implicitly (symplectic Euler) at the control rate
+            if walking is None:
+                # thigh held by the rig: the shank's own equation (Eq. 9, first row, with the
+                # thigh still), integrated semi-implicitly (symplectic Euler) at the control rate
+                f1, _ = model.forces(x, inp)
+                dds = (f1 - tau) / model.a1
+                vs = dps + dt * dds
+                x = (ps + dt * vs, vs, 0.0, 0.0)
+                continue
+            # the amputee's thigh: follows the template (or vertical) with bandwidth w_t
+            if walking_now:
+                c = min(frac + (j + 1) / (control_substeps * fs * period), 1.0 - 1e-9)
+                ref, dref, ddref = walking.thigh.evaluate(c, period)
+            else:
+                ref = dref = ddref = 0.0
+            ddt = ddref + w_t * w_t * (ref - pt) + 2.0 * w_t * (dref - dpt)
+            if fz > 0.0:
+                # centre of pressure on the ground below the shank end, moved forward by the
+                # foot model; the force points from it to the hip joint (the origin)
+                kx, ky = body.l_thigh_m * math.sin(pt), -body.l_thigh_m * math.cos(pt)
+                cx = kx + body.l_shank_m * math.sin(ps) + cop_forward
+                cy = ky - body.l_shank_m * math.cos(ps)
+                fx = fz * cx / cy
+                rx, ry = cx - kx, cy - ky
+                sn, cs = math.sin(ps), math.cos(ps)
+                inp = GaitInput(0.0, 0.0, fx, fz, 1.0, rx * sn - ry * cs, rx * cs + ry * sn)
+            else:
+                inp = GaitInput(0.0, 0.0, 0.0, 0.0, 0.0)
             f1, _ = model.forces(x, inp)
-            dds = (f1 - tau) / model.a1
-            v = x[1] + dt * dds
-            x = (x[0] + dt * v, v, 0.0, 0.0)
+            stop = 0.0  # flexion torque of the extension stop
+            if theta < walking.extension_stop_rad:
+                stop = (walking.stop_stiffness_nm_per_rad * (walking.extension_stop_rad - theta)
+                        - walking.stop_damping_nms_per_rad * min(dtheta, 0.0))
+            dds = (f1 - tau - stop - model.a2 * math.cos(pt - ps) * ddt) / model.a1
+            vs = dps + dt * dds
+            vt = dpt + dt * ddt
+            x = (ps + dt * vs, vs, pt + dt * vt, vt)
         desired[k] = theta_d
-        knee[k] = -x[0]
+        knee[k] = x[2] - x[0]
         torque[k] = tau
         safe[k] = sup.safe
+        if thigh_out is not None and grf_out is not None:
+            thigh_out[k] = math.degrees(x[2])
+            grf_out[k] = fz
         step_us[k] = (clock() - t0) * 1e6
     return LoopResult(out_t, portion, np.degrees(desired), np.degrees(knee), torque, safe,
-                      step_us, list(sup.log))
+                      step_us, list(sup.log), thigh_out, grf_out)
