@@ -176,6 +176,9 @@ def test_trajectory_cli_on_c3d(tmp_path: Path, shared_data: Path) -> None:
     cyc = t[(t.t >= 1.04) & (t.t < 2.0)]
     err = cyc.knee_angle_deg - cyc.measured_knee_angle_deg
     assert (err - err.mean()).abs().mean() < 5.0  # shape agrees (offset is the subject's)
+    # the measured moment only where the right foot's stance is on a plate (1.04-2.00 s)
+    assert cyc.measured_knee_moment_nm_per_kg.notna().mean() > 0.9
+    assert t[t.t < 1.0].measured_knee_moment_nm_per_kg.isna().all()
 
 
 def test_table_build_cli(tmp_path: Path, shared_data: Path) -> None:
@@ -243,6 +246,17 @@ def test_schwartz_reader(shared_data: Path) -> None:
     # sagittal moment (extension positive): extensor peak in loading response grows with speed
     early = [float(c.knee_moment_nm_per_kg[3:10].max()) for c in a]
     assert early[-1] > early[0] + 0.2
+
+
+def test_normative_reader_errors_are_one_line(tmp_path: Path) -> None:
+    from kneectl.analysis.normative import load_bovi, load_schwartz
+    from kneectl.errors import InputError
+
+    bad = tmp_path / "not.xls"
+    bad.write_text("not a workbook")
+    for reader in (load_bovi, load_schwartz):
+        with pytest.raises(InputError, match="not.xls: cannot read the workbook"):
+            reader(bad)
 
 
 def test_inverse_dynamics_follows_plug_in_gait(shared_data: Path) -> None:

@@ -52,6 +52,24 @@ class NormativeCycle:
         return f"{self.source}:{self.group}:{self.task}"
 
 
+def _sheets(path: Path, *names: str) -> list[Any]:
+    """The named sheets of an .xls workbook (xlrd); a one-line InputError naming the file and
+    the sheet when the file or a sheet cannot be read."""
+    import xlrd
+
+    try:
+        book = xlrd.open_workbook(str(path))
+    except (OSError, xlrd.XLRDError) as exc:
+        raise InputError(f"{path}: cannot read the workbook ({exc})") from None
+    out = []
+    for name in names:
+        try:
+            out.append(book.sheet_by_name(name))
+        except xlrd.XLRDError:
+            raise InputError(f"{path}: no sheet '{name}'") from None
+    return out
+
+
 def _block(sheet: Any, name: str) -> int:
     for r in range(sheet.nrows):
         if str(sheet.cell_value(r, 0)).strip() == name:
@@ -68,18 +86,10 @@ def _curve(sheet: Any, row0: int, group: int, task: int) -> tuple[np.ndarray, np
 
 def load_bovi(path: str | Path) -> list[NormativeCycle]:
     """Level-walking and step tasks of Bovi et al. 2011, both age groups."""
-    import xlrd
-
     p = Path(path)
-    try:
-        book = xlrd.open_workbook(str(p))
-    except (OSError, xlrd.XLRDError) as exc:
-        raise InputError(f"{p}: cannot read the workbook ({exc})") from None
-    rot = book.sheet_by_name("Joint Rotations")
-    mom = book.sheet_by_name("Joint Moments")
-    grf = book.sheet_by_name("Ground Reaction Forces")
-    events = book.sheet_by_name("Cycle Events")
-    params = book.sheet_by_name("Parameters")
+    rot, mom, grf, events, params = _sheets(p, "Joint Rotations", "Joint Moments",
+                                            "Ground Reaction Forces", "Cycle Events",
+                                            "Parameters")
     knee_r = _block(rot, "Knee Flex/Extension")
     knee_m = _block(mom, "Knee Ext/Flexion")
     vert = _block(grf, "Medio/Lateral")  # mislabelled: it is the vertical force (see above)
@@ -128,20 +138,11 @@ def load_schwartz(path: str | Path, leg_length_m: float = SCHWARTZ_LEG_LENGTH_M,
     header notwithstanding: stance values are 0.6-1.3). Cadence (steps/min) = the ANOVA sheet's
     dimensionless cadence (Hof: steps/s over sqrt(g / L)) x sqrt(g / ``leg_length_m``) x 60.
     """
-    import xlrd
-
     p = Path(path)
-    try:
-        book = xlrd.open_workbook(str(p))
-    except (OSError, xlrd.XLRDError) as exc:
-        raise InputError(f"{p}: cannot read the workbook ({exc})") from None
     if not leg_length_m > 0:
         raise InputError(f"{p}: leg length must be > 0 m, got {leg_length_m}")
-    rot = book.sheet_by_name("Joint Rotations")
-    mom = book.sheet_by_name("Joint Moments")
-    grf = book.sheet_by_name("Ground Reaction Forces")
-    events = book.sheet_by_name("Cycle Events")
-    anova = book.sheet_by_name("ANOVA")
+    rot, mom, grf, events, anova = _sheets(p, "Joint Rotations", "Joint Moments",
+                                           "Ground Reaction Forces", "Cycle Events", "ANOVA")
     knee_r = _block(rot, "Knee Flex/Extension")
     knee_m = _block(mom, "Knee Ext/Flexion")
     vert = _block(grf, "Vertical")
