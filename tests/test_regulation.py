@@ -178,3 +178,15 @@ def test_study_on_the_c3d_trial(shared_data: Path) -> None:
     for lim in (45.0, 80.0):
         assert by[("horizon", lim)].rms_shank_deg <= by[("paper", lim)].rms_shank_deg + 1e-3
     assert by[("paper", 80.0)].rms_shank_deg < 0.5
+
+
+def test_impedance_equilibrium_override() -> None:
+    from kneectl.regulation.pid import ImpedanceController, ImpedanceParams
+
+    p = ImpedanceParams(stiffness_nm_per_rad=100.0, damping_nms_per_rad=10.0,
+                        equilibrium_rad=0.2)
+    imp = ImpedanceController({}, p, -80.0, 80.0)
+    assert imp.step(0.1, 0.5, "CTW") == pytest.approx(100 * 0.1 - 5.0)
+    # about a trajectory: the TG's angle replaces the table's equilibrium
+    assert imp.step(0.1, 0.5, "CTW", 2.0, equilibrium_rad=0.6) == pytest.approx(50 - 5 + 2)
+    assert imp.step(0.1, 0.0, "CTW", 0.0, equilibrium_rad=2.0) == 80.0  # saturated

@@ -83,3 +83,21 @@ def test_run_cli_writes_outputs(tmp_path: Path) -> None:
     assert summary["safe_state_s"] > 19
     for name in ("loop.parquet", "loop.png"):
         assert (tmp_path / name).exists()
+
+
+def test_every_regulator_walks_the_leg() -> None:
+    import pytest
+
+    from kneectl.errors import InputError
+
+    rms = {}
+    for reg in ("pid", "adaptive", "measured-moment", "impedance"):
+        res, summary = run_closed_loop(None, None, None, leg="walking", regulator=reg)
+        assert summary["faults"] == [], reg
+        assert res.knee_deg.max() > 40, reg
+        rms[reg] = res.rms_error_deg
+    # the position loops track to about a degree; impedance about the trajectory is softer
+    assert max(rms["pid"], rms["adaptive"], rms["measured-moment"]) < 1.5
+    assert rms["pid"] < rms["impedance"] < 5.0
+    with pytest.raises(InputError, match="unknown regulator"):
+        run_closed_loop(None, None, None, regulator="bang-bang")

@@ -17,12 +17,20 @@ from kneectl.plant.thigh import load_thigh_template
 from kneectl.recognition.config import load_prm_config
 from kneectl.recognition.portion import Portion
 from kneectl.regulation.pid import load_regulator_config
-from kneectl.runtime.loop import LoopResult, WalkingLeg, run_loop
+from kneectl.runtime.loop import REGULATORS, LoopResult, WalkingLeg, run_loop
 from kneectl.runtime.safety import load_safety_config
 from kneectl.sensing.calibration import calibrate
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.sources import read_recording
 from kneectl.trajectory.table import CompiledTable, load_table
+
+_REGULATOR_TEXT = {
+    "pid": "PID (patent Eq. 23) at 1 kHz on the TG knee angle",
+    "adaptive": "adaptive PID (patent Eq. 24, gains per portion) at 1 kHz on the TG knee angle",
+    "measured-moment": "PID with measured moment (patent Eq. 25-27; ideal pylon load cell) "
+                       "at 1 kHz on the TG knee angle",
+    "impedance": "impedance (stiffness and damping per portion) about the TG knee angle, 1 kHz",
+}
 
 # GaCo01's weight in gaitpdb's demographics.txt (the bundled sample's subject)
 SAMPLE_MASS_KG = 83.0
@@ -31,7 +39,7 @@ DEFAULT_MASS_KG = 70.0
 
 def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | None,
                     fmt: str | None = None, layout: str | None = None,
-                    table: Path | None = None, leg: str = "walking",
+                    table: Path | None = None, leg: str = "walking", regulator: str = "pid",
                     ) -> tuple[LoopResult, dict[str, Any]]:
     """The closed loop on a recording (default: the bundled sample) with the walking leg or the
     knee test rig (:mod:`kneectl.runtime.loop`).
@@ -44,6 +52,8 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
     """
     if leg not in ("walking", "rig"):
         raise InputError(f"unknown leg '{leg}' (known: walking, rig)")
+    if regulator not in REGULATORS:
+        raise InputError(f"unknown regulator '{regulator}' (known: {', '.join(REGULATORS)})")
     p = path or sample_path()
     if mass_kg is None:
         mass_kg = SAMPLE_MASS_KG if path is None else DEFAULT_MASS_KG
@@ -74,7 +84,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         walking = WalkingLeg(load_thigh_template(), force)
     res = run_loop(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, tab,
                    load_regulator_config(), load_safety_config(), mass_kg, None,
-                   faults_at=faults, walking=walking)
+                   faults_at=faults, walking=walking, regulator=regulator)
     res.t = res.t + float(rec.t[0])
     ctrl = ~res.safe_state
     summary = {
@@ -88,8 +98,9 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
             if walking is not None else
             "knee test rig: thigh held vertical, Table 1 shank under gravity, ideal motor "
             "limited to the regulator's output limit"),
-        "regulator": "PID (patent Eq. 23) at 1 kHz on the TG knee angle"
-                     + (" + the TG moment as feed-forward" if walking is not None else ""),
+        "regulator": _REGULATOR_TEXT[regulator] + (
+            " + the TG moment as feed-forward"
+            if walking is not None and regulator != "measured-moment" else ""),
         "knee_rms_error_deg": None if np.isnan(res.rms_error_deg) else round(
             res.rms_error_deg, 3),
         "knee_max_error_deg": round(float(np.max(np.abs(

@@ -60,6 +60,9 @@ def run(
     leg: Annotated[str, typer.Option(
         help="Simulated leg: 'walking' (thigh template + the recorded foot force) or 'rig' "
              "(thigh held still, unloaded knee).")] = "walking",
+    regulator: Annotated[str, typer.Option(
+        help="REG: pid (Eq. 23), adaptive (Eq. 24), measured-moment (Eq. 25-27) or "
+             "impedance.")] = "pid",
     inject_nan_at: Annotated[float | None, typer.Option(
         help="Inject a NaN pressure sample at this time (s) to exercise the safe state.")] = None,
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
@@ -75,7 +78,8 @@ def run(
     """
     from kneectl.analysis.run_outputs import run_closed_loop, write_run
 
-    res, summary = run_closed_loop(input, mass, inject_nan_at, format, layout, table, leg)
+    res, summary = run_closed_loop(input, mass, inject_nan_at, format, layout, table, leg,
+                                   regulator)
     for p in write_run(res, summary, out):
         typer.echo(f"  wrote {p}")
     rms = summary["knee_rms_error_deg"]

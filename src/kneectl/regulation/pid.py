@@ -203,11 +203,13 @@ class ImpedanceController:
         """Stateless; present for the common interface."""
 
     def step(self, angle_rad: float, velocity_rad_s: float, chi: Hashable,
-             feedforward: float = 0.0) -> float:
+             feedforward: float = 0.0, equilibrium_rad: float | None = None) -> float:
         """Torque (N·m) for the current phase ``chi``; ``feedforward`` (the TG's moment) is
-        added before saturation."""
+        added before saturation; ``equilibrium_rad``, when given, replaces the entry's
+        equilibrium (e.g. the TG's angle: impedance about the trajectory)."""
         p = self.table.get(chi, self.default)
-        tau = (p.stiffness_nm_per_rad * (p.equilibrium_rad - angle_rad)
+        eq = p.equilibrium_rad if equilibrium_rad is None else equilibrium_rad
+        tau = (p.stiffness_nm_per_rad * (eq - angle_rad)
                - p.damping_nms_per_rad * velocity_rad_s + feedforward)
         return _clip(tau, self.lo, self.hi)
 
@@ -245,15 +247,17 @@ def load_regulator_config(path: str | Path | None = None) -> RegulatorConfig:
     return load_model(RegulatorConfig, p)
 
 
-def adaptive_table(cfg: RegulatorConfig) -> dict[Hashable, PIDCoefficients]:
-    """chi -> coefficients; chi is ``(portion, phase)`` or ``portion`` for phase ``*``."""
+def adaptive_table(cfg: RegulatorConfig,
+                   period_s: float | None = None) -> dict[Hashable, PIDCoefficients]:
+    """chi -> coefficients at ``period_s`` (default: the config's sampling period); chi is
+    ``(portion, phase)`` or ``portion`` for phase ``*``."""
     out: dict[Hashable, PIDCoefficients] = {}
     for e in cfg.adaptive:
         key: Hashable = e.portion if e.phase == "*" else (e.portion, e.phase)
         out[key] = pid_coefficients(PIDGains(kp_nm_per_rad=e.kp_nm_per_rad,
                                              ki_nm_per_rad_s=e.ki_nm_per_rad_s,
                                              kd_nms_per_rad=e.kd_nms_per_rad),
-                                    cfg.sampling_period_s)
+                                    cfg.sampling_period_s if period_s is None else period_s)
     return out
 
 

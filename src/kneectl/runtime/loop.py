@@ -42,7 +42,16 @@ from kneectl.plant.thigh import ThighTemplate
 from kneectl.recognition.config import PRMConfig
 from kneectl.recognition.portion import Portion
 from kneectl.recognition.prm import PhaseRecognizer
-from kneectl.regulation.pid import PIDRegulator, RegulatorConfig, pid_coefficients
+from kneectl.regulation.pid import (
+    AdaptivePIDRegulator,
+    ImpedanceController,
+    MeasuredMomentPID,
+    PIDRegulator,
+    RegulatorConfig,
+    adaptive_table,
+    impedance_table,
+    pid_coefficients,
+)
 from kneectl.runtime.safety import FaultRecord, SafetyConfig, SafetySupervisor
 from kneectl.sensing.calibration import Calibration
 from kneectl.trajectory.foot_model import HEEL_SITE, MP_SITE
@@ -51,6 +60,7 @@ from kneectl.trajectory.table import NO_GAIT_EVENT, CompiledTable
 
 # portions in which the thigh replays the walking template (level walking; the others hold it
 # vertical: no thigh data for stairs, ramps or sitting)
+REGULATORS = ("pid", "adaptive", "measured-moment", "impedance")
 _WALKING = frozenset(int(p) for p in (Portion.BTW, Portion.CTW, Portion.ETW, Portion.ECW))
 
 
@@ -115,14 +125,23 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
              foot_force_n: np.ndarray | None = None, control_substeps: int = 10,
              faults_at: dict[int, str] | None = None,
              moment_feedforward: bool = False,
-             walking: WalkingLeg | None = None) -> LoopResult:
+             walking: WalkingLeg | None = None, regulator: str = "pid") -> LoopResult:
     """Run the loop over a recording's raw pressures (n, 4).
 
     ``walking``: the walking leg (its feed-forward is always on); ``None``: the knee test rig,
     loaded by ``foot_force_n`` (n,) when given, with the TG moment as feed-forward only with
     ``moment_feedforward``. ``faults_at`` injects faults for tests and demonstrations:
     frame -> ``"nan"`` (a NaN pressure sample).
+
+    ``regulator`` (the patent's REG, gains in ``data/regulator.toml``, coefficients at the
+    control period): ``"pid"`` Eq. 23; ``"adaptive"`` Eq. 24, gains per portion of
+    locomotion; ``"measured-moment"`` Eq. 25-27, the PID increment on top of the measured
+    moment - an ideal pylon load cell: the external moment on the shank about the knee (F1 of
+    Eq. 9), which replaces the TG feed-forward; ``"impedance"`` stiffness and damping per
+    portion about the TG's angle, plus the feed-forward.
     """
+    if regulator not in REGULATORS:
+        raise ValueError(f"regulator must be one of {', '.join(REGULATORS)}, got '{regulator}'")
     fs = float(sampling_rate_hz)
     n = raw.shape[0]
     dt = 1.0 / (fs * control_substeps)
@@ -131,7 +150,12 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     heel_col, mp_col = (2, 3) if side == 1 else (0, 1)
     tg = TrajectoryGenerator(table, fs, prm_config.prosthetic_side)
     lim = reg.output_limit_nm
-    pid = PIDRegulator(pid_coefficients(reg.pid, dt), -lim, lim)
+    co = pid_coefficients(reg.pid, dt)
+    pid = PIDRegulator(co, -lim, lim)
+    ada = AdaptivePIDRegulator(adaptive_table(reg, dt), co, -lim, lim)
+    mmp = MeasuredMomentPID(co, reg.device_gain, -lim, lim)
+    imp = ImpedanceController(impedance_table(reg), reg.impedance_default, -lim, lim)
+    names = {int(p): p.name for p in Portion}
     sup = SafetySupervisor(safety, dt)
     model = AKPModel()
     body = model.body
@@ -199,36 +223,46 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             theta = pt - ps
             dtheta = dpt - dps
             sp = prev_d + (theta_d - prev_d) * (j + 1) / control_substeps
-            cmd = pid.step(sp, theta, ff)
+            if walking is not None:
+                # the amputee's thigh: follows the template (or vertical) with bandwidth w_t
+                if walking_now:
+                    c = min(frac + (j + 1) / (control_substeps * fs * period), 1.0 - 1e-9)
+                    ref, dref, ddref = walking.thigh.evaluate(c, period)
+                else:
+                    ref = dref = ddref = 0.0
+                ddt = ddref + w_t * w_t * (ref - pt) + 2.0 * w_t * (dref - dpt)
+                if fz > 0.0:
+                    # centre of pressure on the ground below the shank end, moved forward by
+                    # the foot model; the force points from it to the hip joint (the origin)
+                    kx, ky = body.l_thigh_m * math.sin(pt), -body.l_thigh_m * math.cos(pt)
+                    cx = kx + body.l_shank_m * math.sin(ps) + cop_forward
+                    cy = ky - body.l_shank_m * math.cos(ps)
+                    fx = fz * cx / cy
+                    rx, ry = cx - kx, cy - ky
+                    sn, cs = math.sin(ps), math.cos(ps)
+                    inp = GaitInput(0.0, 0.0, fx, fz, 1.0, rx * sn - ry * cs,
+                                    rx * cs + ry * sn)
+                else:
+                    inp = GaitInput(0.0, 0.0, 0.0, 0.0, 0.0)
+            # F1 of Eq. 9: the external moment on the shank about the knee (ground reaction,
+            # gravity, coupling), in the flexion sign - what an ideal pylon load cell reads
+            f1, _ = model.forces(x, inp)
+            if regulator == "pid":
+                cmd = pid.step(sp, theta, ff)
+            elif regulator == "adaptive":
+                cmd = ada.step(sp, theta, names[int(portion[k])], ff)
+            elif regulator == "impedance":
+                cmd = imp.step(theta, dtheta, names[int(portion[k])], ff, sp)
+            else:
+                cmd = mmp.step(sp, theta, f1)
             tau = sup.check(k / fs, sp, theta, dtheta, cmd, lim, finite)
             if walking is None:
                 # thigh held by the rig: the shank's own equation (Eq. 9, first row, with the
                 # thigh still), integrated semi-implicitly (symplectic Euler) at the control rate
-                f1, _ = model.forces(x, inp)
                 dds = (f1 - tau) / model.a1
                 vs = dps + dt * dds
                 x = (ps + dt * vs, vs, 0.0, 0.0)
                 continue
-            # the amputee's thigh: follows the template (or vertical) with bandwidth w_t
-            if walking_now:
-                c = min(frac + (j + 1) / (control_substeps * fs * period), 1.0 - 1e-9)
-                ref, dref, ddref = walking.thigh.evaluate(c, period)
-            else:
-                ref = dref = ddref = 0.0
-            ddt = ddref + w_t * w_t * (ref - pt) + 2.0 * w_t * (dref - dpt)
-            if fz > 0.0:
-                # centre of pressure on the ground below the shank end, moved forward by the
-                # foot model; the force points from it to the hip joint (the origin)
-                kx, ky = body.l_thigh_m * math.sin(pt), -body.l_thigh_m * math.cos(pt)
-                cx = kx + body.l_shank_m * math.sin(ps) + cop_forward
-                cy = ky - body.l_shank_m * math.cos(ps)
-                fx = fz * cx / cy
-                rx, ry = cx - kx, cy - ky
-                sn, cs = math.sin(ps), math.cos(ps)
-                inp = GaitInput(0.0, 0.0, fx, fz, 1.0, rx * sn - ry * cs, rx * cs + ry * sn)
-            else:
-                inp = GaitInput(0.0, 0.0, 0.0, 0.0, 0.0)
-            f1, _ = model.forces(x, inp)
             stop = 0.0  # flexion torque of the extension stop
             if theta < walking.extension_stop_rad:
                 stop = (walking.stop_stiffness_nm_per_rad * (walking.extension_stop_rad - theta)
