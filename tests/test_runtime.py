@@ -101,3 +101,5 @@ def test_every_regulator_walks_the_leg() -> None:
     assert rms["pid"] < rms["impedance"] < 5.0
     with pytest.raises(InputError, match="unknown regulator"):
         run_closed_loop(None, None, None, regulator="bang-bang")
+    with pytest.raises(InputError, match="unknown TG mode"):
+        run_closed_loop(None, None, None, tg_mode="spline")

@@ -40,7 +40,7 @@ DEFAULT_MASS_KG = 70.0
 def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | None,
                     fmt: str | None = None, layout: str | None = None,
                     table: Path | None = None, leg: str = "walking", regulator: str = "pid",
-                    ) -> tuple[LoopResult, dict[str, Any]]:
+                    tg_mode: str = "time") -> tuple[LoopResult, dict[str, Any]]:
     """The closed loop on a recording (default: the bundled sample) with the walking leg or the
     knee test rig (:mod:`kneectl.runtime.loop`).
 
@@ -54,6 +54,8 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         raise InputError(f"unknown leg '{leg}' (known: walking, rig)")
     if regulator not in REGULATORS:
         raise InputError(f"unknown regulator '{regulator}' (known: {', '.join(REGULATORS)})")
+    if tg_mode not in ("time", "static", "linear"):
+        raise InputError(f"unknown TG mode '{tg_mode}' (known: time, static, linear)")
     p = path or sample_path()
     if mass_kg is None:
         mass_kg = SAMPLE_MASS_KG if path is None else DEFAULT_MASS_KG
@@ -84,7 +86,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         walking = WalkingLeg(load_thigh_template(), force)
     res = run_loop(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, tab,
                    load_regulator_config(), load_safety_config(), mass_kg, None,
-                   faults_at=faults, walking=walking, regulator=regulator)
+                   faults_at=faults, walking=walking, regulator=regulator, tg_mode=tg_mode)
     res.t = res.t + float(rec.t[0])
     ctrl = ~res.safe_state
     summary = {
@@ -101,6 +103,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         "regulator": _REGULATOR_TEXT[regulator] + (
             " + the TG moment as feed-forward"
             if walking is not None and regulator != "measured-moment" else ""),
+        "tg_mode": tg_mode,
         "knee_rms_error_deg": None if np.isnan(res.rms_error_deg) else round(
             res.rms_error_deg, 3),
         "knee_max_error_deg": round(float(np.max(np.abs(

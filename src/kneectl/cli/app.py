@@ -63,6 +63,8 @@ def run(
     regulator: Annotated[str, typer.Option(
         help="REG: pid (Eq. 23), adaptive (Eq. 24), measured-moment (Eq. 25-27) or "
              "impedance.")] = "pid",
+    tg_mode: Annotated[str, typer.Option(
+        "--tg-mode", help="TG equations: time, static or linear (FIG. 20-21).")] = "time",
     inject_nan_at: Annotated[float | None, typer.Option(
         help="Inject a NaN pressure sample at this time (s) to exercise the safe state.")] = None,
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
@@ -79,7 +81,7 @@ def run(
     from kneectl.analysis.run_outputs import run_closed_loop, write_run
 
     res, summary = run_closed_loop(input, mass, inject_nan_at, format, layout, table, leg,
-                                   regulator)
+                                   regulator, tg_mode)
     for p in write_run(res, summary, out):
         typer.echo(f"  wrote {p}")
     rms = summary["knee_rms_error_deg"]

@@ -125,7 +125,8 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
              foot_force_n: np.ndarray | None = None, control_substeps: int = 10,
              faults_at: dict[int, str] | None = None,
              moment_feedforward: bool = False,
-             walking: WalkingLeg | None = None, regulator: str = "pid") -> LoopResult:
+             walking: WalkingLeg | None = None, regulator: str = "pid",
+             tg_mode: str = "time") -> LoopResult:
     """Run the loop over a recording's raw pressures (n, 4).
 
     ``walking``: the walking leg (its feed-forward is always on); ``None``: the knee test rig,
@@ -138,7 +139,9 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     locomotion; ``"measured-moment"`` Eq. 25-27, the PID increment on top of the measured
     moment - an ideal pylon load cell: the external moment on the shank about the knee (F1 of
     Eq. 9), which replaces the TG feed-forward; ``"impedance"`` stiffness and damping per
-    portion about the TG's angle, plus the feed-forward.
+    portion about the TG's angle, plus the feed-forward. ``tg_mode``: the TG's time-dependent
+    equations (``"time"``), static characteristics (``"static"``) or FIG. 20-21's linear
+    variant (``"linear"``) on the PRM's normalized pressures.
     """
     if regulator not in REGULATORS:
         raise ValueError(f"regulator must be one of {', '.join(REGULATORS)}, got '{regulator}'")
@@ -148,7 +151,8 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     prm = PhaseRecognizer(prm_config, calibration, fs, available)
     side = 1 if prm_config.prosthetic_side == "right" else 0
     heel_col, mp_col = (2, 3) if side == 1 else (0, 1)
-    tg = TrajectoryGenerator(table, fs, prm_config.prosthetic_side)
+    tg = TrajectoryGenerator(table, fs, prm_config.prosthetic_side, tg_mode)
+    use_pressures = tg_mode != "time"
     lim = reg.output_limit_nm
     co = pid_coefficients(reg.pid, dt)
     pid = PIDRegulator(co, -lim, lim)
@@ -186,7 +190,8 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
         finite = all(math.isfinite(v) or not av for v, av in zip(frame, available, strict=True))
         if finite:
             rec = prm.step(frame)
-            o = tg.step(rec.portion, rec.heel_strike[side], rec.cadence_steps_per_min)
+            o = tg.step(rec.portion, rec.heel_strike[side], rec.cadence_steps_per_min,
+                        rec.f if use_pressures else None)
             portion[k] = rec.portion
             # set points are kept inside the knee's range of motion (no hyperextension)
             theta_d = min(max(math.radians(o.knee_angle_deg), 0.0), safety.max_angle_rad - 0.1)
