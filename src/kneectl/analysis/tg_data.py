@@ -53,7 +53,8 @@ BOVI_SOURCE = Source(
 BMCLAB_LIMB_FILES = ("BiomecII2018_gait_d.txt", "BiomecII2018_gait_n.txt")
 BMCLAB_SOURCE = Source(
     name="BMClab BMC repository, walk1/walk2 markers and force plates, and the single-limb "
-         "class trials BiomecII2018_gait_d/_n (landmarks and one force plate)",
+         "class trial BiomecII2018_gait_n (landmarks and one force plate; BiomecII2018_gait_d "
+         "ends before its second heel strike)",
     files=["bmclab-bmc-gait/walk1.trc", "bmclab-bmc-gait/walk1.forces",
            "bmclab-bmc-gait/walk2.trc", "bmclab-bmc-gait/walk2.forces"]
     + [f"bmclab-bmc-gait/{f}" for f in BMCLAB_LIMB_FILES],
