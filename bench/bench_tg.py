@@ -38,7 +38,7 @@ def main() -> int:
         from kneectl.trajectory.build import build_table
 
         t0 = time.perf_counter()
-        cycles, sources = table_sources(SHARED, ["bmclab", "bovi", "c3d"])
+        cycles, sources = table_sources(SHARED, ["bmclab", "bovi", "schwartz", "c3d"])
         t1 = time.perf_counter()
         build_table(cycles, sources)
         t2 = time.perf_counter()
