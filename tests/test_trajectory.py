@@ -369,3 +369,68 @@ def test_bmclab_single_limb_cycle(shared_data: Path) -> None:
     assert 0.65 < np.argmax(knee) / knee.size < 0.8
     with pytest.raises(InputError, match="ends before the next heel strike"):
         load_bmclab_limb_cycle(d / "BiomecII2018_gait_d.txt")
+
+
+def _gate_tg(table: CompiledTable) -> TrajectoryGenerator:
+    return TrajectoryGenerator(table, 100.0, "right")
+
+
+def test_contact_gate_holds_stance_until_the_foot_unloads(table: CompiledTable) -> None:
+    from kneectl.trajectory.table import STANCE_HELD, SWING_EARLY
+
+    tg = _gate_tg(table)
+    por = int(Portion.CTW)
+    # stride 1 s at 120 steps/min: 100 frames; the foot stays loaded for 150 frames in single
+    # support (a long stop on the prosthesis): the phase waits at terminal stance
+    tg.step(por, True, 120.0, None, (True, False), 1.0)
+    fr = [tg.step(por, False, 120.0, None, (True, False), 1.0) for _ in range(149)]
+    assert fr[-1].cycle_fraction == pytest.approx(0.45, abs=1e-6)
+    assert fr[-1].flags & STANCE_HELD and not fr[30].flags & STANCE_HELD
+    # the other foot lands: pre-swing only as far as the prosthetic foot unloads
+    half = [tg.step(por, False, 120.0, None, (True, True), 0.5) for _ in range(30)]
+    assert half[-1].cycle_fraction == pytest.approx(0.45 + 0.15 * 0.5, abs=1e-6)
+    back = tg.step(por, False, 120.0, None, (True, True), 0.9)  # the weight comes back
+    assert back.cycle_fraction == pytest.approx(0.45 + 0.15 * 0.1, abs=1e-6)
+    # toe-off before the end of stance: the swing starts at the stance's end
+    off = tg.step(por, False, 120.0, None, (False, True), 0.0)
+    assert off.cycle_fraction == pytest.approx(0.6) and off.flags & SWING_EARLY
+    nxt = tg.step(por, False, 120.0, None, (False, True), 0.0)
+    assert nxt.cycle_fraction == pytest.approx(0.61)
+
+
+def test_contact_gate_landing_and_cadence_rejection(table: CompiledTable) -> None:
+    from kneectl.trajectory.table import CADENCE_REJECTED, STRIKE_FROM_CONTACT
+
+    tg = _gate_tg(table)
+    por = int(Portion.CTW)
+    tg.step(por, True, 120.0, None, (True, False), 1.0)
+    for _ in range(40):
+        tg.step(por, False, 120.0, None, (True, True), 0.0)
+    for _ in range(55):
+        o = tg.step(por, False, 120.0, None, (False, True), 0.0)
+    assert 0.9 < o.cycle_fraction < 1.0
+    # the foot lands without a detected heel strike, in terminal swing: a new cycle
+    land = tg.step(por, False, 120.0, None, (True, True), 0.2)
+    assert land.cycle_fraction == 0.0 and land.flags & STRIKE_FROM_CONTACT
+    # two strikes 50 ms apart give 1200 steps/min: rejected, the last plausible one is used
+    o = tg.step(por, False, 1200.0, None, (True, True), 0.5)
+    assert o.flags & CADENCE_REJECTED and o.cadence_steps_per_min == 120.0
+    assert o.cycle_fraction == pytest.approx(0.01)
+
+
+def test_contact_gated_batch_equals_streaming(table: CompiledTable) -> None:
+    rng = np.random.default_rng(3)
+    n = 600
+    hs = np.zeros(n, dtype=bool)
+    hs[::97] = True
+    contact = np.column_stack([(np.arange(n) % 97) < 60, (np.arange(n) + 48) % 97 < 60])
+    load = rng.uniform(0, 1, n)
+    cad = np.full(n, 118.0)
+    por = np.full(n, int(Portion.CTW), dtype=np.int64)
+    b = generate_batch(table, 100.0, por, hs, cad, None, "right", "time", contact, load)
+    tg = _gate_tg(table)
+    for k in range(n):
+        o = tg.step(int(por[k]), bool(hs[k]), float(cad[k]), None,
+                    (bool(contact[k, 0]), bool(contact[k, 1])), float(load[k]))
+        assert (o.knee_angle_deg, o.cycle_fraction, o.flags) == (
+            b["knee_angle_deg"][k], b["cycle_fraction"][k], b["flags"][k])

@@ -185,3 +185,33 @@ def _plot(res: LoopResult) -> bytes:
     fig.savefig(buf, format="png", dpi=100)
     plt.close(fig)
     return buf.getvalue()
+
+
+def closed_loop_markdown(gaitpdb: Path) -> list[str]:
+    """The walking leg (PID, time equations, 70 kg) on every gaitpdb recording: the closed
+    loop's robustness on whole real recordings - turns at the ends of the walkway, stops,
+    Parkinsonian shuffling - not only on the bundled 40 s."""
+    rows = ["| recording | duration (s) | knee RMS (deg) | largest error (deg) | "
+            "time at the torque limit (s) | faults | time in safe state (s) |",
+            "|---|---|---|---|---|---|---|"]
+    n_ok = 0
+    rms = []
+    files = sorted(gaitpdb.glob("Ga*_01.txt"))
+    for f in files:
+        res, s = run_closed_loop(f, DEFAULT_MASS_KG, None)
+        faults = ", ".join(f"{x['code']} at {x['t']:.2f} s" for x in s["faults"]) or "-"
+        n_ok += int(not s["faults"])
+        rms.append(float(s["knee_rms_error_deg"] or np.nan))
+        rows.append(f"| {f.name} | {s['duration_s']:.1f} | {s['knee_rms_error_deg']:.2f} | "
+                    f"{s['knee_max_error_deg']:.1f} | {s['knee_torque_saturated_s']:.2f} | "
+                    f"{faults} | {s['safe_state_s']:.2f} |")
+    return ["## Closed loop: the walking leg on whole gaitpdb recordings", "",
+            "`kneectl run` (walking leg, PID, time-dependent equations, 70 kg) on each "
+            "recording's full length: PRM -> TG -> PID at 1 kHz -> Popović's model with the "
+            "replayed thigh and the recorded foot force (docs/runtime.md). The TG's contact "
+            "gate and the set-point rate limit were developed on these recordings (before "
+            "them the leg buckled on 13 of 15: a clock-driven phase commanded swing flexion "
+            "under body weight at turns and stops); there is no held-out set with foot forces "
+            "for the loop.", "",
+            f"- recordings without a fault: **{n_ok} of {len(files)}**; knee tracking RMS "
+            f"{np.nanmin(rms):.2f}-{np.nanmax(rms):.2f} deg", ""] + rows + [""]

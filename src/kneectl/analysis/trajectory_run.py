@@ -183,10 +183,12 @@ def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | No
     cfg_side = 1 if side == "right" else 0
     out = generate_batch(table, run.recording.sampling_rate_hz, res.portion.astype(np.int64),
                          res.heel_strike[:, cfg_side], res.cadence_steps_per_min, res.f, side,
-                         mode)
+                         mode, res.contact[:, [cfg_side, 1 - cfg_side]],
+                         res.f[:, 2 * cfg_side] + res.f[:, 2 * cfg_side + 1])
     return TrajectoryRun(str(path), run.recording.t, res.portion.astype(np.int64),
                          res.cadence_steps_per_min, out, None, None,
-                         f"PRM on {run.recording.source_format}; {mode} equations")
+                         f"PRM on {run.recording.source_format}; {mode} equations, phase "
+                         "gated by the foot's contact")
 
 
 def write_trajectory(tr: TrajectoryRun, out_dir: Path, mass_kg: float | None) -> list[Path]:

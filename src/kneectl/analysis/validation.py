@@ -284,6 +284,10 @@ def write_validation_report(data: Path, out: Path) -> str:
         from kneectl.analysis.tg_validation import tg_markdown
 
         lines += tg_markdown(data)
+    if pdb.is_dir():
+        from kneectl.analysis.run_outputs import closed_loop_markdown
+
+        lines += closed_loop_markdown(pdb)
     if len(lines) <= 5:
         lines += ["No data folder found at `" + str(data) + "`.", ""]
     lines += [f"_Generated in {time.perf_counter() - t0:.1f} s by kneectl on "

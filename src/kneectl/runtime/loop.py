@@ -126,7 +126,7 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
              faults_at: dict[int, str] | None = None,
              moment_feedforward: bool = False,
              walking: WalkingLeg | None = None, regulator: str = "pid",
-             tg_mode: str = "time") -> LoopResult:
+             tg_mode: str = "time", setpoint_rate_rad_s: float = 10.0) -> LoopResult:
     """Run the loop over a recording's raw pressures (n, 4).
 
     ``walking``: the walking leg (its feed-forward is always on); ``None``: the knee test rig,
@@ -141,7 +141,9 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     Eq. 9), which replaces the TG feed-forward; ``"impedance"`` stiffness and damping per
     portion about the TG's angle, plus the feed-forward. ``tg_mode``: the TG's time-dependent
     equations (``"time"``), static characteristics (``"static"``) or FIG. 20-21's linear
-    variant (``"linear"``) on the PRM's normalized pressures.
+    variant (``"linear"``) on the PRM's normalized pressures. ``setpoint_rate_rad_s``: the
+    set point's largest rate (10 rad/s = 573 deg/s, above the 350-450 deg/s of the knee's
+    fastest swing in the training data).
     """
     if regulator not in REGULATORS:
         raise ValueError(f"regulator must be one of {', '.join(REGULATORS)}, got '{regulator}'")
@@ -191,15 +193,23 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
         if finite:
             rec = prm.step(frame)
             o = tg.step(rec.portion, rec.heel_strike[side], rec.cadence_steps_per_min,
-                        rec.f if use_pressures else None)
+                        rec.f if use_pressures else None,
+                        (rec.contact[side], rec.contact[1 - side]),
+                        rec.f[heel_col] + rec.f[mp_col])
             portion[k] = rec.portion
             # set points are kept inside the knee's range of motion (no hyperextension)
             theta_d = min(max(math.radians(o.knee_angle_deg), 0.0), safety.max_angle_rad - 0.1)
+            if k:
+                # the set point moves no faster than a knee can (the contact gate and the
+                # table's phase boundaries make steps, which the PID would meet saturated)
+                step_max = setpoint_rate_rad_s / fs
+                prev = desired[k - 1]
+                theta_d = min(max(theta_d, prev - step_max), prev + step_max)
             # The TG moment is a walking leg's; on the unloaded rig it would only disturb the
             # knee, so there it is applied as feed-forward only when asked (a loaded leg).
             ff = -o.knee_moment_nm_per_kg * mass_kg if use_ff else 0.0
             contact = rec.contact[side]
-            cad = rec.cadence_steps_per_min
+            cad = o.cadence_steps_per_min  # the TG's: implausible estimates rejected
             frac = o.cycle_fraction
             period = 120.0 / cad if cad == cad and cad > 0 else period
             walking_now = int(rec.portion) in _WALKING and not o.flags & NO_GAIT_EVENT

@@ -6,6 +6,32 @@ since its last heel strike over the stride time expected at that cadence (120 / 
 hence the phase (1 of ``n_phases``) and the time within it, and evaluates the lookup table for
 the knee angle (deg) and moment (N·m/kg; N·m given the body mass).
 
+With the feet's contacts (``contact``: prosthetic, contralateral - the PRM's), the phase is
+**gated by contact**, as the patent's phases follow the sensors' states rather than the clock.
+The clock still moves the cycle fraction, but
+
+* in single support (prosthetic foot loaded, the other foot in the air) it stops at terminal
+  stance (``terminal_stance_fraction``, flag ``stance_held``): the knee waits near extension,
+  under body weight, however long the step takes;
+* once the other foot is down (double support) it runs on into pre-swing - no further than the
+  prosthetic foot has unloaded (``load``: with 1 - load / the stance's largest load between 0
+  and 1, pre-swing is covered in proportion), so that a foot that takes the weight back (a
+  stop, a turn, a shuffle) brings the knee back to extension - and stops at the end of stance
+  (``stance_fraction``, flag ``stance_held``) until the prosthetic foot leaves;
+* at toe-off (the contact ends after it began) it starts the swing there, jumping ahead if
+  the foot leaves early (flag ``swing_early``);
+* a foot that lands in terminal swing (from ``landing_fraction`` on, 0.9: the knee is back
+  near extension) without a detected heel strike (flat-foot or toe landings, frequent in
+  Parkinsonian gait) starts the cycle at the contact's onset (flag ``strike_from_contact``).
+
+Without contacts (C3D trials, which have no contact signal) the clock alone places the frame.
+The clock's stride time is 120 / cadence s for cadences within ``cadence_range_steps_per_min``
+only; an estimate outside it (two heel strikes 50 ms apart give 1200 steps/min) is rejected
+(flag ``cadence_rejected``) and the last plausible one is used, also for the table's speed.
+A TG that ran on the clock into pre-swing or swing while the foot still carries the body
+would command knee flexion under load: on the simulated walking leg the knee then buckles
+(13 of the 15 gaitpdb recordings before the gate).
+
 The batch form :func:`generate_batch` loops over :meth:`TrajectoryGenerator.step`.
 """
 
@@ -17,19 +43,29 @@ from typing import NamedTuple
 import numpy as np
 
 from kneectl.recognition.portion import Portion
-from kneectl.trajectory.table import NO_GAIT_EVENT, PHASE_OVERRUN, CompiledTable
+from kneectl.trajectory.table import (
+    CADENCE_REJECTED,
+    NO_GAIT_EVENT,
+    PHASE_OVERRUN,
+    STANCE_HELD,
+    STRIKE_FROM_CONTACT,
+    SWING_EARLY,
+    CompiledTable,
+)
 
 PORTION_NAMES = tuple(p.name for p in Portion)
 
 
 class TGOutput(NamedTuple):
-    """One frame of the TG: knee angle (deg), moment (N·m/kg), phase index, table flags."""
+    """One frame of the TG: knee angle (deg), moment (N·m/kg), phase index, cycle fraction,
+    table flags, and the cadence it used (steps/min; NaN before a plausible estimate)."""
 
     knee_angle_deg: float
     knee_moment_nm_per_kg: float
     phase: int
     cycle_fraction: float
     flags: int
+    cadence_steps_per_min: float = math.nan
 
 
 class TrajectoryGenerator:
@@ -45,14 +81,42 @@ class TrajectoryGenerator:
         Time-dependent equations, static characteristics, or the FIG. 20-21 linear variant
         (static characteristics per binary pressure code); without pressures or fits these fall
         back to the time equations, flagged.
+    stance_fraction : float
+        Where stance ends in the table's cycle (foot off; 0.6 for level walking, as in the
+        training data: BMClab 0.61-0.66, Bovi and Schwartz 0.56-0.64 at the middle speeds);
+        used by the contact gate only.
+    terminal_stance_fraction : float
+        Where single support ends in the table's cycle (the other foot's strike, 0.5 in the
+        training data); the gate holds a little before it, at 0.45 by default, where the knee
+        is at its late-stance extension.
+    cadence_range_steps_per_min : (float, float)
+        Plausible cadences for the phase clock and the table's speed.
+    landing_fraction : float
+        From where in the swing a contact onset without a heel strike starts the cycle.
     """
 
-    __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases")
+    __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
+                 "_frac", "_swing", "_loaded", "terminal", "cadence_range", "_cadence",
+                 "_peak_load", "_prev_own", "landing")
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
-                 prosthetic_side: str = "right", mode: str = "time") -> None:
+                 prosthetic_side: str = "right", mode: str = "time",
+                 stance_fraction: float = 0.6, terminal_stance_fraction: float = 0.45,
+                 cadence_range_steps_per_min: tuple[float, float] = (40.0, 180.0),
+                 landing_fraction: float = 0.9) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
+        if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
+            raise ValueError("need 0 < terminal_stance_fraction < stance_fraction < 1, got "
+                             f"{terminal_stance_fraction}, {stance_fraction}")
+        self.stance = stance_fraction
+        self.terminal = terminal_stance_fraction
+        if not stance_fraction < landing_fraction <= 1.0:
+            raise ValueError(f"landing_fraction must be in (stance_fraction, 1], got "
+                             f"{landing_fraction}")
+        self.landing = landing_fraction
+        self.cadence_range = (float(cadence_range_steps_per_min[0]),
+                              float(cadence_range_steps_per_min[1]))
         self.table = table
         self.fs = float(sampling_rate_hz)
         self.mode = mode
@@ -63,21 +127,80 @@ class TrajectoryGenerator:
 
     def reset(self) -> None:
         self._since = -1  # frames since the last prosthetic heel strike (-1: none yet)
+        self._frac = 0.0  # gated cycle fraction
+        self._swing = False
+        self._loaded = False  # contact seen since the heel strike
+        self._cadence = math.nan  # last plausible cadence (steps/min)
+        self._peak_load = 0.0  # largest prosthetic-foot load of this stance
+        self._prev_own = False  # the prosthetic foot's contact in the previous frame
 
     def step(self, portion: int, heel_strike_prosthetic: bool, cadence_steps_per_min: float,
-             pressures: tuple[float, float, float, float] | None = None) -> TGOutput:
+             pressures: tuple[float, float, float, float] | None = None,
+             contact: tuple[bool, bool] | None = None,
+             load_prosthetic: float | None = None) -> TGOutput:
+        """One frame. ``contact`` (the PRM's contacts: prosthetic foot, other foot) switches
+        the contact gate on for this frame; ``load_prosthetic`` (the prosthetic foot's load,
+        any unit, e.g. its heel + MP normalized pressures) paces pre-swing (see the module
+        docstring)."""
+        flags = 0
+        cad = cadence_steps_per_min
+        if cad == cad:
+            if self.cadence_range[0] <= cad <= self.cadence_range[1]:
+                self._cadence = cad
+            else:
+                flags |= CADENCE_REJECTED
+        cad = self._cadence
+        if (contact is not None and contact[0] and not self._prev_own
+                and not heel_strike_prosthetic and self._since >= 0
+                and self._frac >= self.landing):
+            # the foot lands at the end of its swing without a detected heel strike (a
+            # flat-foot or toe landing): the contact's onset starts the cycle. Earlier in the
+            # swing (knee flexed) a contact is not taken for a landing: the swing goes on.
+            heel_strike_prosthetic = True
+            flags |= STRIKE_FROM_CONTACT
+        if contact is not None:
+            self._prev_own = contact[0]
         if heel_strike_prosthetic:
             self._since = 0
+            self._frac = 0.0
+            self._swing = False
+            self._loaded = False
+            self._peak_load = 0.0
         elif self._since >= 0:
             self._since += 1
-        flags = 0
         if self._since < 0:
             frac = 0.0
             flags |= NO_GAIT_EVENT
         else:
-            cad = cadence_steps_per_min
             stride_frames = 120.0 * self.fs / cad if cad == cad and cad > 0 else math.inf
-            frac = self._since / stride_frames
+            if contact is None:
+                frac = self._since / stride_frames
+            else:
+                # contact gate: the clock moves the fraction, the feet decide the sub-phase
+                frac = self._frac + (1.0 / stride_frames if self._since > 0 else 0.0)
+                own, other = contact
+                if not self._swing and own:
+                    self._loaded = True
+                    hold = (self.stance if other else self.terminal) - 1e-9
+                    if other and load_prosthetic is not None:
+                        u = 1.0 - load_prosthetic / self._peak_load if self._peak_load > 0 else 0.0
+                        u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+                        hold = min(hold, self.terminal + (self.stance - self.terminal) * u)
+                    if load_prosthetic is not None and load_prosthetic > self._peak_load:
+                        self._peak_load = load_prosthetic
+                    if frac > hold:
+                        # waiting in stance; from pre-swing back to terminal stance if the
+                        # other foot lifts again (the weight came back)
+                        frac = hold
+                        flags |= STANCE_HELD
+                elif not self._swing and self._loaded:
+                    # toe-off: the contact ends after it began (the PRM's contact may start a
+                    # few frames after its heel strike)
+                    self._swing = True
+                    if frac < self.stance:
+                        frac = self.stance
+                        flags |= SWING_EARLY
+                self._frac = frac
             if frac >= 1.0:
                 frac = 1.0 - 1e-9
                 flags |= PHASE_OVERRUN
@@ -88,16 +211,18 @@ class TrajectoryGenerator:
         if pressures is not None:
             i, c = self.ipsi, self.contra
             p = (pressures[i[0]], pressures[i[1]], pressures[c[0]], pressures[c[1]])
-        a, m, f = self.table.evaluate(PORTION_NAMES[portion], phase, tau,
-                                      cadence_steps_per_min, p, self.mode)
-        return TGOutput(a, m, phase, frac, flags | f)
+        a, m, f = self.table.evaluate(PORTION_NAMES[portion], phase, tau, cad, p, self.mode)
+        return TGOutput(a, m, phase, frac, flags | f, cad)
 
 
 def generate_batch(table: CompiledTable, sampling_rate_hz: float, portion: np.ndarray,
                    heel_strike_prosthetic: np.ndarray, cadence: np.ndarray,
                    pressures: np.ndarray | None = None, prosthetic_side: str = "right",
-                   mode: str = "time") -> dict[str, np.ndarray]:
-    """The TG over whole arrays (a loop over :meth:`TrajectoryGenerator.step`)."""
+                   mode: str = "time",
+                   contact: np.ndarray | None = None,
+                   load_prosthetic: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The TG over whole arrays (a loop over :meth:`TrajectoryGenerator.step`); ``contact``
+    (n, 2): prosthetic foot, other foot; ``load_prosthetic`` (n,)."""
     tg = TrajectoryGenerator(table, sampling_rate_hz, prosthetic_side, mode)
     n = portion.shape[0]
     out: dict[str, np.ndarray] = {
@@ -108,8 +233,12 @@ def generate_batch(table: CompiledTable, sampling_rate_hz: float, portion: np.nd
     hs = heel_strike_prosthetic.tolist()
     cad = cadence.tolist()
     pr = pressures.tolist() if pressures is not None else None
+    ct = contact.tolist() if contact is not None else None
+    ld = load_prosthetic.tolist() if load_prosthetic is not None else None
     for k in range(n):
-        o = tg.step(por[k], hs[k], cad[k], None if pr is None else pr[k])
+        o = tg.step(por[k], hs[k], cad[k], None if pr is None else pr[k],
+                    None if ct is None else (bool(ct[k][0]), bool(ct[k][1])),
+                    None if ld is None else float(ld[k]))
         out["knee_angle_deg"][k] = o.knee_angle_deg
         out["knee_moment_nm_per_kg"][k] = o.knee_moment_nm_per_kg
         out["phase"][k] = o.phase

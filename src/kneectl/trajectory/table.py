@@ -40,10 +40,17 @@ NO_CADENCE = 4
 PHASE_OVERRUN = 8
 STATIC_UNAVAILABLE = 16
 NO_GAIT_EVENT = 32
+STANCE_HELD = 64    # the prosthetic foot still loaded at the end of the table's stance
+SWING_EARLY = 128   # toe-off before the end of the table's stance: swing started there
+CADENCE_REJECTED = 256  # an implausible cadence estimate, replaced by the last plausible one
+STRIKE_FROM_CONTACT = 512  # the cycle started at a contact onset without a detected strike
 
 FLAG_NAMES = {SPEED_CLAMPED: "speed_clamped", FALLBACK_ENTRY: "fallback_entry",
               NO_CADENCE: "no_cadence", PHASE_OVERRUN: "phase_overrun",
-              STATIC_UNAVAILABLE: "static_unavailable", NO_GAIT_EVENT: "no_gait_event"}
+              STATIC_UNAVAILABLE: "static_unavailable", NO_GAIT_EVENT: "no_gait_event",
+              STANCE_HELD: "stance_held", SWING_EARLY: "swing_early",
+              CADENCE_REJECTED: "cadence_rejected",
+              STRIKE_FROM_CONTACT: "strike_from_contact"}
 
 
 def flag_names(flags: int) -> str:
