@@ -33,6 +33,18 @@ def main() -> int:
         us = np.asarray(samples) / 1000.0
         print(f"TG step ({mode} equations): p50 {np.percentile(us, 50):.2f} us, "
               f"p99 {np.percentile(us, 99):.2f} us (target p50 <= 5 us)")
+    tg = TrajectoryGenerator(table, 1000.0, "right")
+    samples = []
+    clock = time.perf_counter_ns
+    for k in range(30000):
+        c = k % 1000
+        contact = (c < 600, c >= 500)
+        t0 = clock()
+        tg.step(int(Portion.CTW), c == 0, 112.0, None, contact, 0.5)
+        samples.append(clock() - t0)
+    us = np.asarray(samples) / 1000.0
+    print(f"TG step (time equations, contact gate): p50 {np.percentile(us, 50):.2f} us, "
+          f"p99 {np.percentile(us, 99):.2f} us (target p50 <= 5 us)")
     if (SHARED / "bovi2011-multitask-normative").is_dir():
         from kneectl.analysis.trajectory_run import table_sources
         from kneectl.trajectory.build import build_table
