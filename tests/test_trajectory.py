@@ -219,7 +219,7 @@ def test_tg_validation_targets(shared_data: Path) -> None:
     assert st["peaks_in_band"] >= 0.8 * st["peaks_total"]
     assert st["schwartz_loso_angle_rmse_mean_deg"] <= 5.0
     assert st["schwartz_loso_moment_rmse_mean"] <= 0.15
-    # leave-one-trial-out on the gait-lab trials (the shipped table's recipe)
+    # leave-one-trial-out on the gait-lab trials (gait-lab data only, like the shipped table)
     assert st["trial_cycles"] >= 8 and st["trial_cycles_moment"] >= 7
     assert st["trial_angle_rmse_mean_deg"] <= 5.0
     # measured 0.152 N·m/kg: the 0.15 target is missed by a hair (docs/validation.md); this

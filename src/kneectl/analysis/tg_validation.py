@@ -95,7 +95,7 @@ def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
     gait-pig.c3d).
 
     Two tables per held-out trial, both without any cycle of it: (a) the other gait-lab trials
-    only - the recipe of the shipped table, gait-lab data predicting gait-lab data; (b) the same
+    only - gait-lab data predicting gait-lab data, like the shipped table; (b) the same
     plus the Bovi normative curves, which shows what a second laboratory's knee-angle zero and
     moment model do to the prediction.
     """
@@ -329,7 +329,7 @@ def tg_markdown(data_dir: Path) -> list[str]:
           if "schwartz_loso_angle_rmse_mean_deg" in st else []),
         f"- leave-one-trial-out on the gait-lab trials (BMClab walk1, walk2, BiomecII2018_gait_n, "
         "gait-pig.c3d; "
-        "table from the other trials, the shipped table's recipe), mean over "
+        "table from the other trials: gait-lab data only, like the shipped table), mean over "
         f"{st['trial_cycles']:.0f} held-out cycles: angle "
         f"**{st['trial_angle_rmse_mean_deg']:.2f} deg** (worst "
         f"{st['trial_angle_rmse_worst_deg']:.2f}), moment "
