@@ -106,6 +106,8 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         "tg_mode": tg_mode,
         "knee_rms_error_deg": None if np.isnan(res.rms_error_deg) else round(
             res.rms_error_deg, 3),
+        "knee_rms_error_vs_tg_deg": None if np.isnan(res.rms_error_vs_tg_deg) else round(
+            res.rms_error_vs_tg_deg, 3),
         "knee_max_error_deg": round(float(np.max(np.abs(
             res.knee_deg[ctrl] - res.desired_deg[ctrl]))), 3) if ctrl.any() else None,
         "knee_torque_peak_nm": round(float(np.max(np.abs(res.torque_nm))), 2),
@@ -129,6 +131,8 @@ def write_run(res: LoopResult, summary: dict[str, Any], out: Path) -> list[Path]
     cols = {"t": res.t, "portion": names[res.portion.astype(np.int64)],
             "knee_desired_deg": res.desired_deg, "knee_deg": res.knee_deg,
             "knee_torque_flexion_nm": res.torque_nm, "safe_state": res.safe_state}
+    if res.tg_deg is not None:
+        cols["tg_knee_angle_deg"] = res.tg_deg
     if res.thigh_deg is not None:
         cols["thigh_deg"] = res.thigh_deg
     if res.grf_vertical_n is not None:
@@ -191,19 +195,22 @@ def closed_loop_markdown(gaitpdb: Path) -> list[str]:
     """The walking leg (PID, time equations, 70 kg) on every gaitpdb recording: the closed
     loop's robustness on whole real recordings - turns at the ends of the walkway, stops,
     Parkinsonian shuffling - not only on the bundled 40 s."""
-    rows = ["| recording | duration (s) | knee RMS (deg) | largest error (deg) | "
-            "time at the torque limit (s) | faults | time in safe state (s) |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| recording | duration (s) | knee RMS (deg) | knee RMS vs the TG angle (deg) | "
+            "largest error (deg) | time at the torque limit (s) | faults | "
+            "time in safe state (s) |", "|---|---|---|---|---|---|---|---|"]
     n_ok = 0
     rms = []
+    rms_tg = []
     files = sorted(gaitpdb.glob("Ga*_01.txt"))
     for f in files:
         res, s = run_closed_loop(f, DEFAULT_MASS_KG, None)
         faults = ", ".join(f"{x['code']} at {x['t']:.2f} s" for x in s["faults"]) or "-"
         n_ok += int(not s["faults"])
         rms.append(float(s["knee_rms_error_deg"] or np.nan))
+        rms_tg.append(float(s["knee_rms_error_vs_tg_deg"] or np.nan))
         rows.append(f"| {f.name} | {s['duration_s']:.1f} | {s['knee_rms_error_deg']:.2f} | "
-                    f"{s['knee_max_error_deg']:.1f} | {s['knee_torque_saturated_s']:.2f} | "
+                    f"{s['knee_rms_error_vs_tg_deg']:.2f} | {s['knee_max_error_deg']:.1f} | "
+                    f"{s['knee_torque_saturated_s']:.2f} | "
                     f"{faults} | {s['safe_state_s']:.2f} |")
     return ["## Closed loop: the walking leg on whole gaitpdb recordings", "",
             "`kneectl run` (walking leg, PID, time-dependent equations, 70 kg) on each "
@@ -214,4 +221,7 @@ def closed_loop_markdown(gaitpdb: Path) -> list[str]:
             "under body weight at turns and stops); there is no held-out set with foot forces "
             "for the loop.", "",
             f"- recordings without a fault: **{n_ok} of {len(files)}**; knee tracking RMS "
-            f"{np.nanmin(rms):.2f}-{np.nanmax(rms):.2f} deg", ""] + rows + [""]
+            f"{np.nanmin(rms):.2f}-{np.nanmax(rms):.2f} deg against the set point (the TG's "
+            f"angle rate-limited to 10 rad/s), {np.nanmin(rms_tg):.2f}-{np.nanmax(rms_tg):.2f} "
+            "deg against the TG's angle itself (the gate's transitions are steps, which the "
+            "limit turns into ramps)", ""] + rows + [""]

@@ -85,7 +85,9 @@ def run(
     for p in write_run(res, summary, out):
         typer.echo(f"  wrote {p}")
     rms = summary["knee_rms_error_deg"]
-    typer.echo(f"{summary['input']}: knee tracking RMS {rms} deg, "
+    typer.echo(f"{summary['input']}: knee tracking RMS {rms} deg "
+               f"({summary['knee_rms_error_vs_tg_deg']} against the TG angle before the rate "
+               "limit), "
                f"{len(summary['faults'])} fault(s), safe state for {summary['safe_state_s']} s, "
                f"loop step p50 {summary['loop_step_us_p50']} us")
 

@@ -108,15 +108,25 @@ class LoopResult:
     safe_state: np.ndarray
     step_us: np.ndarray
     faults: list[FaultRecord] = field(default_factory=list)
+    tg_deg: np.ndarray | None = None             # the TG's angle before the rate limit (deg)
     thigh_deg: np.ndarray | None = None          # walking leg: thigh angle (deg, knee forward +)
     grf_vertical_n: np.ndarray | None = None     # walking leg: applied vertical force (N)
 
     @property
     def rms_error_deg(self) -> float:
+        """Knee against its set point (the rate-limited TG angle), outside the safe state."""
         ok = ~self.safe_state
         if not ok.any():
             return float("nan")
         return float(np.sqrt(np.mean((self.knee_deg[ok] - self.desired_deg[ok]) ** 2)))
+
+    @property
+    def rms_error_vs_tg_deg(self) -> float:
+        """Knee against the TG's angle before the rate limit, outside the safe state."""
+        ok = ~self.safe_state
+        if not ok.any() or self.tg_deg is None:
+            return float("nan")
+        return float(np.sqrt(np.mean((self.knee_deg[ok] - self.tg_deg[ok]) ** 2)))
 
 
 def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: float,
@@ -171,6 +181,7 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     w_t = 2.0 * math.pi * walking.thigh_bandwidth_hz if walking is not None else 0.0
     out_t = np.arange(n) / fs
     desired = np.empty(n)
+    tg_out = np.empty(n)
     knee = np.empty(n)
     torque = np.empty(n)
     safe = np.zeros(n, dtype=bool)
@@ -199,6 +210,7 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             portion[k] = rec.portion
             # set points are kept inside the knee's range of motion (no hyperextension)
             theta_d = min(max(math.radians(o.knee_angle_deg), 0.0), safety.max_angle_rad - 0.1)
+            tg_out[k] = theta_d
             if k:
                 # the set point moves no faster than a knee can (the contact gate and the
                 # table's phase boundaries make steps, which the PID would meet saturated)
@@ -216,6 +228,7 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
         else:
             portion[k] = portion[k - 1] if k else 0
             theta_d = desired[k - 1] if k else 0.0
+            tg_out[k] = tg_out[k - 1] if k else 0.0
             ff = 0.0
             contact = False
         if walking is None:
@@ -295,4 +308,4 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             grf_out[k] = fz
         step_us[k] = (clock() - t0) * 1e6
     return LoopResult(out_t, portion, np.degrees(desired), np.degrees(knee), torque, safe,
-                      step_us, list(sup.log), thigh_out, grf_out)
+                      step_us, list(sup.log), np.degrees(tg_out), thigh_out, grf_out)

@@ -13,11 +13,12 @@ The clock still moves the cycle fraction, but
 * in single support (prosthetic foot loaded, the other foot in the air) it stops at terminal
   stance (``terminal_stance_fraction``, flag ``stance_held``): the knee waits near extension,
   under body weight, however long the step takes;
-* once the other foot is down (double support) it runs on into pre-swing - no further than the
-  prosthetic foot has unloaded (``load``: with 1 - load / the stance's largest load between 0
-  and 1, pre-swing is covered in proportion), so that a foot that takes the weight back (a
-  stop, a turn, a shuffle) brings the knee back to extension - and stops at the end of stance
-  (``stance_fraction``, flag ``stance_held``) until the prosthetic foot leaves;
+* once the other foot is down (double support) pre-swing follows the prosthetic foot's
+  unloading rather than the clock (``load``: with u = 1 - load / the stance's largest load,
+  between 0 and 1, the fraction is terminal + u (stance - terminal)), so that a foot that
+  takes the weight back (a stop, a turn, a shuffle) brings the knee back to extension; it
+  stops at the end of stance (``stance_fraction``, flag ``stance_held``) until the
+  prosthetic foot leaves (without ``load``, the clock runs pre-swing);
 * at toe-off (the contact ends after it began) it starts the swing there, jumping ahead if
   the foot leaves early (flag ``swing_early``);
 * a foot that lands in terminal swing (from ``landing_fraction`` on, 0.9: the knee is back
@@ -183,9 +184,14 @@ class TrajectoryGenerator:
                     self._loaded = True
                     hold = (self.stance if other else self.terminal) - 1e-9
                     if other and load_prosthetic is not None:
+                        # pre-swing is the weight's transfer to the other foot: its progress is
+                        # the prosthetic foot's unloading, not the clock (double support lasts
+                        # ~0.1 of the cycle, the clock would need 0.15 to cover 0.45-0.6)
                         u = 1.0 - load_prosthetic / self._peak_load if self._peak_load > 0 else 0.0
                         u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
                         hold = min(hold, self.terminal + (self.stance - self.terminal) * u)
+                        if frac >= self.terminal - 1e-9:
+                            frac = hold
                     if load_prosthetic is not None and load_prosthetic > self._peak_load:
                         self._peak_load = load_prosthetic
                     if frac > hold:
