@@ -84,8 +84,9 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         scale = mass_kg * 9.81 / float(np.mean(total[ok]))
         force = np.nan_to_num(rec.channels[own], nan=0.0) * scale
         walking = WalkingLeg(load_thigh_template(), force)
+    reg = load_regulator_config()
     res = run_loop(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, tab,
-                   load_regulator_config(), load_safety_config(), mass_kg, None,
+                   reg, load_safety_config(), mass_kg, None,
                    faults_at=faults, walking=walking, regulator=regulator, tg_mode=tg_mode)
     res.t = res.t + float(rec.t[0])
     ctrl = ~res.safe_state
@@ -112,7 +113,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
             res.knee_deg[ctrl] - res.desired_deg[ctrl]))), 3) if ctrl.any() else None,
         "knee_torque_peak_nm": round(float(np.max(np.abs(res.torque_nm))), 2),
         "knee_torque_saturated_s": round(float(np.sum(
-            np.abs(res.torque_nm) >= load_regulator_config().output_limit_nm * (1 - 1e-9)))
+            np.abs(res.torque_nm) >= reg.output_limit_nm * (1 - 1e-9)))
             / rec.sampling_rate_hz, 3),
         "safe_state_s": round(float(res.safe_state.sum()) / rec.sampling_rate_hz, 3),
         "faults": [{"t": f.t, "code": f.code, "detail": f.detail} for f in res.faults],

@@ -246,6 +246,7 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
         # the TG runs at the frame rate; the 1 kHz regulator follows a linear ramp between
         # successive set points (a step would kick the derivative term into saturation)
         prev_d = desired[k - 1] if k else theta_d
+        chi = names[int(portion[k])]  # the adaptive and impedance tables' key
         for j in range(control_substeps):
             ps, dps, pt, dpt = x
             theta = pt - ps
@@ -278,9 +279,9 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             if regulator == "pid":
                 cmd = pid.step(sp, theta, ff)
             elif regulator == "adaptive":
-                cmd = ada.step(sp, theta, names[int(portion[k])], ff)
+                cmd = ada.step(sp, theta, chi, ff)
             elif regulator == "impedance":
-                cmd = imp.step(theta, dtheta, names[int(portion[k])], ff, sp)
+                cmd = imp.step(theta, dtheta, chi, ff, sp)
             else:
                 cmd = mmp.step(sp, theta, f1)
             tau = sup.check(k / fs, sp, theta, dtheta, cmd, lim, finite)
