@@ -164,3 +164,37 @@ def test_thigh_template_validation(tmp_path: Path) -> None:
     p.write_text(json.dumps(data))
     with pytest.raises(ConfigError, match="bad.json"):
         load_thigh_template(p)
+
+
+def test_simulated_legs_sense_and_actuate() -> None:
+    from kneectl.plant.leg import KneeTestRig, Leg, WalkingLegSim
+    from kneectl.plant.thigh import load_thigh_template
+
+    rig = KneeTestRig()
+    rig.x = (-0.5, 0.0, 0.0, 0.0)  # knee flexed 0.5 rad, shank hanging back
+    with rig as leg:
+        assert isinstance(leg, Leg) and leg.tag == "knee-test-rig"
+        r = leg.sense()
+        assert r.knee_angle_rad == pytest.approx(0.5)
+        # gravity pulls the shank back under the knee: holding it takes flexion torque
+        assert r.external_moment_nm > 0
+        for _ in range(50):
+            leg.sense()
+            leg.actuate(0.0, 0.001)
+        assert 0.0 < leg.knee_angle_rad < 0.5 and leg.sense().knee_velocity_rad_s < 0
+    # the walking leg's extension stop holds a knee pushed hard into extension
+    sim = WalkingLegSim(load_thigh_template())
+    sim.set_gait(False, 0.0, 1.0, 0.0, 0.0, 10, 100.0)
+    for _ in range(500):
+        sim.sense()
+        sim.actuate(-80.0, 0.001)
+    assert -0.03 < sim.knee_angle_rad < 0.0  # 80 N·m / 5000 N·m/rad = 0.016 rad
+    # walking: the thigh follows the template (about 17 deg forward at the strike)
+    sim = WalkingLegSim(load_thigh_template())
+    for k in range(300):
+        sim.set_gait(True, (k % 110) / 110, 1.1, 0.0, 0.0, 10, 100.0)
+        for _ in range(10):
+            sim.sense()
+            sim.actuate(0.0, 0.001)
+    phi, _, _ = load_thigh_template().evaluate((299 % 110 + 1) / 110, 1.1)
+    assert sim.thigh_angle_rad == pytest.approx(phi, abs=0.05)

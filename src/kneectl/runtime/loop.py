@@ -1,7 +1,8 @@
 """The closed loop PRM -> TG -> REG -> simulated leg, with the safety supervisor.
 
-Two simulated legs, both Popović's thigh/shank model (Table 1 body) with an ideal knee motor
-limited to +-``limit_nm``, hip joint fixed in space:
+Two simulated legs (:mod:`kneectl.plant.leg`, which the loop only senses and actuates once per
+control step, as it would a real knee), both Popović's thigh/shank model (Table 1 body) with an
+ideal knee motor limited to +-``limit_nm``, hip joint fixed in space:
 
 * **knee test rig** (``walking=None``): the thigh is held vertical and still and the
   shank-with-foot swings below the knee under gravity. Optionally (``foot_force_n``) the
@@ -37,7 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kneectl.plant.model import AKPModel, GaitInput
+from kneectl.plant.leg import KneeTestRig, WalkingLegSim
 from kneectl.plant.thigh import ThighTemplate
 from kneectl.recognition.config import PRMConfig
 from kneectl.recognition.portion import Portion
@@ -173,12 +174,11 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     imp = ImpedanceController(impedance_table(reg), reg.impedance_default, -lim, lim)
     names = {int(p): p.name for p in Portion}
     sup = SafetySupervisor(safety, dt)
-    model = AKPModel()
-    body = model.body
     use_ff = moment_feedforward or walking is not None
-    # state: (phi_S, dphi_S, phi_T, dphi_T) rad, rad/s; knee flexion = phi_T - phi_S
-    x = (0.0, 0.0, 0.0, 0.0)
-    w_t = 2.0 * math.pi * walking.thigh_bandwidth_hz if walking is not None else 0.0
+    leg: KneeTestRig | WalkingLegSim = (
+        KneeTestRig() if walking is None else WalkingLegSim(
+            walking.thigh, walking.thigh_bandwidth_hz, walking.extension_stop_rad,
+            walking.stop_stiffness_nm_per_rad, walking.stop_damping_nms_per_rad))
     out_t = np.arange(n) / fs
     desired = np.empty(n)
     tg_out = np.empty(n)
@@ -231,51 +231,26 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             tg_out[k] = tg_out[k - 1] if k else 0.0
             ff = 0.0
             contact = False
-        if walking is None:
+        if isinstance(leg, KneeTestRig):
             fz = float(foot_force_n[k]) if foot_force_n is not None and contact else 0.0
-            inp = GaitInput(0.0, 0.0, 0.0, fz, 1.0 if fz > 0 else 0.0)
-        else:
+            leg.load(fz)
+        elif walking is not None:
             f = float(walking.foot_force_n[k])
             fz = f if contact and f > 20.0 else 0.0
             heel, mp = frame[heel_col], frame[mp_col]
             tot = heel + mp
             share_mp = mp / tot if finite and tot > 0 else 0.5
             foot = (HEEL_SITE + (MP_SITE - HEEL_SITE) * share_mp - walking.ankle_fraction)
-            cop_forward = foot * walking.foot_length_m
+            leg.set_gait(walking_now, frac, period, fz, foot * walking.foot_length_m,
+                         control_substeps, fs)
         tau = 0.0
         # the TG runs at the frame rate; the 1 kHz regulator follows a linear ramp between
         # successive set points (a step would kick the derivative term into saturation)
         prev_d = desired[k - 1] if k else theta_d
         chi = names[int(portion[k])]  # the adaptive and impedance tables' key
         for j in range(control_substeps):
-            ps, dps, pt, dpt = x
-            theta = pt - ps
-            dtheta = dpt - dps
+            theta, dtheta, moment = leg.sense()
             sp = prev_d + (theta_d - prev_d) * (j + 1) / control_substeps
-            if walking is not None:
-                # the amputee's thigh: follows the template (or vertical) with bandwidth w_t
-                if walking_now:
-                    c = min(frac + (j + 1) / (control_substeps * fs * period), 1.0 - 1e-9)
-                    ref, dref, ddref = walking.thigh.evaluate(c, period)
-                else:
-                    ref = dref = ddref = 0.0
-                ddt = ddref + w_t * w_t * (ref - pt) + 2.0 * w_t * (dref - dpt)
-                if fz > 0.0:
-                    # centre of pressure on the ground below the shank end, moved forward by
-                    # the foot model; the force points from it to the hip joint (the origin)
-                    kx, ky = body.l_thigh_m * math.sin(pt), -body.l_thigh_m * math.cos(pt)
-                    cx = kx + body.l_shank_m * math.sin(ps) + cop_forward
-                    cy = ky - body.l_shank_m * math.cos(ps)
-                    fx = fz * cx / cy
-                    rx, ry = cx - kx, cy - ky
-                    sn, cs = math.sin(ps), math.cos(ps)
-                    inp = GaitInput(0.0, 0.0, fx, fz, 1.0, rx * sn - ry * cs,
-                                    rx * cs + ry * sn)
-                else:
-                    inp = GaitInput(0.0, 0.0, 0.0, 0.0, 0.0)
-            # F1 of Eq. 9: the external moment on the shank about the knee (ground reaction,
-            # gravity, coupling), in the flexion sign - what an ideal pylon load cell reads
-            f1, _ = model.forces(x, inp)
             if regulator == "pid":
                 cmd = pid.step(sp, theta, ff)
             elif regulator == "adaptive":
@@ -283,29 +258,15 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             elif regulator == "impedance":
                 cmd = imp.step(theta, dtheta, chi, ff, sp)
             else:
-                cmd = mmp.step(sp, theta, f1)
+                cmd = mmp.step(sp, theta, moment)
             tau = sup.check(k / fs, sp, theta, dtheta, cmd, lim, finite)
-            if walking is None:
-                # thigh held by the rig: the shank's own equation (Eq. 9, first row, with the
-                # thigh still), integrated semi-implicitly (symplectic Euler) at the control rate
-                dds = (f1 - tau) / model.a1
-                vs = dps + dt * dds
-                x = (ps + dt * vs, vs, 0.0, 0.0)
-                continue
-            stop = 0.0  # flexion torque of the extension stop
-            if theta < walking.extension_stop_rad:
-                stop = (walking.stop_stiffness_nm_per_rad * (walking.extension_stop_rad - theta)
-                        - walking.stop_damping_nms_per_rad * min(dtheta, 0.0))
-            dds = (f1 - tau - stop - model.a2 * math.cos(pt - ps) * ddt) / model.a1
-            vs = dps + dt * dds
-            vt = dpt + dt * ddt
-            x = (ps + dt * vs, vs, pt + dt * vt, vt)
+            leg.actuate(tau, dt)
         desired[k] = theta_d
-        knee[k] = x[2] - x[0]
+        knee[k] = leg.knee_angle_rad
         torque[k] = tau
         safe[k] = sup.safe
         if thigh_out is not None and grf_out is not None:
-            thigh_out[k] = math.degrees(x[2])
+            thigh_out[k] = math.degrees(leg.thigh_angle_rad)
             grf_out[k] = fz
         step_us[k] = (clock() - t0) * 1e6
     return LoopResult(out_t, portion, np.degrees(desired), np.degrees(knee), torque, safe,
