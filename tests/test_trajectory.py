@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -434,3 +435,29 @@ def test_contact_gated_batch_equals_streaming(table: CompiledTable) -> None:
                     (bool(contact[k, 0]), bool(contact[k, 1])), float(load[k]))
         assert (o.knee_angle_deg, o.cycle_fraction, o.flags) == (
             b["knee_angle_deg"][k], b["cycle_fraction"][k], b["flags"][k])
+
+
+def test_align_knee_zero_matches_late_stance_extension() -> None:
+    from kneectl.trajectory.build import align_knee_zero, terminal_stance_extension_deg
+
+    a = [synthetic(100.0, 50.0), synthetic(110.0, 55.0)]
+    b = [dataclasses.replace(c, label=c.label + "b",
+                             knee_angle_deg=c.knee_angle_deg + 7.0) for c in a]
+    cycles, offsets = align_knee_zero([a, b])
+    assert offsets[0] == 0.0 and offsets[1] == pytest.approx(-7.0)
+    assert terminal_stance_extension_deg(cycles[2:]) == pytest.approx(
+        terminal_stance_extension_deg(a))
+    assert np.allclose(cycles[2].knee_angle_deg, a[0].knee_angle_deg)
+    assert cycles[2].knee_moment_nm_per_kg is b[0].knee_moment_nm_per_kg  # untouched
+    with pytest.raises(ValueError, match="no level-walking cycle"):
+        align_knee_zero([a, [dataclasses.replace(a[0], portion="CGU")]])
+
+
+def test_table_build_align_knee_zero_cli(tmp_path: Path, shared_data: Path) -> None:
+    out = tmp_path / "t.json"
+    r = kneectl("table", "build", "--out", str(out), "bmclab", "bovi", "--align-knee-zero",
+                "--data", str(shared_data))
+    assert r.returncode == 0, r.stderr
+    src = {s.name.split(",")[0]: s.knee_offset_deg for s in load_table(out).sources}
+    assert src["BMClab BMC repository"] == 0.0
+    assert -10.0 < src["Bovi et al. 2011 (Gait & Posture 33:6-13)"] < -4.0

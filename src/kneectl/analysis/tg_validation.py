@@ -37,7 +37,7 @@ from kneectl.analysis.tg_data import (
     c3d_cycles,
     schwartz_cycles,
 )
-from kneectl.trajectory.build import TrainingCycle, build_table
+from kneectl.trajectory.build import TrainingCycle, align_knee_zero, build_table
 from kneectl.trajectory.table import SPEED_CLAMPED, CompiledTable, flag_names
 
 ANGLE_TARGET_DEG = 5.0
@@ -105,21 +105,24 @@ def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
         pool += c3d_cycles(c3d)
     rows = ["| held-out cycle | reference | cadence (steps/min) | angle RMSE (deg) | "
             "moment RMSE (N·m/kg) | flags | angle RMSE, + normative (deg) | angle bias, "
-            "+ normative (deg) | moment RMSE, + normative |", "|" + "---|" * 9]
-    out: dict[str, list[float]] = {k: [] for k in ("a", "m", "a_n", "m_n")}
+            "+ normative (deg) | moment RMSE, + normative | angle RMSE, + normative "
+            "zero-aligned (deg) |", "|" + "---|" * 10]
+    out: dict[str, list[float]] = {k: [] for k in ("a", "m", "a_n", "m_n", "a_z")}
     per = []
     for held in pool:
         others = [c for c in pool if _trial_of(c) != _trial_of(held)]
         res = []
-        for train in (others, bovi + others):
+        aligned, _ = align_knee_zero([others, bovi])
+        for train in (others, bovi + others, aligned):
             tab = _table(train)
             a, m, f = predict_cycle(tab, "CTW", held.cadence_steps_per_min, held.cycle)
             rm = (_rmse(m, held.knee_moment_nm_per_kg)
                   if held.knee_moment_nm_per_kg is not None else float("nan"))
             res.append((_rmse(a, held.knee_angle_deg), rm, _bias(a, held.knee_angle_deg), f))
-        (ra, rm, _, f), (ra_n, rm_n, b_n, _) = res
+        (ra, rm, _, f), (ra_n, rm_n, b_n, _), (ra_z, _, _, _) = res
         out["a"].append(ra)
         out["a_n"].append(ra_n)
+        out["a_z"].append(ra_z)
         per.append(("leave-one-trial-out (gait-lab trials)", "CTW", ra, rm))
         if np.isfinite(rm):
             out["m"].append(rm)
@@ -129,7 +132,8 @@ def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
         mcell = f"{rm:.3f}" if np.isfinite(rm) else "- (stance off the plates)"
         mcell_n = f"{rm_n:.3f}" if np.isfinite(rm_n) else "-"
         rows.append(f"| {held.label} | {ref} | {held.cadence_steps_per_min:.1f} | {ra:.2f} | "
-                    f"{mcell} | {flag_names(f)} | {ra_n:.2f} | {b_n:+.2f} | {mcell_n} |")
+                    f"{mcell} | {flag_names(f)} | {ra_n:.2f} | {b_n:+.2f} | {mcell_n} | "
+                    f"{ra_z:.2f} |")
     return rows, {
         "trial_angle_rmse_mean_deg": float(np.mean(out["a"])),
         "trial_angle_rmse_worst_deg": float(np.max(out["a"])),
@@ -137,6 +141,7 @@ def _held_out_trials(data_dir: Path, bovi: list[TrainingCycle],
         "trial_moment_rmse_worst": float(np.max(out["m"])),
         "trial_angle_rmse_normative_mean_deg": float(np.mean(out["a_n"])),
         "trial_moment_rmse_normative_mean": float(np.mean(out["m_n"])),
+        "trial_angle_rmse_aligned_mean_deg": float(np.mean(out["a_z"])),
         "trial_cycles": float(len(out["a"])), "trial_cycles_moment": float(len(out["m"])),
     }, per
 
@@ -347,8 +352,10 @@ def tg_markdown(data_dir: Path) -> list[str]:
         "elsewhere (Bovi's curves stay above 7 deg all through stance, BMClab's come down to "
         "about 0 and gait-pig's Plug-in-Gait angle to -4..-6). The moment error is Bovi's "
         "moment, which stays near zero in terminal stance where the gait-lab trials (both "
-        "BMClab inverse dynamics and Plug-in-Gait) reach -0.3 to -0.6 N·m/kg. Mixing "
-        "laboratories in one table needs their zeros harmonised, which kneectl does not do",
+        "BMClab inverse dynamics and Plug-in-Gait) reach -0.3 to -0.6 N·m/kg. With Bovi's "
+        "knee zero aligned to the training trials' (`table build --align-knee-zero`: each "
+        "source's late-stance extension matched to the first's) the angle error is "
+        f"{st['trial_angle_rmse_aligned_mean_deg']:.2f} deg (last column)",
         "- the BMClab reference moment is kneectl's inverse dynamics (Table 1 body, ground "
         "reaction at the measured centre of pressure); on gait-pig it follows Plug-in-Gait's "
         "moment with correlation " + ", ".join(f"{r:.3f}" for _, r, _, _ in idc) + " (implied "

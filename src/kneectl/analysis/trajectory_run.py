@@ -17,6 +17,7 @@ from kneectl.errors import InputError
 from kneectl.recognition.gait_events import CadenceEstimator
 from kneectl.recognition.portion import Portion
 from kneectl.trajectory.build import TrainingCycle, build_table
+from kneectl.trajectory.build import align_knee_zero as align_build
 from kneectl.trajectory.generator import generate_batch
 from kneectl.trajectory.table import CompiledTable, TableFile, flag_names, load_table, table_json
 
@@ -28,7 +29,11 @@ def default_table_path() -> Path:
     return package_data_path(DEFAULT_TABLE)
 
 
-def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCycle], list[Any]]:
+def table_sources(data_dir: Path, names: Sequence[str], align_knee_zero: bool = False,
+                  ) -> tuple[list[TrainingCycle], list[Any]]:
+    """The training cycles and source records of the named sources; with
+    ``align_knee_zero`` every source's knee angles are shifted to the first source's zero
+    (:func:`kneectl.trajectory.build.align_knee_zero`; offsets recorded in the sources)."""
     from kneectl.analysis.tg_data import (
         BMCLAB_SOURCE,
         BOVI_SOURCE,
@@ -41,7 +46,7 @@ def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCy
         schwartz_cycles,
     )
 
-    cycles: list[TrainingCycle] = []
+    groups: list[list[TrainingCycle]] = []
     sources = []
     for name in names:
         if name == "bmclab":
@@ -61,15 +66,24 @@ def table_sources(data_dir: Path, names: Sequence[str]) -> tuple[list[TrainingCy
             sources.append(C3D_SOURCE.model_copy(update={"cycles": [c.label for c in cs]}))
         else:
             raise InputError(f"unknown table source '{name}' (known: {', '.join(SOURCES)})")
-        cycles += cs
+        groups.append(cs)
+    cycles = [c for g in groups for c in g]
     if not cycles:
         raise InputError(f"{data_dir}: no training cycles found for {', '.join(names)}")
+    if align_knee_zero and len(groups) > 1:
+        try:
+            cycles, offsets = align_build(groups)
+        except ValueError as exc:
+            raise InputError(f"{data_dir}: cannot align the knee's zero: {exc}") from None
+        sources = [s.model_copy(update={"knee_offset_deg": round(o, 6)})
+                   for s, o in zip(sources, offsets, strict=True)]
     return cycles, sources
 
 
 def build(data_dir: Path, names: Sequence[str], out: Path, n_phases: int = 25,
-          order_time: int = 3, order_static: int = 1, linear_variant: bool = True) -> TableFile:
-    cycles, sources = table_sources(data_dir, names)
+          order_time: int = 3, order_static: int = 1, linear_variant: bool = True,
+          align_knee_zero: bool = False) -> TableFile:
+    cycles, sources = table_sources(data_dir, names, align_knee_zero)
     try:
         table = build_table(cycles, sources, n_phases=n_phases, order_time=order_time,
                             order_static=order_static, linear_variant=linear_variant,
@@ -90,7 +104,9 @@ def show(table: TableFile, portion: str | None = None, phase: int = 0) -> str:
     for k, v in table.units.items():
         lines.append(f"  unit {k}: {v}")
     for s in table.sources:
-        lines.append(f"  source: {s.name} [{s.licence}] - {len(s.cycles)} cycles")
+        lines.append(f"  source: {s.name} [{s.licence}] - {len(s.cycles)} cycles"
+                     + (f", knee angles shifted {s.knee_offset_deg:+.2f} deg"
+                        if s.knee_offset_deg else ""))
     by: dict[str, set[float]] = {}
     for e in table.entries:
         by.setdefault(e.portion, set()).add(e.speed_steps_per_min)

@@ -242,6 +242,9 @@ def table_build(
         help="Polynomial order per pressure of the static characteristics.")] = 1,
     linear_variant: Annotated[bool, typer.Option(
         help="Add FIG. 20-21's linear fits per binary pressure code.")] = True,
+    align_knee_zero: Annotated[bool, typer.Option(
+        help="Shift each source's knee angles so that its late-stance extension equals the "
+             "first source's (marker protocols put the knee's zero elsewhere).")] = False,
 ) -> None:
     """Build a lookup table by regression (patent FIG. 19) from real gait data."""
     import time
@@ -249,7 +252,8 @@ def table_build(
     from kneectl.analysis.trajectory_run import build
 
     t0 = time.perf_counter()
-    table = build(data, sources or ["bmclab"], out, phases, order, static_order, linear_variant)
+    table = build(data, sources or ["bmclab"], out, phases, order, static_order, linear_variant,
+                  align_knee_zero)
     typer.echo(f"wrote {out}: {len(table.entries)} entries from "
                f"{sum(len(s.cycles) for s in table.sources)} cycles in "
                f"{time.perf_counter() - t0:.2f} s")

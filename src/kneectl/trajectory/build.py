@@ -17,6 +17,7 @@ coefficients of the nearest speed bin of its portion that has them, marked in ``
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -61,6 +62,39 @@ class TrainingCycle:
     knee_angle_deg: FloatArray
     knee_moment_nm_per_kg: FloatArray | None  # None: no valid moment for this cycle
     pressures: FloatArray | None = None   # (n, 4) or None
+
+
+def terminal_stance_extension_deg(cycles: Sequence[TrainingCycle]) -> float:
+    """Mean over the level-walking (CTW) cycles of the knee's least flexion in 30-55 % of the
+    cycle (deg): the late-stance extension, the landmark a knee angle's zero is judged by."""
+    mins = []
+    for c in cycles:
+        sel = (c.portion == "CTW") & (c.cycle >= 0.30) & (c.cycle <= 0.55)
+        if np.any(sel):
+            mins.append(float(np.min(c.knee_angle_deg[sel])))
+    if not mins:
+        raise ValueError("no level-walking cycle to find the knee's late-stance extension in")
+    return float(np.mean(mins))
+
+
+def align_knee_zero(groups: Sequence[Sequence[TrainingCycle]],
+                    ) -> tuple[list[TrainingCycle], list[float]]:
+    """Shift every group's knee angles (one group per source, i.e. per laboratory and marker
+    protocol) so that its late-stance extension (:func:`terminal_stance_extension_deg`) equals
+    the first group's; returns the cycles and the offset (deg) added to each group.
+
+    Each protocol puts the knee's zero elsewhere (Bovi's curves stay above 7 deg through
+    stance, BMClab's reach about 0): mixing them unaligned blurs the table's angles by the
+    difference. The shapes are left as they are; moments are not touched.
+    """
+    ref = terminal_stance_extension_deg(groups[0])
+    out: list[TrainingCycle] = []
+    offsets = []
+    for g in groups:
+        off = ref - terminal_stance_extension_deg(g)
+        offsets.append(off)
+        out += [dataclasses.replace(c, knee_angle_deg=c.knee_angle_deg + off) for c in g]
+    return out, offsets
 
 
 def _ridge(a: FloatArray, y: FloatArray, lam: float) -> FloatArray:

@@ -63,6 +63,7 @@ class Source(StrictModel):
     licence: str
     citation: str
     cycles: list[str]
+    knee_offset_deg: float = 0.0  # added to its knee angles by ``--align-knee-zero``
 
 
 class StaticFit(StrictModel):
