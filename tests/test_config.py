@@ -55,3 +55,25 @@ def test_safety_and_regulator_configs_load_and_match_defaults() -> None:
 
     assert load_safety_config() == SafetyConfig()
     assert load_regulator_config().output_limit_nm == 80.0
+
+
+def test_tg_config_loads_matches_generator_and_names_bad_fields(tmp_path: Path) -> None:
+    import inspect
+
+    from kneectl.trajectory.config import load_tg_config
+    from kneectl.trajectory.generator import TrajectoryGenerator
+
+    g = load_tg_config().gate
+    defaults = inspect.signature(TrajectoryGenerator.__init__).parameters
+    assert g.stance_fraction == defaults["stance_fraction"].default
+    assert g.terminal_stance_fraction == defaults["terminal_stance_fraction"].default
+    assert g.landing_fraction == defaults["landing_fraction"].default
+    assert (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min) == \
+        defaults["cadence_range_steps_per_min"].default
+    bad = tmp_path / "tg.toml"
+    bad.write_text("[gate]\nstance_fraction = 1.5\n")
+    with pytest.raises(ConfigError, match=r"tg.toml: field 'gate.stance_fraction'"):
+        load_tg_config(bad)
+    bad.write_text("[gate]\nterminal_stance_fraction = 0.7\n")
+    with pytest.raises(ConfigError, match="tg.toml"):
+        load_tg_config(bad)

@@ -235,6 +235,7 @@ class RegulatorConfig(StrictModel):
 
     output_limit_nm: float = Field(gt=0)
     sampling_period_s: float = Field(gt=0)
+    setpoint_rate_rad_s: float = Field(default=10.0, gt=0)
     pid: PIDGains
     device_gain: float = 1.0
     adaptive: list[GainEntry] = Field(default_factory=list)

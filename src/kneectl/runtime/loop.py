@@ -55,6 +55,7 @@ from kneectl.regulation.pid import (
 )
 from kneectl.runtime.safety import FaultRecord, SafetyConfig, SafetySupervisor
 from kneectl.sensing.calibration import Calibration
+from kneectl.trajectory.config import TGConfig
 from kneectl.trajectory.foot_model import HEEL_SITE, MP_SITE
 from kneectl.trajectory.generator import TrajectoryGenerator
 from kneectl.trajectory.table import NO_GAIT_EVENT, CompiledTable
@@ -137,7 +138,8 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
              faults_at: dict[int, str] | None = None,
              moment_feedforward: bool = False,
              walking: WalkingLeg | None = None, regulator: str = "pid",
-             tg_mode: str = "time", setpoint_rate_rad_s: float = 10.0) -> LoopResult:
+             tg_mode: str = "time", setpoint_rate_rad_s: float | None = None,
+             tg_config: TGConfig | None = None) -> LoopResult:
     """Run the loop over a recording's raw pressures (n, 4).
 
     ``walking``: the walking leg (its feed-forward is always on); ``None``: the knee test rig,
@@ -152,10 +154,13 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     Eq. 9), which replaces the TG feed-forward; ``"impedance"`` stiffness and damping per
     portion about the TG's angle, plus the feed-forward. ``tg_mode``: the TG's time-dependent
     equations (``"time"``), static characteristics (``"static"``) or FIG. 20-21's linear
-    variant (``"linear"``) on the PRM's normalized pressures. ``setpoint_rate_rad_s``: the
-    set point's largest rate (10 rad/s = 573 deg/s, above the 350-450 deg/s of the knee's
-    fastest swing in the training data).
+    variant (``"linear"``) on the PRM's normalized pressures, with the gate of ``tg_config``
+    (default: the packaged ``tg.toml``). ``setpoint_rate_rad_s``: the set point's largest rate
+    (default: the regulator config's, 10 rad/s = 573 deg/s, above the 350-450 deg/s of the
+    knee's fastest swing in the training data).
     """
+    if setpoint_rate_rad_s is None:
+        setpoint_rate_rad_s = reg.setpoint_rate_rad_s
     if regulator not in REGULATORS:
         raise ValueError(f"regulator must be one of {', '.join(REGULATORS)}, got '{regulator}'")
     fs = float(sampling_rate_hz)
@@ -164,7 +169,8 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     prm = PhaseRecognizer(prm_config, calibration, fs, available)
     side = 1 if prm_config.prosthetic_side == "right" else 0
     heel_col, mp_col = (2, 3) if side == 1 else (0, 1)
-    tg = TrajectoryGenerator(table, fs, prm_config.prosthetic_side, tg_mode)
+    tg = TrajectoryGenerator.from_config(table, fs, prm_config.prosthetic_side, tg_mode,
+                                         tg_config)
     use_pressures = tg_mode != "time"
     lim = reg.output_limit_nm
     co = pid_coefficients(reg.pid, dt)

@@ -44,6 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from kneectl.recognition.portion import Portion
+from kneectl.trajectory.config import TGConfig, load_tg_config
 from kneectl.trajectory.table import (
     CADENCE_REJECTED,
     NO_GAIT_EVENT,
@@ -99,6 +100,17 @@ class TrajectoryGenerator:
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
                  "_frac", "_swing", "_loaded", "terminal", "cadence_range", "_cadence",
                  "_peak_load", "_prev_own", "landing")
+
+    @classmethod
+    def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
+                    prosthetic_side: str = "right", mode: str = "time",
+                    config: TGConfig | None = None) -> TrajectoryGenerator:
+        """A TG with the gate of ``config`` (default: the packaged ``tg.toml``)."""
+        g = (config or load_tg_config()).gate
+        return cls(table, sampling_rate_hz, prosthetic_side, mode, g.stance_fraction,
+                   g.terminal_stance_fraction,
+                   (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min),
+                   g.landing_fraction)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
@@ -226,10 +238,12 @@ def generate_batch(table: CompiledTable, sampling_rate_hz: float, portion: np.nd
                    pressures: np.ndarray | None = None, prosthetic_side: str = "right",
                    mode: str = "time",
                    contact: np.ndarray | None = None,
-                   load_prosthetic: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                   load_prosthetic: np.ndarray | None = None,
+                   config: TGConfig | None = None) -> dict[str, np.ndarray]:
     """The TG over whole arrays (a loop over :meth:`TrajectoryGenerator.step`); ``contact``
-    (n, 2): prosthetic foot, other foot; ``load_prosthetic`` (n,)."""
-    tg = TrajectoryGenerator(table, sampling_rate_hz, prosthetic_side, mode)
+    (n, 2): prosthetic foot, other foot; ``load_prosthetic`` (n,). Gate from ``config``
+    (default: the packaged ``tg.toml``)."""
+    tg = TrajectoryGenerator.from_config(table, sampling_rate_hz, prosthetic_side, mode, config)
     n = portion.shape[0]
     out: dict[str, np.ndarray] = {
            "knee_angle_deg": np.empty(n), "knee_moment_nm_per_kg": np.empty(n),

@@ -1,0 +1,37 @@
+"""The TG's run-time configuration (``kneectl/data/tg.toml``), validated on load."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, model_validator
+
+from kneectl._config import StrictModel, load_model, package_data_path
+
+
+class GateConfig(StrictModel):
+    """The contact gate of the phase (see :mod:`kneectl.trajectory.generator`)."""
+
+    terminal_stance_fraction: float = Field(default=0.45, gt=0, lt=1)
+    stance_fraction: float = Field(default=0.6, gt=0, lt=1)
+    landing_fraction: float = Field(default=0.9, gt=0, le=1)
+    cadence_min_steps_per_min: float = Field(default=40.0, gt=0)
+    cadence_max_steps_per_min: float = Field(default=180.0, gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> GateConfig:
+        if not self.terminal_stance_fraction < self.stance_fraction < self.landing_fraction:
+            raise ValueError("need terminal_stance_fraction < stance_fraction < "
+                             "landing_fraction")
+        if not self.cadence_min_steps_per_min < self.cadence_max_steps_per_min:
+            raise ValueError("need cadence_min_steps_per_min < cadence_max_steps_per_min")
+        return self
+
+
+class TGConfig(StrictModel):
+    gate: GateConfig = GateConfig()
+
+
+def load_tg_config(path: str | Path | None = None) -> TGConfig:
+    """The packaged ``tg.toml`` or another file of the same form."""
+    return load_model(TGConfig, Path(path) if path is not None else package_data_path("tg.toml"))
