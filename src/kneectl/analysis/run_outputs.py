@@ -13,6 +13,7 @@ from kneectl.analysis._io import atomic_write_bytes
 from kneectl.analysis.pipeline import sample_path
 from kneectl.analysis.trajectory_run import default_table_path
 from kneectl.errors import InputError
+from kneectl.plant.leg import WalkingLegSim
 from kneectl.plant.thigh import load_thigh_template
 from kneectl.recognition.config import load_prm_config
 from kneectl.recognition.portion import Portion
@@ -83,7 +84,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
             raise InputError(f"{p}: channels L_total/R_total carry no load")
         scale = mass_kg * 9.81 / float(np.mean(total[ok]))
         force = np.nan_to_num(rec.channels[own], nan=0.0) * scale
-        walking = WalkingLeg(load_thigh_template(), force)
+        walking = WalkingLeg(WalkingLegSim(load_thigh_template()), force)
     reg = load_regulator_config()
     res = run_loop(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, tab,
                    reg, load_safety_config(), mass_kg, None,

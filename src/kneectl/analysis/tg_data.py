@@ -22,11 +22,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from kneectl.analysis.gait_input import (
+    DesiredMotion,
     load_bmclab_cycle,
     load_bmclab_limb_cycle,
     read_cortex_forces,
@@ -129,10 +131,18 @@ def schwartz_cycles(data_dir: Path,
     return _normative_training(load_schwartz(data_dir / SCHWARTZ_FILE, leg_length_m))
 
 
-def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
-    """Cycles of the BMClab trials (each leg with two plate contacts)."""
-    d = data_dir / "bmclab-bmc-gait"
-    model = AKPModel()
+@dataclass(frozen=True)
+class _BmclabCycle:
+    label: str
+    motion: DesiredMotion
+    body_mass_kg: float
+    foot_off_fraction: float
+
+
+def _bmclab_motions(d: Path) -> list[_BmclabCycle]:
+    """The BMClab cycles the default table and the thigh template are built from: each leg of
+    walk1/walk2 with two plate contacts, and the single-limb class trials with a whole cycle
+    (``_d`` ends before its second heel strike)."""
     out = []
     for trial in ("walk1", "walk2"):
         for side in ("R", "L"):
@@ -142,22 +152,12 @@ def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
             except InputError:
                 continue
             n = m.n_cycle
-            u1, _ = model.inverse_dynamics(m.phi_s, m.phi_t, m.dphi_s, m.dphi_t, m.ddphi_s,
-                                           m.ddphi_t, m.inputs)
-            cyc = (m.t[: n + 1] - m.t[0]) / m.period_s
-            stance = m.inputs[: n + 1, 4]
-            fz = m.inputs[: n + 1, 3]
             # body mass: over a whole stride the mean vertical ground reaction equals body
             # weight; the plates see both feet over the cycle (checked: >= 99 % of its frames)
             mass = _trial_mass_kg(d / f"{trial}.forces", float(m.t[0]), float(m.t[n]))
-            mid = np.flatnonzero(stance > 0)
-            foot_off = float(cyc[mid[-1]])
-            cop = m.cop_foot_fraction[: n + 1] if m.cop_foot_fraction is not None else None
-            p = cycle_pressures(cyc, fz / (mass * 9.81), foot_off, 0.5, cop)
-            knee = np.degrees(m.phi_t[: n + 1] - m.phi_s[: n + 1])
-            cadence = 120.0 / m.period_s
-            out.append(TrainingCycle(f"bmclab:{trial}:{side}", "CTW", cadence, cyc, knee,
-                                     u1[: n + 1] / mass, p))
+            cyc = (m.t[: n + 1] - m.t[0]) / m.period_s
+            foot_off = float(cyc[np.flatnonzero(m.inputs[: n + 1, 4] > 0)[-1]])
+            out.append(_BmclabCycle(f"bmclab:{trial}:{side}", m, mass, foot_off))
     for name in BMCLAB_LIMB_FILES:
         f = d / name
         if not f.exists():
@@ -166,18 +166,29 @@ def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
             lc = load_bmclab_limb_cycle(f)
         except InputError:
             continue  # _d ends before its second heel strike: no complete cycle
-        m = lc.motion
+        out.append(_BmclabCycle(f"bmclab:{f.stem}:limb", lc.motion, lc.body_mass_kg,
+                                lc.foot_off_fraction))
+    return out
+
+
+def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
+    """Training cycles of the BMClab trials (see :func:`_bmclab_motions`)."""
+    model = AKPModel()
+    out = []
+    for bc in _bmclab_motions(data_dir / "bmclab-bmc-gait"):
+        m = bc.motion
         n = m.n_cycle
         u1, _ = model.inverse_dynamics(m.phi_s, m.phi_t, m.dphi_s, m.dphi_t, m.ddphi_s,
                                        m.ddphi_t, m.inputs)
         cyc = (m.t[: n + 1] - m.t[0]) / m.period_s
         fz = m.inputs[: n + 1, 3]
         cop = m.cop_foot_fraction[: n + 1] if m.cop_foot_fraction is not None else None
-        # one leg only: the contralateral foot is modelled half a cycle later (symmetric gait)
-        p = cycle_pressures(cyc, fz / (lc.body_mass_kg * 9.81), lc.foot_off_fraction, 0.5, cop)
+        # the contralateral foot repeats the curves half a cycle later (for the single-limb
+        # trials a model: symmetric gait)
+        p = cycle_pressures(cyc, fz / (bc.body_mass_kg * 9.81), bc.foot_off_fraction, 0.5, cop)
         knee = np.degrees(m.phi_t[: n + 1] - m.phi_s[: n + 1])
-        out.append(TrainingCycle(f"bmclab:{f.stem}:limb", "CTW", 120.0 / m.period_s, cyc, knee,
-                                 u1[: n + 1] / lc.body_mass_kg, p))
+        out.append(TrainingCycle(bc.label, "CTW", 120.0 / m.period_s, cyc, knee,
+                                 u1[: n + 1] / bc.body_mass_kg, p))
     return out
 
 
@@ -202,29 +213,13 @@ def bmclab_thigh_template(data_dir: Path, harmonics: int = 6, created_by: str = 
     ``harmonics`` harmonics is fitted by least squares (numpy).
     """
     d = data_dir / "bmclab-bmc-gait"
-    curves = []
-    labels = []
-    for trial in ("walk1", "walk2"):
-        for side in ("R", "L"):
-            try:
-                m = load_bmclab_cycle(d / f"{trial}.trc", d / f"{trial}.forces", side=side,
-                                      lookahead_s=0.0)
-            except InputError:
-                continue
-            curves.append((m, f"bmclab:{trial}:{side}"))
-    for name in BMCLAB_LIMB_FILES:
-        try:
-            curves.append((load_bmclab_limb_cycle(d / name).motion, f"bmclab:{name}"))
-        except InputError:
-            continue
-    if not curves:
+    cycles = _bmclab_motions(d)
+    if not cycles:
         raise InputError(f"{d}: no BMClab cycle to build the thigh template from")
     grid = np.arange(200) / 200.0
-    rows = []
-    for m, label in curves:
-        n = m.n_cycle
-        rows.append(np.interp(grid, np.linspace(0.0, 1.0, n + 1), m.phi_t[: n + 1]))
-        labels.append(label)
+    rows = [np.interp(grid, np.linspace(0.0, 1.0, bc.motion.n_cycle + 1),
+                      bc.motion.phi_t[: bc.motion.n_cycle + 1]) for bc in cycles]
+    labels = [bc.label for bc in cycles]
     y = np.mean(rows, axis=0)
     cols = [np.ones_like(grid)]
     for h in range(1, harmonics + 1):

@@ -9,9 +9,9 @@ ideal knee motor limited to +-``limit_nm``, hip joint fixed in space:
   prosthetic foot's recorded vertical force loads the shank end during its contacts - an
   axially loaded knee, which buckles as soon as the regulator saturates (a test of the safe
   state, not a walking simulation).
-* **walking leg** (``walking=WalkingLeg(...)``): the amputee's thigh replays a thigh-angle
-  template (:mod:`kneectl.plant.thigh`) locked to the TG's gait cycle (a critically damped
-  second-order follower of bandwidth ``thigh_bandwidth_hz``, so that it starts from standing
+* **walking leg** (``walking=WalkingLeg(WalkingLegSim(template), force)``): the amputee's thigh
+  replays a thigh-angle template (:mod:`kneectl.plant.thigh`) locked to the TG's gait cycle (a
+  critically damped second-order follower, 6 Hz by default, so that it starts from standing
   and changes cadence smoothly; vertical while not walking), the shank's equation carries the
   thigh's motion (coupling terms of Eq. 9), and in stance the prosthetic foot's recorded
   vertical force acts at a centre of pressure moved between the Table 1 heel and MP sites by
@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kneectl.plant.leg import KneeTestRig, WalkingLegSim
-from kneectl.plant.thigh import ThighTemplate
 from kneectl.recognition.config import PRMConfig
 from kneectl.recognition.portion import Portion
 from kneectl.recognition.prm import PhaseRecognizer
@@ -60,20 +59,21 @@ from kneectl.trajectory.foot_model import HEEL_SITE, MP_SITE
 from kneectl.trajectory.generator import TrajectoryGenerator
 from kneectl.trajectory.table import NO_GAIT_EVENT, CompiledTable
 
+REGULATORS = ("pid", "adaptive", "measured-moment", "impedance")
 # portions in which the thigh replays the walking template (level walking; the others hold it
 # vertical: no thigh data for stairs, ramps or sitting)
-REGULATORS = ("pid", "adaptive", "measured-moment", "impedance")
 _WALKING = frozenset(int(p) for p in (Portion.BTW, Portion.CTW, Portion.ETW, Portion.ECW))
 
 
 @dataclass(frozen=True)
 class WalkingLeg:
-    """The walking-leg simulation's inputs (see the module docstring).
+    """The walking-leg simulation and its inputs (see the module docstring).
 
     Parameters
     ----------
-    thigh : ThighTemplate
-        Thigh angle over the gait cycle.
+    sim : WalkingLegSim
+        The simulated leg (thigh template, thigh follower, extension stop); it keeps its
+        state, so give each run a fresh one.
     foot_force_n : ndarray, shape (n,)
         The prosthetic foot's total vertical force per frame (N), e.g. gaitpdb's ``R_total``.
     foot_length_m : float
@@ -81,23 +81,12 @@ class WalkingLeg:
         it from the heel).
     ankle_fraction : float
         Where the shank's axis meets the foot, as a fraction of the foot length from the heel.
-    thigh_bandwidth_hz : float
-        Bandwidth of the thigh's follower of the template.
-    extension_stop_rad, stop_stiffness_nm_per_rad, stop_damping_nms_per_rad : float
-        The knee's mechanical extension stop (every prosthetic knee has one): below this
-        flexion a stiff spring-damper pushes back. Without it a braked knee under body weight
-        would hyperextend without limit once the brake torque reaches the motor's limit.
     """
 
-    thigh: ThighTemplate
+    sim: WalkingLegSim
     foot_force_n: np.ndarray
     foot_length_m: float = 0.26
     ankle_fraction: float = 0.25
-    thigh_bandwidth_hz: float = 6.0
-    extension_stop_rad: float = 0.0
-    stop_stiffness_nm_per_rad: float = 5000.0
-    stop_damping_nms_per_rad: float = 50.0
-
 
 
 @dataclass
@@ -181,10 +170,7 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     names = {int(p): p.name for p in Portion}
     sup = SafetySupervisor(safety, dt)
     use_ff = moment_feedforward or walking is not None
-    leg: KneeTestRig | WalkingLegSim = (
-        KneeTestRig() if walking is None else WalkingLegSim(
-            walking.thigh, walking.thigh_bandwidth_hz, walking.extension_stop_rad,
-            walking.stop_stiffness_nm_per_rad, walking.stop_damping_nms_per_rad))
+    leg: KneeTestRig | WalkingLegSim = KneeTestRig() if walking is None else walking.sim
     out_t = np.arange(n) / fs
     desired = np.empty(n)
     tg_out = np.empty(n)
@@ -200,6 +186,7 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
     frac = 0.0
     period = 1.0
     walking_now = False
+    step_max = setpoint_rate_rad_s / fs  # rad per frame
     for k in range(n):
         t0 = clock()
         row = raw[k]
@@ -220,7 +207,6 @@ def run_loop(prm_config: PRMConfig, calibration: Calibration, sampling_rate_hz: 
             if k:
                 # the set point moves no faster than a knee can (the contact gate and the
                 # table's phase boundaries make steps, which the PID would meet saturated)
-                step_max = setpoint_rate_rad_s / fs
                 prev = desired[k - 1]
                 theta_d = min(max(theta_d, prev - step_max), prev + step_max)
             # The TG moment is a walking leg's; on the unloaded rig it would only disturb the
