@@ -198,3 +198,27 @@ def test_simulated_legs_sense_and_actuate() -> None:
             sim.actuate(0.0, 0.001)
     phi, _, _ = load_thigh_template().evaluate((299 % 110 + 1) / 110, 1.1)
     assert sim.thigh_angle_rad == pytest.approx(phi, abs=0.05)
+
+
+def test_flexion_stop_is_hard_and_inelastic() -> None:
+    """A knee driven into the flexion stop ends on it, never beyond, and does not bounce
+    back (the spring stop it replaced let a buckled knee sink to 171 deg and rebound to
+    hyperextension)."""
+    from kneectl.plant.leg import KneeActuator, KneeTestRig
+
+    act = KneeActuator(brake_capacity_nm=0.0)
+    rig = KneeTestRig(actuator=act)
+    rig.x = (-(act.flexion_stop_rad - 0.2), -8.0, 0.0, 0.0)  # 0.2 rad short, flexing at 8 rad/s
+    seen = []
+    for _ in range(300):
+        rig.sense()
+        rig.actuate(80.0, 0.001)  # the motor flexes it into the stop at its limit
+        seen.append(rig.knee_angle_rad)
+    assert max(seen) == pytest.approx(act.flexion_stop_rad, abs=1e-12)
+    assert seen[-1] == pytest.approx(act.flexion_stop_rad, abs=1e-12)
+    assert rig.x[1] == 0.0  # no flexing rate left on the stop, no rebound
+    # released, gravity and the motor's extension move it off the stop again
+    for _ in range(100):
+        rig.sense()
+        rig.actuate(-80.0, 0.001)
+    assert rig.knee_angle_rad < act.flexion_stop_rad - 0.1

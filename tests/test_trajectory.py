@@ -524,10 +524,26 @@ def test_no_swing_after_a_stance_that_never_took_the_landing_load(
         o = tg.step(por, False, 120.0, None, (False, True), 0.05)
         assert o.cycle_fraction <= tg.stance
     tg.step(por, True, 120.0, None, (True, False), 0.8)
-    for _ in range(20):
+    for _ in range(30):
         tg.step(por, False, 120.0, None, (True, True), 0.9)
     o = tg.step(por, False, 120.0, None, (False, True), 0.05)
     assert o.cycle_fraction >= tg.stance
+
+
+def test_no_swing_before_the_shortest_stance(table: CompiledTable) -> None:
+    """A toe-off sooner than ``min_stance_s`` after the strike (here 0.14 s, a fully loaded
+    foot that then unloads: a strike and a toe-off found in 5 % sensor noise, the stress
+    variant noise5) starts no swing until ``min_stance_s`` has passed; at 0.25 s it does."""
+    for min_stance_s, swings_at in ((0.25, 25), (0.0, 14)):
+        tg = TrajectoryGenerator(table, 100.0, "right", min_stance_s=min_stance_s)
+        por = int(Portion.CTW)
+        tg.step(por, True, 120.0, None, (True, False), 0.1)
+        fr = [tg.step(por, False, 120.0, None, (True, False), 0.9) for _ in range(13)]
+        fr += [tg.step(por, False, 120.0, None, (False, True), 0.05) for _ in range(20)]
+        first = next(k for k, o in enumerate(fr) if o.cycle_fraction >= tg.stance) + 1
+        assert first == swings_at, (min_stance_s, first)
+    with pytest.raises(ValueError, match="min_stance_s"):
+        TrajectoryGenerator(table, 100.0, "right", min_stance_s=-1.0)
 
 
 def test_align_knee_zero_matches_late_stance_extension() -> None:

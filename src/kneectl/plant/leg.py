@@ -51,10 +51,13 @@ class KneeActuator:
     motor_limit_nm : float
         The motor's peak torque (N·m): whatever is commanded, no more is delivered.
     extension_stop_rad, flexion_stop_rad : float
-        Mechanical stops of the joint (rad of flexion): beyond them a stiff spring-damper
-        (``stop_stiffness_nm_per_rad``, ``stop_damping_nms_per_rad``) pushes back. Without the
-        flexion stop a knee that gives way under body weight folds without limit in the
-        simulation (a real knee's frame stops it at about 130 deg).
+        Mechanical stops of the joint (rad of flexion). Beyond the extension stop a stiff
+        spring-damper (``stop_stiffness_nm_per_rad``, ``stop_damping_nms_per_rad``) pushes
+        back (the heel-strike impacts of normal walking reach it). The flexion stop is a hard,
+        inelastic one (:meth:`flexion_stop`): a knee that gives way under body weight ends
+        on the frame at about 130 deg and stays there. (A spring stop let such a knee sink to
+        170 deg, where the ground reaction's line of action, from the foot to the hip, becomes
+        singular, and bounce back to hyperextension: neither is a knee's behaviour.)
     brake_capacity_nm : float
         A passive stance brake (:meth:`Leg.set_brake`): while engaged it opposes the knee's
         flexion (not its extension, like the flexion-resistance valve of a hydraulic knee)
@@ -99,9 +102,18 @@ class KneeActuator:
         tau = m
         if theta < self.extension_stop_rad:
             tau += self.stop_k * (self.extension_stop_rad - theta) - self.stop_b * min(dtheta, 0.0)
-        elif theta > self.flexion_stop_rad:
-            tau -= self.stop_k * (theta - self.flexion_stop_rad) + self.stop_b * max(dtheta, 0.0)
         return tau
+
+    def flexion_stop(self, shank: float, shank_rate: float, thigh: float,
+                     thigh_rate: float) -> tuple[float, float]:
+        """The shank's angle and rate (rad, rad/s) after the hard flexion stop, given both
+        segments at the end of a step: a knee past ``flexion_stop_rad`` is put back on it and
+        its flexing rate removed (an inelastic impact on the frame)."""
+        if thigh - shank <= self.flexion_stop_rad:
+            return shank, shank_rate
+        # flexing (thigh faster than shank): the frame takes the relative rate
+        return thigh - self.flexion_stop_rad, (thigh_rate if thigh_rate > shank_rate
+                                               else shank_rate)
 
     def brake_shank_velocity(self, shank_rate: float, thigh_rate: float, inertia: float,
                              dt_s: float) -> float:
@@ -205,7 +217,8 @@ class KneeTestRig(Leg):
         tau = self.actuator.torque(torque_flexion_nm, -ps, -dps)
         dds = (self._f1 - tau) / self.model.a1
         vs = self.actuator.brake_shank_velocity(dps + dt_s * dds, 0.0, self.model.a1, dt_s)
-        self.x = (ps + dt_s * vs, vs, 0.0, 0.0)
+        ps, vs = self.actuator.flexion_stop(ps + dt_s * vs, vs, 0.0, 0.0)
+        self.x = (ps, vs, 0.0, 0.0)
         _check_state(self.tag, self.x)
 
 
@@ -322,7 +335,9 @@ class WalkingLegSim(Leg):
         dds = (self._f1 - tau - m.a2 * math.cos(pt - ps) * self._ddt) / m.a1
         vt = dpt + dt_s * self._ddt
         vs = self.actuator.brake_shank_velocity(dps + dt_s * dds, vt, m.a1, dt_s)
-        self.x = (ps + dt_s * vs, vs, pt + dt_s * vt, vt)
+        pt = pt + dt_s * vt
+        ps, vs = self.actuator.flexion_stop(ps + dt_s * vs, vs, pt, vt)
+        self.x = (ps, vs, pt, vt)
         self._j += 1
         _check_state(self.tag, self.x)
 

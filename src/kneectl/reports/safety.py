@@ -8,6 +8,8 @@ the supervisor; ``tests/test_safety_doc.py`` checks the committed file against t
 
 from __future__ import annotations
 
+import math
+
 from kneectl.plant.leg import KneeActuator
 from kneectl.runtime.faults import FAULT_KINDS
 from kneectl.runtime.safety import HAZARDS, SafetyConfig, load_safety_config
@@ -137,9 +139,10 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "",
         f"- motor: +-{act.motor_limit_nm:g} N·m (the regulator's `output_limit_nm`); the plant "
         "delivers no more whatever is commanded;",
-        f"- mechanical stops at {act.extension_stop_rad:g} rad (extension) and "
-        f"{act.flexion_stop_rad:g} rad (flexion), {act.stop_k:g} N·m/rad, {act.stop_b:g} "
-        "N·m·s/rad;",
+        f"- mechanical stops: extension at {act.extension_stop_rad:g} rad, a spring-damper of "
+        f"{act.stop_k:g} N·m/rad and {act.stop_b:g} N·m·s/rad; flexion at "
+        f"{act.flexion_stop_rad:g} rad ({math.degrees(act.flexion_stop_rad):.0f} deg), hard "
+        "and inelastic (the frame: a knee that gives way ends there);",
         f"- a stance brake of {act.brake_capacity_nm:g} N·m (a friction brake: it stops the "
         "knee when it can and slips at its capacity), engaged by the safe state while the "
         "foot is loaded or its load unknown; it resists flexion only (like the flexion valve "

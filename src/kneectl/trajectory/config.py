@@ -20,6 +20,7 @@ class GateConfig(StrictModel):
     max_cadence_change_per_step: float = Field(default=0.15, gt=0)
     landing_load: float = Field(default=0.25, gt=0)
     toe_off_load: float = Field(default=0.2, gt=0)
+    min_stance_s: float = Field(default=0.25, ge=0.0, le=1.0)
 
     @model_validator(mode="after")
     def _ordered(self) -> GateConfig:

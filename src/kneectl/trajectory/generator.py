@@ -40,7 +40,10 @@ or running on while the prosthetic foot carries the body:
 * the swing starts only once the foot has unloaded to ``toe_off_load``: a contact that
   flickers under a loaded foot (sensor noise in quiet standing) is not a toe-off; and only
   after the foot took ``landing_load`` since the strike: a strike found in the noise of a
-  foot in the air starts no second swing before the real landing.
+  foot in the air starts no second swing before the real landing; and no sooner than
+  ``min_stance_s`` after the strike (a stance lasts 0.4 s or more up to 180 steps/min: a
+  shorter one was found in noise, and a second swing started on it lands the foot on a
+  flexed knee).
 
 Without contacts (C3D trials, which have no contact signal) the clock alone places the frame.
 The clock's stride time is 120 / cadence s for cadences within ``cadence_range_steps_per_min``
@@ -121,12 +124,14 @@ class TrajectoryGenerator:
     toe_off_load : float
         The swing starts only once the prosthetic foot's load is at or below this (with
         ``load_prosthetic``): a contact that ends under a loaded foot is not a toe-off.
+    min_stance_s : float
+        With contacts, the swing starts no sooner than this (s) after the heel strike.
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
                  "_frac", "_swing", "_loaded", "terminal", "cadence_range", "_cadence",
                  "_peak_load", "_prev_own", "landing", "max_cadence_change",
-                 "landing_load", "_cadence_ref", "toe_off_load")
+                 "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -138,14 +143,15 @@ class TrajectoryGenerator:
                    g.terminal_stance_fraction,
                    (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min),
                    g.landing_fraction, g.max_cadence_change_per_step, g.landing_load,
-                   g.toe_off_load)
+                   g.toe_off_load, g.min_stance_s)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
                  stance_fraction: float = 0.6, terminal_stance_fraction: float = 0.45,
                  cadence_range_steps_per_min: tuple[float, float] = (40.0, 180.0),
                  landing_fraction: float = 0.9, max_cadence_change_per_step: float = 0.15,
-                 landing_load: float = 0.25, toe_off_load: float = 0.2) -> None:
+                 landing_load: float = 0.25, toe_off_load: float = 0.2,
+                 min_stance_s: float = 0.25) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
@@ -164,6 +170,9 @@ class TrajectoryGenerator:
         if not toe_off_load > 0:
             raise ValueError("toe_off_load must be > 0")
         self.toe_off_load = float(toe_off_load)
+        if not min_stance_s >= 0.0:
+            raise ValueError(f"min_stance_s must be >= 0, got {min_stance_s}")
+        self.min_stance_frames = float(min_stance_s) * float(sampling_rate_hz)
         self.cadence_range = (float(cadence_range_steps_per_min[0]),
                               float(cadence_range_steps_per_min[1]))
         self.table = table
@@ -271,9 +280,10 @@ class TrajectoryGenerator:
                         # other foot lifts again (the weight came back)
                         frac = hold
                         flags |= STANCE_HELD
-                elif not self._swing and self._loaded and (
-                        load_prosthetic is None or (load_prosthetic <= self.toe_off_load
-                                                    and self._peak_load >= self.landing_load)):
+                elif not self._swing and self._loaded and self._since >= self.min_stance_frames \
+                        and (load_prosthetic is None
+                             or (load_prosthetic <= self.toe_off_load
+                                 and self._peak_load >= self.landing_load)):
                     # toe-off: the contact ends after it began (the PRM's contact may start a
                     # few frames after its heel strike) and the foot has unloaded (a contact
                     # that flickers under a loaded foot - noise in quiet standing - is not a
