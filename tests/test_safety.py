@@ -159,6 +159,23 @@ def test_tracking_error_and_saturation_rules_fire_at_their_times() -> None:
     assert abs(k * DT - TH.saturation_s) <= 2 * DT
 
 
+def test_tracking_error_spares_a_knee_closing_the_gap() -> None:
+    """A set point that jumped (a landing cuts the swing set point to stance: GaCo07_01 at
+    49.7 s, the knee 37 deg above it and extending at 5 rad/s) is no tracking fault while the
+    knee closes the gap at ``tracking_closing_rate_rad_s`` or more; a knee that moves toward
+    it more slowly (a weak motor) or away from it is one."""
+    for setpoint, velocity, faults in ((0.2, -3.0, False), (0.2, -0.5, True), (1.0, -3.0, True)):
+        sup = SafetySupervisor(CFG, DT)
+        # the knee starts 46 deg from its set point (above it; below it in the last case);
+        # |error| > 30 deg for 90 ms even when it closes the gap at 3 rad/s
+        start = 1.0 if setpoint < 0.5 else 0.2
+        for k in range(90):
+            if k % 10 == 0:
+                sup.frame(k * DT, k * DT, (0.1, 0.1, 0.3, 0.3))
+            sup.check(k * DT, setpoint, start + velocity * k * DT, velocity, -10.0)
+        assert ("tracking_error" in {r.code for r in sup.log}) is faults, (setpoint, velocity)
+
+
 def test_thermal_budget_trips_and_cools() -> None:
     sup = SafetySupervisor(CFG, DT)
     k = 0

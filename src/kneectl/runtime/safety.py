@@ -117,6 +117,7 @@ class SafetyThresholds(StrictModel):
     overrun_window_s: float = 1.0
     tracking_error_rad: float = 0.52
     tracking_error_s: float = 0.03
+    tracking_closing_rate_rad_s: float = 1.0
     saturation_s: float = 0.3
     disagreement_nm: float = 15.0
     disagreement_fraction: float = 0.3
@@ -658,7 +659,13 @@ class SafetySupervisor:
         # -- tracking, saturation, buckling (meaningful only with valid readings)
         if ang_ok and not enc_bad and math.isfinite(setpoint_rad):
             err = setpoint_rad - angle_rad
-            self._err_s = self._err_s + dt if abs(err) > th.tracking_error_rad else 0.0
+            # a knee moving toward its set point fast is being driven there (a landing cuts
+            # the swing set point to stance in a few frames): only a knee that does not
+            # close the gap counts
+            closing = vel_ok and err * velocity_rad_s > 0.0 and \
+                abs(velocity_rad_s) >= th.tracking_closing_rate_rad_s
+            self._err_s = (self._err_s + dt if abs(err) > th.tracking_error_rad and not closing
+                           else 0.0)
             if self._err_s >= th.tracking_error_s and not self.safe:
                 self._raise(TRACKING, t, f"error {math.degrees(err):.1f} deg for "
                             f"{self._err_s:.3f} s", "knee_angle")
