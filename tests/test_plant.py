@@ -222,3 +222,19 @@ def test_flexion_stop_is_hard_and_inelastic() -> None:
         rig.sense()
         rig.actuate(-80.0, 0.001)
     assert rig.knee_angle_rad < act.flexion_stop_rad - 0.1
+
+
+def test_largest_flexion_balances_the_load() -> None:
+    """The flexion at which a torque balances the foot force's moment (thigh vertical): the
+    moment there equals the torque, it grows with the flexion, and a torque above the moment
+    at 90 deg holds every flexion."""
+    from kneectl.plant.leg import largest_flexion_rad, load_flexion_moment_nm
+
+    lt, ls, f = 0.45, 0.45, 700.0
+    m = [load_flexion_moment_nm(math.radians(d), f, lt, ls) for d in range(0, 91, 5)]
+    assert m[0] == 0.0 and all(b > a for a, b in zip(m, m[1:], strict=False))
+    # 90 deg: the hip-foot line is the square's diagonal, the knee sqrt(2)/2 x 0.45 from it
+    assert m[-1] == pytest.approx(f * 0.45 / math.sqrt(2))
+    th = largest_flexion_rad(80.0, f, lt, ls)
+    assert load_flexion_moment_nm(th, f, lt, ls) == pytest.approx(80.0, abs=1e-9)
+    assert largest_flexion_rad(1e4, f, lt, ls) == pytest.approx(math.pi / 2)

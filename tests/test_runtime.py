@@ -429,3 +429,55 @@ def test_plan_run_composes_the_run_without_starting_it() -> None:
     assert plan.n_periods is None and plan.insoles.duration_s <= 3.0
     with pytest.raises(InputError, match="unknown leg"):
         plan_run(None, None, None, leg="crutch")
+
+
+def test_one_absurd_sample_does_not_set_the_world_force(tmp_path: Path) -> None:
+    """A 1e30 glitch in a recorded total (the sound foot's) neither scales the simulated
+    world's foot force to nothing (it made a whole walk weightless: no load, "no buckle") nor
+    kicks the leg: the scale is the clean recording's and the world holds its last force."""
+    from kneectl.resources import sample_path
+    from kneectl.runtime.compose import Insoles
+
+    a = np.loadtxt(sample_path())
+    clean = Insoles(sample_path()).foot_force("right", 70.0)
+    a[1000, 1] = 1e30  # a left (sound) sensor
+    a[1000, 17] = a[1000, 1:9].sum()
+    a[2000, 9] = 1e30  # a right (prosthetic) sensor
+    a[2000, 18] = a[2000, 9:17].sum()
+    p = tmp_path / "glitch.txt"
+    np.savetxt(p, a, fmt="%.6g", delimiter="\t")
+    glitch = Insoles(p).foot_force("right", 70.0)
+    assert np.isfinite(glitch).all()
+    assert glitch[2000] == glitch[1999]
+    keep = np.ones(a.shape[0], dtype=bool)
+    keep[[1000, 2000]] = False
+    np.testing.assert_allclose(glitch[keep], clean[keep], rtol=2e-3)
+
+
+def test_a_knee_held_flexed_under_the_body_is_a_buckle() -> None:
+    """A knee that lands at 72 deg and is then held there by the brake under the body weight
+    (red team: stress GaCo10_01 noise5; GaCo07_01 at 110 kg) flexes for only a sample or two,
+    which the flexing criterion misses: the held-flexed criterion counts it; a knee that
+    passes 40 deg under load only for a moment (pre-swing) does not buckle."""
+    from kneectl.evaluation.closed_loop import HELD_FLEXED_S, LoopResult, tracking_summary
+
+    n = 200
+    t = np.arange(n) / 100.0
+    knee = np.full(n, 10.0)
+    grf = np.zeros(n)
+    grf[101:160] = 0.9 * 70 * 9.81
+    knee[98:100] = (40.0, 60.0)  # flexing in the air, then held at 72 deg from the landing on
+    knee[100:160] = 72.0
+
+    def summary(k: np.ndarray) -> dict[str, object]:
+        z = np.zeros(n)
+        res = LoopResult(t, z.astype(int), z, k, z, z.astype(bool), z, grf_vertical_n=grf)
+        return tracking_summary(res, 70.0)
+
+    s = summary(knee)
+    assert s["knee_max_flexion_while_flexing_under_load_deg"] is None  # the old rule: no
+    assert s["buckled"] and s["knee_held_flexed_under_load_s"] == pytest.approx(0.59)
+    brief = knee.copy()
+    brief[101 + int(HELD_FLEXED_S * 100) - 1:160] = 10.0  # only just shorter than the rule
+    s = summary(brief)
+    assert not s["buckled"] and s["knee_held_flexed_under_load_s"] < HELD_FLEXED_S

@@ -21,6 +21,7 @@ DT = 0.001  # the loop's control period on the 100 Hz sample (10 steps per frame
 RUN_S = 14.0
 CFG = load_safety_config()
 TH = CFG.thresholds
+TH_RECOVERY_TRACKING = CFG.hazards["tracking_error"].recovery_s
 
 
 @lru_cache(maxsize=1)
@@ -174,6 +175,22 @@ def test_tracking_error_spares_a_knee_closing_the_gap() -> None:
                 sup.frame(k * DT, k * DT, (0.1, 0.1, 0.3, 0.3))
             sup.check(k * DT, setpoint, start + velocity * k * DT, velocity, -10.0)
         assert ("tracking_error" in {r.code for r in sup.log}) is faults, (setpoint, velocity)
+
+
+def test_tracking_error_does_not_end_while_the_error_lasts() -> None:
+    """In the safe state a tracking error that persists (a knee held 46 deg from its set point,
+    stress GaPt20_01 stop15) stays active: its end record ("healthy for 0.5 s") comes only once
+    the knee is back within the band."""
+    sup = SafetySupervisor(CFG, DT)
+    n = 2000
+    for k in range(n + 1000):
+        if k % 10 == 0:
+            sup.frame(k * DT, k * DT, (0.1, 0.1, 0.3, 0.3))
+        knee = 1.0 if k < n else 0.2  # 2 s off by 46 deg, then on the set point
+        sup.check(k * DT, 0.2, knee, 0.0, -10.0)
+    recs = [r for r in sup.log if r.code == "tracking_error"]
+    assert [r.event for r in recs] == ["start", "end"]
+    assert recs[1].t >= n * DT + TH_RECOVERY_TRACKING - 2 * DT
 
 
 def test_thermal_budget_trips_and_cools() -> None:

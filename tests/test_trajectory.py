@@ -497,7 +497,7 @@ def test_contact_gate_landing_and_cadence_rejection(table: CompiledTable) -> Non
     por = int(Portion.CTW)
     tg.step(por, True, 120.0, None, (True, False), 1.0)
     for _ in range(40):
-        tg.step(por, False, 120.0, None, (True, True), 0.0)
+        tg.step(por, False, 120.0, None, (True, True), 1.0)
     for _ in range(55):
         o = tg.step(por, False, 120.0, None, (False, True), 0.0)
     assert 0.9 < o.cycle_fraction < 1.0
@@ -528,6 +528,47 @@ def test_no_swing_after_a_stance_that_never_took_the_landing_load(
         tg.step(por, False, 120.0, None, (True, True), 0.9)
     o = tg.step(por, False, 120.0, None, (False, True), 0.05)
     assert o.cycle_fraction >= tg.stance
+
+
+def test_the_clock_does_not_carry_an_unconfirmed_stance_into_swing(
+        table: CompiledTable) -> None:
+    """A strike in the air, its contact gone again with no toe-off accepted (stress noise5 on
+    GaCo01_01: the clock then ran the knee to 58 deg of swing flexion just as the real foot
+    landed): the fraction waits at terminal stance, the knee near extension."""
+    from kneectl.trajectory.table import STANCE_HELD
+
+    por = int(Portion.CTW)
+    tg = _gate_tg(table)
+    tg.step(por, True, 120.0, None, (True, False), 0.05)
+    for _ in range(10):
+        tg.step(por, False, 120.0, None, (True, False), 0.05)
+    # the contact ends; for a whole stride the clock alone would reach 0.11 + 0.99
+    fr = [tg.step(por, False, 120.0, None, (False, False), 0.0) for _ in range(89)]
+    assert fr[20].cycle_fraction == pytest.approx(0.31) and not fr[20].flags & STANCE_HELD
+    assert all(o.cycle_fraction == pytest.approx(0.45, abs=1e-6) and o.flags & STANCE_HELD
+               for o in fr[40:])
+    # a stance that carried weight and toed off early swings as before (SWING_EARLY)
+    tg = _gate_tg(table)
+    tg.step(por, True, 120.0, None, (True, False), 0.9)
+    for _ in range(30):
+        tg.step(por, False, 120.0, None, (True, False), 0.9)
+    o = tg.step(por, False, 120.0, None, (False, False), 0.0)
+    assert o.cycle_fraction == pytest.approx(0.6)
+
+
+def test_single_noisy_samples_are_no_stance(table: CompiledTable) -> None:
+    """A strike in the noise of a foot in the air whose load reaches the landing load only in
+    single samples (5 % sensor noise: stress variant noise5, which buckled 9 of 12 further
+    records) starts no second swing; ``landing_hold_s`` of load does."""
+    por = int(Portion.CTW)
+    for run, swings in ((1, False), (4, False), (5, True)):
+        tg = _gate_tg(table)
+        tg.step(por, True, 120.0, None, (True, False), 0.1)
+        for k in range(40):  # noisy contact: `run` samples above the landing load, then below
+            ld = 0.3 if k % 10 < run else 0.05
+            tg.step(por, False, 120.0, None, (True, True), ld)
+        o = tg.step(por, False, 120.0, None, (False, True), 0.05)
+        assert (o.cycle_fraction >= tg.stance) is swings, run
 
 
 def test_no_swing_before_the_shortest_stance(table: CompiledTable) -> None:

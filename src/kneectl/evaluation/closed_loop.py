@@ -104,6 +104,22 @@ class LoopResult:
             m &= np.gradient(self.knee_deg) > 0
         return float(np.max(self.knee_deg[m])) if m.any() else float("nan")
 
+    def longest_flexed_under_load_s(self, body_weight_n: float, flexion_deg: float,
+                                    share: float) -> float:
+        """The longest stretch (s) with the knee at ``flexion_deg`` or more while the foot
+        carries ``share`` of the body weight or more: a knee that landed flexed and is held
+        there (the brake, the motor at its limit) under the body, flexing or not."""
+        if self.grf_vertical_n is None or self.t.size == 0:
+            return 0.0
+        m = (np.nan_to_num(self.grf_vertical_n) >= share * body_weight_n) & (
+            self.knee_deg >= flexion_deg)
+        if not m.any():
+            return 0.0
+        # run lengths of True
+        d = np.diff(np.concatenate(([0], m.astype(np.int8), [0])))
+        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        return float(np.max(ends - starts)) / self.rate_hz
+
 
 def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = "",
                     stop_detail: str = "", pressure_rate_hz: float = 100.0) -> LoopResult:
@@ -139,11 +155,14 @@ def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = 
                       stop_reason, stop_detail)
 
 
-# A buckle: the knee flexing beyond this while the foot carries at least half the body weight
+# A buckle: the knee flexing beyond this while the foot carries a quarter of the body weight
 # (level walking's loaded stance stays below 25 deg; a knee that lands flexed and extends
-# under the load is not giving way; docs/safety.md)
+# under the load is not giving way; docs/safety.md), or held beyond it under half the body
+# weight (a knee that landed flexed and is stopped there by the brake: the user falls)
 BUCKLE_FLEXION_DEG = 40.0
 BUCKLE_LOAD_SHARE = 0.25
+HELD_FLEXED_LOAD_SHARE = 0.5  # ... or held at BUCKLE_FLEXION_DEG or more under half the body
+HELD_FLEXED_S = 0.05          # weight for this long (fixed before measuring, 2026-12-16)
 
 
 def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | None,
@@ -185,6 +204,14 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
     return res, summary
 
 
+def buckle_criterion() -> str:
+    """What counts as a buckle, in words (the summary's and the reports')."""
+    return (f"{BUCKLE_FLEXION_DEG:g} deg of flexion or more while flexing with "
+            f"{BUCKLE_LOAD_SHARE:g} body weight or more on the foot, or held at "
+            f"{BUCKLE_FLEXION_DEG:g} deg or more under {HELD_FLEXED_LOAD_SHARE:g} body weight "
+            f"for {HELD_FLEXED_S:g} s or longer")
+
+
 def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
     """The tracking and buckling figures of a run (per pressure sample)."""
     lim = load_regulator_config().output_limit_nm
@@ -192,6 +219,7 @@ def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
     bw = mass_kg * 9.81
     under_load = res.max_flexion_under_load_deg(bw, BUCKLE_LOAD_SHARE)
     giving_way = res.max_flexion_under_load_deg(bw, BUCKLE_LOAD_SHARE, flexing_only=True)
+    held_s = res.longest_flexed_under_load_s(bw, BUCKLE_FLEXION_DEG, HELD_FLEXED_LOAD_SHARE)
     fs = res.rate_hz
 
     def r(v: float, nd: int = 3) -> float | None:
@@ -199,11 +227,12 @@ def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
 
     return {
         "pressure_samples": int(res.t.size),
-        "buckled": bool(giving_way == giving_way and giving_way > BUCKLE_FLEXION_DEG),
+        "buckled": bool((giving_way == giving_way and giving_way > BUCKLE_FLEXION_DEG)
+                        or held_s >= HELD_FLEXED_S),
         "knee_max_flexion_under_load_deg": r(under_load, 2),
         "knee_max_flexion_while_flexing_under_load_deg": r(giving_way, 2),
-        "buckle_criterion": f"knee above {BUCKLE_FLEXION_DEG:g} deg and flexing with the foot "
-                            f"carrying {BUCKLE_LOAD_SHARE:g} of the body weight or more",
+        "knee_held_flexed_under_load_s": round(held_s, 3),
+        "buckle_criterion": buckle_criterion(),
         "knee_rms_error_deg": r(rms),
         "knee_rms_error_whole_run_deg": r(rms_all),
         "knee_rms_error_vs_tg_deg": r(rms_tg),

@@ -130,6 +130,32 @@ class KneeActuator:
         return shank_rate - dt_s * tb / inertia
 
 
+def load_flexion_moment_nm(flexion_rad: float, force_n: float, l_thigh_m: float,
+                           l_shank_m: float) -> float:
+    """The flexion moment (N·m) a foot force puts on the knee, thigh vertical, the force on
+    the line from the shank's end to the hip (as :class:`WalkingLegSim` applies it, centre of
+    pressure under the shank end): ``F l_T l_S sin(theta) / |hip - foot|``."""
+    fx = -l_shank_m * math.sin(flexion_rad)
+    fy = -l_thigh_m - l_shank_m * math.cos(flexion_rad)
+    return force_n * l_thigh_m * l_shank_m * math.sin(flexion_rad) / math.hypot(fx, fy)
+
+
+def largest_flexion_rad(torque_nm: float, force_n: float, l_thigh_m: float,
+                        l_shank_m: float) -> float:
+    """The largest knee flexion (rad, up to pi/2) at which ``torque_nm`` balances the load's
+    flexion moment of :func:`load_flexion_moment_nm` (bisection; it rises with the flexion)."""
+    lo, hi = 0.0, math.pi / 2
+    if load_flexion_moment_nm(hi, force_n, l_thigh_m, l_shank_m) <= torque_nm:
+        return hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if load_flexion_moment_nm(mid, force_n, l_thigh_m, l_shank_m) <= torque_nm:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 def _check_state(tag: str, x: tuple[float, float, float, float]) -> None:
     """A simulation whose state is non-finite or absurd has diverged: stop, say so."""
     ps, dps, pt, dpt = x

@@ -8,9 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from kneectl.evaluation.closed_loop import (
-    BUCKLE_FLEXION_DEG,
-    BUCKLE_LOAD_SHARE,
     ClosedLoopRecord,
+    buckle_criterion,
     closed_loop_results,
 )
 
@@ -39,9 +38,8 @@ def render_closed_loop(results: list[ClosedLoopRecord]) -> list[str]:
             "`kneectl run` (walking leg, PID, time-dependent equations, 70 kg) on each "
             "recording's full length: PRM -> TG -> PID at 1 kHz -> supervisor -> Popović's "
             "model with the replayed thigh and the recorded foot force, which acts whatever "
-            "the PRM makes of it (docs/runtime.md, docs/safety.md). A buckle: "
-            f"{BUCKLE_FLEXION_DEG:g} deg of flexion or more while flexing with "
-            f"{BUCKLE_LOAD_SHARE:g} body weight or more on the foot. The baseline is the same "
+            f"the PRM makes of it (docs/runtime.md, docs/safety.md). A buckle: "
+            f"{buckle_criterion()}. The baseline is the same "
             "loop with the supervisor's stance envelope off. The TG's contact gate, its stance "
             "rules, the set-point rate limit and the safety thresholds were developed on these "
             "recordings; there is no held-out set with foot forces for the loop.", "",

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import math
 
-from kneectl.plant.leg import KneeActuator
+from kneectl.plant.leg import KneeActuator, largest_flexion_rad
+from kneectl.plant.model import AKPModel
 from kneectl.runtime.faults import FAULT_KINDS
 from kneectl.runtime.safety import HAZARDS, SafetyConfig, load_safety_config
 from kneectl.trajectory.config import load_tg_config
@@ -42,6 +43,9 @@ _TESTS = {
 }
 
 
+DOC_MASS_KG = 70.0  # the closed-loop reports' default body mass
+
+
 def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
@@ -53,6 +57,17 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
     lim = cfg.limits
     gate = load_tg_config().gate
     act = KneeActuator()
+    body = AKPModel().body
+    heavy = 110.0
+
+    def flex_deg(torque_nm: float, mass_kg: float) -> float:
+        return math.degrees(largest_flexion_rad(torque_nm, mass_kg * 9.81, body.l_thigh_m,
+                                                body.l_shank_m))
+
+    ext70, ext_heavy = flex_deg(act.motor_limit_nm, DOC_MASS_KG), flex_deg(act.motor_limit_nm,
+                                                                           heavy)
+    cap = act.motor_limit_nm + act.brake_capacity_nm
+    hold70, hold_heavy = flex_deg(cap, DOC_MASS_KG), flex_deg(cap, heavy)
     fmt = {"ext": f"{ss.extension_target_rad:g}", "rate": f"{ss.extend_rate_rad_s:g}",
            "ramp": f"{ss.torque_off_ramp_s:g}", "brake": f"{ss.torque_off_brake_below_rad:g}"}
     kinds: dict[str, list[str]] = {}
@@ -114,10 +129,14 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "| `tg.toml` `landing_load` | after one slow step the clock is late and would keep the "
         "knee in swing flexion on a loaded foot |",
         f"| the swing starts only after the foot took {gate.landing_load:g} standing totals "
-        f"since the strike and then unloaded to {gate.toe_off_load:g} | TG | `tg.toml` "
-        "`landing_load`, `toe_off_load` | a strike found in the noise of a foot in the air "
-        "would otherwise start a second swing just before the real landing, which then finds "
-        "the knee flexed |",
+        f"for {gate.landing_hold_s:g} s since the strike, no sooner than "
+        f"{gate.min_stance_s:g} s after it, and once it unloaded to {gate.toe_off_load:g}; "
+        "until then the clock may not carry the phase past the end of stance (past terminal "
+        "stance if the foot never took the load) | TG | `tg.toml` `landing_load`, "
+        "`landing_hold_s`, `min_stance_s`, `toe_off_load` | a strike found in the noise of a "
+        "foot in the air (single noisy samples reach the landing load; a stance lasts 0.4 s "
+        "or more up to 180 steps/min) would otherwise start a second swing just before the "
+        "real landing, which then finds the knee flexed |",
         f"| the clock's cadence changes by at most {gate.max_cadence_change_per_step:g} of "
         "itself per accepted strike | TG | `tg.toml` `max_cadence_change_per_step` | one slow "
         "or hurried step does not move the whole next cycle |",
@@ -165,10 +184,16 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "mid-swing, a hurried step beyond the table's cadences) lands the foot with the knee "
         "still in swing flexion, before any rule can straighten it. The supervisor sees the "
         "flexion under load (`tracking_error`, `flexion_under_load`); the stance lock's brake "
-        "stops further flexion and the motor drives the knee back to the stance range with all "
-        "its torque (the hold's damping resists flexion only). A knee landing deep in flexion "
-        "under full body weight exceeds motor + brake and collapses: docs/stress.md (`make "
-        "stress`) shows where the altered recordings get there.",
+        "stops further flexion and the motor drives the knee back toward the stance range with "
+        "all its torque (the hold's damping resists flexion only). How far that goes is "
+        "physics: with the thigh vertical and the whole body weight on the foot "
+        f"({DOC_MASS_KG:g} kg; {heavy:g} kg), the motor alone straightens a knee landed at "
+        f"up to {ext70:.0f} deg ({ext_heavy:.0f} deg), and motor + brake stop a knee from "
+        f"flexing further up to {hold70:.0f} deg ({hold_heavy:.0f} deg) "
+        "(`plant.leg.largest_flexion_rad`). Between the two the knee is held flexed under the "
+        "body (the closed-loop reports count 40 deg or more of it as a buckle: the user "
+        "falls); beyond, it collapses onto the flexion stop. docs/stress.md (`make stress`) "
+        "shows where the altered recordings get there.",
         "- **Encoder faults are latched**: after a jump or a freeze the encoder is not trusted "
         "again until a reset (service); the knee stays locked, its angle dead-reckoned from the "
         "velocity sensor.",

@@ -11,6 +11,7 @@ import json
 import sys
 from pathlib import Path
 
+from kneectl.evaluation.closed_loop import buckle_criterion
 from kneectl.evaluation.stress import RECORDS, VARIANTS, StressRun, stress_results
 
 
@@ -27,8 +28,7 @@ def render_stress(runs: list[StressRun]) -> str:
         "loop was developed on (`kneectl.evaluation.stress`: time stretch, insole gain, "
         "noise, a stop spliced in mid-swing, an absurd sample). Each runs through "
         "`kneectl run` (walking leg, PID, 70 kg); the baseline is the same loop with the "
-        "supervisor's stance envelope off. A buckle: 40 deg of flexion or more while "
-        "flexing with 0.25 body weight or more on the foot.",
+        f"supervisor's stance envelope off. A buckle: {buckle_criterion()}.",
         "",
         f"- runs: {n} ({len(RECORDS)} recordings x {len(VARIANTS)} variants); buckles: "
         f"**{len(buckles)} of {n}** (envelope off: {base} of {n}); the simulated plant "

@@ -100,7 +100,8 @@ class Insoles:
         """The prosthetic foot's recorded total force scaled to the body weight (the insoles'
         newtons are not absolute - the bundled sample's mean total force is 1.34 x its
         subject's weight - but over whole strides the two feet's mean total force is the body
-        weight, so ``force * m g / mean(L_total + R_total)``). A C3D trial's plates measure
+        weight, so ``force * m g / mean(L_total + R_total)`` over the frames whose total is
+        finite and at most 10 x its median). A C3D trial's plates measure
         newtons and see one foot at a time: their force is applied as measured."""
         ch = self.recording.channels
         own = "R_total" if side == "right" else "L_total"
@@ -109,6 +110,13 @@ class Insoles:
                              "force (channels L_total, R_total, as in gaitpdb); use --leg rig")
         total = (ch["L_total"] + ch["R_total"])[:self._n]
         ok = np.isfinite(total)
+        if ok.any():
+            # an absurd sample (a 1e30 glitch) is the sensor's, not the world's: it must not
+            # set the scale (one of them made the whole simulated walk weightless) nor kick
+            # the simulated leg; 10 x the median total is far above any real foot load
+            med = float(np.median(total[ok]))
+            if med > 0:
+                ok &= total <= 10.0 * med
         if not ok.any() or float(np.mean(total[ok])) <= 0:
             raise InputError(f"{self.path}: channels L_total/R_total carry no load")
         if self.layout_name.startswith("c3d"):
@@ -117,7 +125,15 @@ class Insoles:
             scale = 1.0
         else:
             scale = mass_kg * 9.81 / float(np.mean(total[ok]))
-        return np.asarray(np.nan_to_num(ch[own][:self._n], nan=0.0) * scale)
+        force = np.nan_to_num(ch[own][:self._n], nan=0.0)
+        bad = np.flatnonzero(~ok)
+        if bad.size:
+            # the world's force holds its last plausible value over such samples (the
+            # controller still sees them in the pressures, where the supervisor must catch them)
+            force = force.copy()
+            for k in bad:
+                force[k] = force[k - 1] if k > 0 else 0.0
+        return np.asarray(force * scale)
 
 
 def default_mass(path: Path | None, mass_kg: float | None) -> float:

@@ -666,7 +666,10 @@ class SafetySupervisor:
                 abs(velocity_rad_s) >= th.tracking_closing_rate_rad_s
             self._err_s = (self._err_s + dt if abs(err) > th.tracking_error_rad and not closing
                            else 0.0)
-            if self._err_s >= th.tracking_error_s and not self.safe:
+            # in the safe state (entered for another hazard) a new tracking fault is not
+            # raised, but one already active stays active while the error lasts: its end
+            # record says "healthy" only when it is
+            if self._err_s >= th.tracking_error_s and (not self.safe or self._active[TRACKING]):
                 self._raise(TRACKING, t, f"error {math.degrees(err):.1f} deg for "
                             f"{self._err_s:.3f} s", "knee_angle")
             if self.loaded and vel_ok and (
@@ -681,7 +684,7 @@ class SafetySupervisor:
                             f"point under load {self.load:.2f}, flexing at "
                             f"{velocity_rad_s:.2f} rad/s", "knee_angle")
         self._sat_s = self._sat_s + dt if abs(command_nm) >= limit * (1 - 1e-9) else 0.0
-        if self._sat_s >= th.saturation_s and not self.safe:
+        if self._sat_s >= th.saturation_s and (not self.safe or self._active[SATURATED]):
             self._raise(SATURATED, t, f"at the {limit:g} N·m limit for {self._sat_s:.2f} s",
                         "command")
         # -- actuator: commanded (last step's output) against measured

@@ -21,6 +21,7 @@ class GateConfig(StrictModel):
     landing_load: float = Field(default=0.25, gt=0)
     toe_off_load: float = Field(default=0.2, gt=0)
     min_stance_s: float = Field(default=0.25, ge=0.0, le=1.0)
+    landing_hold_s: float = Field(default=0.05, ge=0.0, le=0.5)
 
     @model_validator(mode="after")
     def _ordered(self) -> GateConfig:

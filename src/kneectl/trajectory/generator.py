@@ -39,8 +39,9 @@ or running on while the prosthetic foot carries the body:
   (flag ``cadence_limited``): one slow or hurried step does not move the whole next cycle;
 * the swing starts only once the foot has unloaded to ``toe_off_load``: a contact that
   flickers under a loaded foot (sensor noise in quiet standing) is not a toe-off; and only
-  after the foot took ``landing_load`` since the strike: a strike found in the noise of a
-  foot in the air starts no second swing before the real landing; and no sooner than
+  after the foot took ``landing_load`` for ``landing_hold_s`` since the strike: a strike
+  found in the noise of a foot in the air (where single noisy samples reach the landing load)
+  starts no second swing before the real landing; and no sooner than
   ``min_stance_s`` after the strike (a stance lasts 0.4 s or more up to 180 steps/min: a
   shorter one was found in noise, and a second swing started on it lands the foot on a
   flexed knee).
@@ -126,12 +127,16 @@ class TrajectoryGenerator:
         ``load_prosthetic``): a contact that ends under a loaded foot is not a toe-off.
     min_stance_s : float
         With contacts, the swing starts no sooner than this (s) after the heel strike.
+    landing_hold_s : float
+        ... and only once the foot's load stayed at or above ``landing_load`` this long (s)
+        since the strike.
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
                  "_frac", "_swing", "_loaded", "terminal", "cadence_range", "_cadence",
                  "_peak_load", "_prev_own", "landing", "max_cadence_change",
-                 "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames")
+                 "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames",
+                 "hold_frames", "_load_run", "_took_load")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -143,7 +148,7 @@ class TrajectoryGenerator:
                    g.terminal_stance_fraction,
                    (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min),
                    g.landing_fraction, g.max_cadence_change_per_step, g.landing_load,
-                   g.toe_off_load, g.min_stance_s)
+                   g.toe_off_load, g.min_stance_s, g.landing_hold_s)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
@@ -151,7 +156,7 @@ class TrajectoryGenerator:
                  cadence_range_steps_per_min: tuple[float, float] = (40.0, 180.0),
                  landing_fraction: float = 0.9, max_cadence_change_per_step: float = 0.15,
                  landing_load: float = 0.25, toe_off_load: float = 0.2,
-                 min_stance_s: float = 0.25) -> None:
+                 min_stance_s: float = 0.25, landing_hold_s: float = 0.05) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
@@ -173,6 +178,10 @@ class TrajectoryGenerator:
         if not min_stance_s >= 0.0:
             raise ValueError(f"min_stance_s must be >= 0, got {min_stance_s}")
         self.min_stance_frames = float(min_stance_s) * float(sampling_rate_hz)
+        if not landing_hold_s >= 0.0:
+            raise ValueError(f"landing_hold_s must be >= 0, got {landing_hold_s}")
+        # frames of load at or above landing_load (at least one: the old single-sample rule)
+        self.hold_frames = max(1, int(round(float(landing_hold_s) * float(sampling_rate_hz))))
         self.cadence_range = (float(cadence_range_steps_per_min[0]),
                               float(cadence_range_steps_per_min[1]))
         self.table = table
@@ -192,6 +201,8 @@ class TrajectoryGenerator:
         self._peak_load = 0.0  # largest prosthetic-foot load of this stance
         self._prev_own = False  # the prosthetic foot's contact in the previous frame
         self._cadence_ref = math.nan  # the clock's cadence at the last accepted strike
+        self._load_run = 0  # consecutive frames at or above landing_load
+        self._took_load = False  # this stance carried weight (landing_hold_s)
 
     def step(self, portion: Portion, heel_strike_prosthetic: bool,
              cadence_steps_per_min: float,
@@ -248,6 +259,8 @@ class TrajectoryGenerator:
             self._swing = False
             self._loaded = False
             self._peak_load = 0.0
+            self._load_run = 0
+            self._took_load = False
         elif self._since >= 0:
             self._since += 1
         if self._since < 0:
@@ -273,8 +286,15 @@ class TrajectoryGenerator:
                         hold = min(hold, self.terminal + (self.stance - self.terminal) * u)
                         if frac >= self.terminal - 1e-9:
                             frac = hold
-                    if load_prosthetic is not None and load_prosthetic > self._peak_load:
-                        self._peak_load = load_prosthetic
+                    if load_prosthetic is not None:
+                        if load_prosthetic > self._peak_load:
+                            self._peak_load = load_prosthetic
+                        if load_prosthetic >= self.landing_load:
+                            self._load_run += 1
+                            if self._load_run >= self.hold_frames:
+                                self._took_load = True
+                        else:
+                            self._load_run = 0
                     if frac > hold:
                         # waiting in stance; from pre-swing back to terminal stance if the
                         # other foot lifts again (the weight came back)
@@ -283,7 +303,7 @@ class TrajectoryGenerator:
                 elif not self._swing and self._loaded and self._since >= self.min_stance_frames \
                         and (load_prosthetic is None
                              or (load_prosthetic <= self.toe_off_load
-                                 and self._peak_load >= self.landing_load)):
+                                 and self._took_load)):
                     # toe-off: the contact ends after it began (the PRM's contact may start a
                     # few frames after its heel strike) and the foot has unloaded (a contact
                     # that flickers under a loaded foot - noise in quiet standing - is not a
@@ -294,6 +314,16 @@ class TrajectoryGenerator:
                     if frac < self.stance:
                         frac = self.stance
                         flags |= SWING_EARLY
+                elif not self._swing:
+                    # the contact is gone but no toe-off was accepted (the foot still loaded,
+                    # the stance too short, or never loaded: a strike found in the noise of a
+                    # foot in the air): the clock may not carry the knee into swing flexion.
+                    # A stance that carried weight waits at its end; one that never did, at
+                    # terminal stance (the knee near extension for the real landing)
+                    hold = (self.stance if self._took_load else self.terminal) - 1e-9
+                    if frac > hold:
+                        frac = hold
+                        flags |= STANCE_HELD
                 self._frac = frac
             if frac >= 1.0:
                 frac = 1.0 - 1e-9
