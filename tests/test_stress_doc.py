@@ -31,12 +31,14 @@ def test_variants_alter_what_they_say() -> None:
     assert fast.shape[0] == 3200 and fast[1, 0] == 0.01
     x3 = make_variant(a, "prosthetic_x3")
     assert np.allclose(x3[:, 9:17], 3 * a[:, 9:17]) and np.allclose(x3[:, 1:9], a[:, 1:9])
-    assert np.allclose(x3[:, 18], x3[:, 9:17].sum(axis=1))
+    # the world's forces (the totals) stay the recorded ones for the insole variants
+    assert np.array_equal(x3[:, 17:19], a[:, 17:19])
     sp = make_variant(a, "spike")
     assert sp[3000, 9] == 1e30 and (sp[:, 9] == 1e30).sum() == 1
     n5 = make_variant(a, "noise5")
     sd = (n5[:, 1:17] - a[:, 1:17]).std()
     assert 0.03 * 150 < sd < 0.07 * 150
+    assert np.array_equal(n5[:, 17:19], a[:, 17:19])
 
 
 def test_one_stress_run_is_reproduced(shared_data: Path) -> None:

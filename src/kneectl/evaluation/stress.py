@@ -10,6 +10,9 @@ recordings and real users differ (deterministic, seeded):
 * ``prosthetic_x0.3`` / ``prosthetic_x3``: the prosthetic insole's gain x0.3 / x3 (a
   mis-scaled or another make of insole); ``sound_x0.3`` / ``sound_x3``: the other foot's;
 * ``noise1`` / ``noise5``: white noise of 1 % / 5 % of each sensor's full scale added;
+* the insole variants (gain, noise, spike) alter the 16 sensors the controller reads and
+  keep the recorded totals, which the simulated world applies as the feet's real forces; the
+  gait variants (stretch, stop) alter both;
 * ``stop15``: 15 s of quiet standing spliced into the walk at 60 s (the splice lands the
   prosthetic foot on the ground mid-swing: a forced, early landing such as a stumble);
 * ``spike``: one 1e30 sample on the prosthetic heel at 30 s.
@@ -53,20 +56,25 @@ def _stretch(a: np.ndarray, factor: float) -> np.ndarray:
 
 
 def _gain(cols: slice, g: float) -> Callable[[np.ndarray, np.random.Generator], np.ndarray]:
+    # the insole's sensors only: the totals (columns 17-18) stay the recorded ones, because
+    # the simulated world applies them as the foot's real force - a mis-scaled insole does not
+    # put three body weights on the leg
     def f(a: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         b = a.copy()
         b[:, cols] *= g
-        return _totals(b)
+        return b
     return f
 
 
 def _noise(share: float) -> Callable[[np.ndarray, np.random.Generator], np.ndarray]:
+    # sensor noise is in what the controller reads, not in the world's force: the totals stay
+    # (recomputing them from the noisy sensors kicked the swinging foot with phantom forces)
     def f(a: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         b = a.copy()
         scale = a[:, 1:17].max(axis=0)
         b[:, 1:17] = np.clip(b[:, 1:17] + rng.normal(0.0, 1.0, (len(a), 16)) * scale * share,
                              0.0, None)
-        return _totals(b)
+        return b
     return f
 
 
