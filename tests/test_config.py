@@ -106,3 +106,34 @@ def test_tg_config_loads_matches_generator_and_names_bad_fields(tmp_path: Path) 
     bad.write_text("[gate]\nterminal_stance_fraction = 0.7\n")
     with pytest.raises(ConfigError, match="tg.toml"):
         load_tg_config(bad)
+
+
+@pytest.mark.parametrize(("edit", "field"), [
+    (("cutoff_hz = 2.0", "cutoff_hz = nan"), "preprocess.raw_filter.cutoff_hz"),
+    (("damping = 0.680", "damping = -1.0"), "preprocess.raw_filter.damping"),
+    (("zero_percentile = 1.0", "zero_percentile = 150.0"), "calibration.zero_percentile"),
+    (("zv_fr = 0.02 ", "zv_fr = inf "), "preprocess.thresholds.zv_fr"),
+    (("min_swing_s = 0.25", "min_swing_s = -5"), "gait_events.min_swing_s"),
+    (("forward_shift_frames = 7", "forward_shift_frames = 100000"),
+     "preprocess.raw_filter.forward_shift_frames"),
+])
+def test_prm_values_out_of_range_name_the_field(tmp_path: Path, edit: tuple[str, str],
+                                                field: str) -> None:
+    """Values that broke a run with an 'internal error' or, worse, silently disabled a rule
+    (an infinite zero-value threshold: the PRM never saw a loaded sensor) are refused on
+    load, naming the file and the field (red team F7)."""
+    text = package_data_path("prm.toml").read_text()
+    assert edit[0] in text
+    p = tmp_path / "prm.toml"
+    p.write_text(text.replace(edit[0], edit[1], 1))
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")) as e:
+        load_prm_config(p)
+    assert str(p) in str(e.value)
+
+
+def test_a_cut_off_above_nyquist_is_a_config_error() -> None:
+    from kneectl.sensing.filters import FilterParams, filter_coefficients
+
+    with pytest.raises(ConfigError, match=r"preprocess\.raw_filter\.cutoff_hz.*Nyquist"):
+        filter_coefficients(FilterParams(cutoff_hz=80.0, damping=0.7), 100.0,
+                            "preprocess.raw_filter.cutoff_hz")

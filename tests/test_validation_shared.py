@@ -39,7 +39,8 @@ def test_gaitndd_heel_strikes_on_test_records(shared_data: Path) -> None:
     assert t["worst_median_abs_dt_s"] <= 0.010 + 1e-9
     # the PRM beats the fixed-threshold baseline on the worst test record
     assert t["worst_recall"] > t["baseline_worst_recall"]
-    assert t["all_pooled"]["f1"] > min(r["baseline"]["f1"] for r in sec.results["records"])
+    # ... and on all test records pooled (F1: misses and false detections both count)
+    assert t["all_pooled"]["f1"] > t["baseline_all_pooled"]["f1"]
 
 
 def test_shipped_detector_is_the_protocols_choice(shared_data: Path) -> None:

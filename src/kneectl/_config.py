@@ -21,9 +21,10 @@ M = TypeVar("M", bound=BaseModel)
 
 
 class StrictModel(BaseModel):
-    """Base of every config model: frozen, unknown fields rejected."""
+    """Base of every config model: frozen, unknown fields rejected, no NaN or infinite
+    number (a threshold of inf or nan silently disables its rule)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
 def package_data_path(name: str) -> Path:

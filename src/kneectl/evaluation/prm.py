@@ -212,6 +212,7 @@ def prm_heel_strikes_section(data: Path) -> Section | None:
             "worst_precision": min(m.precision for m in group(part)),
             "worst_median_abs_dt_s": max(m.median_abs_dt_s for m in group(part)),
             "baseline_controls_pooled": pool(bgroup(part, "control")).as_dict(),
+            "baseline_all_pooled": pool(bgroup(part)).as_dict(),
             "baseline_worst_recall": min(m.recall for m in bgroup(part)),
             "baseline_worst_precision": min(m.precision for m in bgroup(part)),
         }

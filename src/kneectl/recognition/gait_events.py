@@ -48,21 +48,21 @@ class ContactParams(StrictModel):
     """Parameters of :class:`ContactDetector` (normalized pressure units, seconds)."""
 
     method: Literal["adaptive", "patent_eq6"] = "adaptive"
-    rise_fraction: float = 0.08
-    fall_fraction: float = 0.85
-    initial_range: float = 0.2
-    min_range: float = 0.05
-    contact_level: float = 0.05
-    min_swing_s: float = 0.25
-    min_contact_s: float = 0.12
-    slope_fraction: float = 0.02
-    slope_window_s: float = 0.01
-    rate_fraction: float = 0.0
-    rate_window_s: float = 0.1
+    rise_fraction: float = Field(default=0.08, ge=0.0, le=1.0)
+    fall_fraction: float = Field(default=0.85, ge=0.0, le=1.0)
+    initial_range: float = Field(default=0.2, gt=0.0)
+    min_range: float = Field(default=0.05, gt=0.0)
+    contact_level: float = Field(default=0.05, ge=0.0)
+    min_swing_s: float = Field(default=0.25, ge=0.0, le=5.0)
+    min_contact_s: float = Field(default=0.12, ge=0.0, le=5.0)
+    slope_fraction: float = Field(default=0.02, ge=0.0, le=1.0)
+    slope_window_s: float = Field(default=0.01, ge=0.0, le=1.0)
+    rate_fraction: float = Field(default=0.0, ge=0.0, le=1.0)
+    rate_window_s: float = Field(default=0.1, gt=0.0, le=1.0)
     rate_history: int = Field(default=4, ge=1, le=16)
-    relax_swing_s: float = 1.2
-    threshold_heel_loading: float = 0.01
-    zero_level: float = 0.02
+    relax_swing_s: float = Field(default=1.2, ge=0.0)
+    threshold_heel_loading: float = Field(default=0.01, ge=0.0)
+    zero_level: float = Field(default=0.02, ge=0.0)
 
 
 class ContactDetector:

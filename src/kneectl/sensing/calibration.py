@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Literal, TypeVar
 
 import numpy as np
+from pydantic import Field
 
 from kneectl._config import StrictModel
 from kneectl.errors import CalibrationError
@@ -38,10 +39,10 @@ class CalibrationConfig(StrictModel):
     """Parameters of :func:`calibrate` (section ``[calibration]`` of ``prm.toml``)."""
 
     method: Literal["auto", "quiet_standing", "walking_mean"] = "auto"
-    min_quiet_s: float = 2.0
-    quiet_max_relative_range: float = 0.10
-    quiet_min_foot_share: float = 0.15
-    zero_percentile: float = 1.0
+    min_quiet_s: float = Field(default=2.0, gt=0.0)
+    quiet_max_relative_range: float = Field(default=0.10, gt=0.0)
+    quiet_min_foot_share: float = Field(default=0.15, ge=0.0, le=0.5)
+    zero_percentile: float = Field(default=1.0, ge=0.0, le=100.0)
 
 
 @dataclass(frozen=True, slots=True)

@@ -34,8 +34,10 @@ import math
 from typing import NamedTuple, TypeVar
 
 import numpy as np
+from pydantic import Field
 
 from kneectl._config import StrictModel
+from kneectl.errors import ConfigError
 from kneectl.sensing.recording import FloatArray
 
 # a float (one filter) or an array (filters stepped together): the kernel is elementwise
@@ -45,9 +47,9 @@ _V = TypeVar("_V", float, FloatArray)
 class FilterParams(StrictModel):
     """One row of the patent's Table 8."""
 
-    cutoff_hz: float
-    damping: float
-    forward_shift_frames: int = 0
+    cutoff_hz: float = Field(gt=0.0)
+    damping: float = Field(gt=0.0, lt=1.0)
+    forward_shift_frames: int = Field(default=0, ge=0, le=100)
 
 
 class FilterCoefficients(NamedTuple):
@@ -55,6 +57,18 @@ class FilterCoefficients(NamedTuple):
 
     b: tuple[float, float, float]
     a: tuple[float, float, float]
+
+
+def filter_coefficients(params: FilterParams, sampling_rate_hz: float,
+                        field: str) -> FilterCoefficients:
+    """:func:`second_order_coefficients` of a configured filter; a cut-off the recording's
+    rate cannot carry is a configuration error naming ``field`` (e.g.
+    ``preprocess.raw_filter.cutoff_hz``)."""
+    try:
+        return second_order_coefficients(params.cutoff_hz, params.damping, sampling_rate_hz)
+    except ValueError as e:
+        raise ConfigError(f"PRM configuration (prm.toml or --config): field '{field}': {e} "
+                          f"at this recording's {sampling_rate_hz:g} Hz") from None
 
 
 def second_order_coefficients(cutoff_hz: float, damping: float,

@@ -34,8 +34,8 @@ from kneectl.sensing.filters import (
     FilterParams,
     eq4_step,
     filter_batch,
+    filter_coefficients,
     initial_state,
-    second_order_coefficients,
 )
 from kneectl.sensing.recording import FloatArray
 
@@ -121,10 +121,9 @@ class Preprocessor:
                  initial: tuple[float, float, float, float] | None = None) -> None:
         self.config = config
         self.fs = float(sampling_rate_hz)
-        rc = second_order_coefficients(config.raw_filter.cutoff_hz, config.raw_filter.damping,
-                                       self.fs)
-        dc = second_order_coefficients(config.derivative_filter.cutoff_hz,
-                                       config.derivative_filter.damping, self.fs)
+        rc = filter_coefficients(config.raw_filter, self.fs, "preprocess.raw_filter.cutoff_hz")
+        dc = filter_coefficients(config.derivative_filter, self.fs,
+                                 "preprocess.derivative_filter.cutoff_hz")
         self._rc = (rc.b[1], rc.b[2], rc.a[1], rc.a[2])
         self._dc = (dc.b[1], dc.b[2], dc.a[1], dc.a[2])
         th = config.thresholds
@@ -216,9 +215,9 @@ def preprocess_batch(config: PreprocessConfig, sampling_rate_hz: float,
     The raw filters start in steady state at the first frame, as the streaming form does.
     """
     fs = float(sampling_rate_hz)
-    rc = second_order_coefficients(config.raw_filter.cutoff_hz, config.raw_filter.damping, fs)
-    dc = second_order_coefficients(config.derivative_filter.cutoff_hz,
-                                   config.derivative_filter.damping, fs)
+    rc = filter_coefficients(config.raw_filter, fs, "preprocess.raw_filter.cutoff_hz")
+    dc = filter_coefficients(config.derivative_filter, fs,
+                             "preprocess.derivative_filter.cutoff_hz")
     xt = np.ascontiguousarray(x.T)
     f = filter_batch(rc, xt, x0=xt[:, 0])  # each row starts in steady state at its first frame
     d1 = filter_batch(dc, _diff_rows(f, fs))

@@ -18,7 +18,7 @@ from kneectl.recognition.portion import (
 )
 from kneectl.recognition.states import SensorStateTables, load_state_tables
 from kneectl.sensing.calibration import Calibration
-from kneectl.sensing.filters import second_order_coefficients
+from kneectl.sensing.filters import filter_coefficients
 
 HEEL, MP = 0, 1
 LEFT, RIGHT = 0, 1
@@ -57,8 +57,8 @@ class Plan:
                                                 config.enable_experimental)
         self.initial_portion = Portion[table.initial]
         self.all_sensors = all(available)
-        self.dcoef = second_order_coefficients(config.preprocess.derivative_filter.cutoff_hz,
-                                               config.preprocess.derivative_filter.damping, self.fs)
+        self.dcoef = filter_coefficients(config.preprocess.derivative_filter, self.fs,
+                                         "preprocess.derivative_filter.cutoff_hz")
         p = config.portion
         self.still_frames = int(round(p.still_contact_s * self.fs))
         self.swing_min = int(round(p.typical_swing_min_s * self.fs))
