@@ -274,3 +274,35 @@ def test_broken_and_looping_symlinks_as_outputs(tmp_path: Path,
             err = capsys.readouterr().err
             assert "broken symbolic link" in err and "'--out'" in err, err
             assert len(err.strip().splitlines()) == 1
+
+
+def test_sigterm_outside_the_loop_is_one_line_and_exit_143(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """A SIGTERM while a command reads or prepares (before a run's control loop installs its
+    own handler) ends it with one line and 143 instead of killing it silently (red team F8)."""
+    import os
+    import signal
+
+    import typer
+
+    from kneectl.cli._guard import guard_app, run_app
+
+    app = typer.Typer()
+
+    @app.command()
+    def slow() -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("not reached: the handler raises first")
+
+    @app.command()
+    def other() -> None:
+        pass
+
+    guard_app(app)
+    old = signal.getsignal(signal.SIGTERM)
+    try:
+        assert run_app(app, ["slow"], prog="kneectl") == 143
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["kneectl: stopped by SIGTERM"]

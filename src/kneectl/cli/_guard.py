@@ -47,7 +47,9 @@ import functools
 import importlib
 import math
 import os
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable
 from enum import Enum
@@ -257,7 +259,22 @@ class _Param:
 
 
 class Interrupted(Exception):  # noqa: N818 - a Ctrl-C, not an error
-    """Ctrl-C in a command (typer would turn the KeyboardInterrupt into a silent exit 130)."""
+    """Ctrl-C (or SIGTERM) in a command (typer would turn the KeyboardInterrupt into a silent
+    exit 130)."""
+
+    def __init__(self, sigterm: bool = False) -> None:
+        super().__init__()
+        self.sigterm = sigterm
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside a run's control loop (which stops cleanly on it by itself): raised
+    like Ctrl-C, so that a command stopped while it reads or prepares says so in one line
+    and exits 143 instead of dying silently."""
+
+
+def _on_sigterm(_signum: int, _frame: object) -> None:
+    raise Terminated()
 
 
 def guard_callback(callback: Callable[..., Any]) -> Callable[..., Any]:
@@ -276,7 +293,7 @@ def guard_callback(callback: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return callback(*args, **kwargs)
         except KeyboardInterrupt as exc:
-            raise Interrupted() from exc
+            raise Interrupted(isinstance(exc, Terminated)) from exc
         except OSError as exc:
             if exc.filename is None:
                 raise
@@ -323,10 +340,22 @@ def _one_line(text: str) -> str:
 
 
 INTERRUPTED = "{prog}: interrupted (Ctrl-C)"
+TERMINATED = "{prog}: stopped by SIGTERM"
 
 
 def run_app(app: typer.Typer, argv: list[str] | None = None, prog: str = "kneectl") -> int:
     """Run ``app`` on ``argv``; the exit status (errors printed as one line, see module)."""
+    if threading.current_thread() is not threading.main_thread():
+        return _run_app(app, argv, prog)
+    # a run's control loop replaces this with its own (stop at the period, keep the log)
+    old = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _run_app(app, argv, prog)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _run_app(app: typer.Typer, argv: list[str] | None, prog: str) -> int:
     args = sys.argv[1:] if argv is None else argv
     try:
         cmd = build_command(app)
@@ -349,12 +378,16 @@ def run_app(app: typer.Typer, argv: list[str] | None = None, prog: str = "kneect
         fmt = getattr(exc, "format_message", None)
         msg = fmt() if callable(fmt) else str(exc)
         return _fail(f"{prog}: error: {_one_line(msg)}", 2)
-    except Interrupted:
+    except Interrupted as exc:
+        if exc.sigterm:
+            return _fail(TERMINATED.format(prog=prog), 143)
         return _fail(INTERRUPTED.format(prog=prog), 130)
     except typer.Exit as exc:
         return int(getattr(exc, "exit_code", 0) or 0)
     except typer.Abort:
         return _fail(f"{prog}: aborted", 130)
+    except Terminated:
+        return _fail(TERMINATED.format(prog=prog), 143)
     except KeyboardInterrupt:
         return _fail(INTERRUPTED.format(prog=prog), 130)
     except SystemExit as exc:

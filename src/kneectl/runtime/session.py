@@ -69,25 +69,28 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
     stop = StopRequest()
     stats = LoopStats(controller.control_rate_hz, realtime)
     error: BaseException | None = None
-    try:
-        with stop_on_signals(stop), device:
-            run_loop(controller, device, n_periods, realtime, cfg, log, stop, status,
-                     status_every, compute_feed=compute_feed, stats=stats)
-    except BaseException as exc:
-        error = exc
-        stats.stop_reason = f"error: {type(exc).__name__}: {exc}"
-    # the hazards still active at the end get a record
-    controller.supervisor.close(max(stats.frames - 1, 0) / controller.control_rate_hz)
-    try:
-        log.close()
-    except BaseException as exc:
-        if error is None:
+    # the signal handler stays until the last output is written: a SIGINT/SIGTERM while the
+    # log is converted or the summary written only sets the (already decided) stop reason
+    with stop_on_signals(stop):
+        try:
+            with device:
+                run_loop(controller, device, n_periods, realtime, cfg, log, stop, status,
+                         status_every, compute_feed=compute_feed, stats=stats)
+        except BaseException as exc:
             error = exc
             stats.stop_reason = f"error: {type(exc).__name__}: {exc}"
-    summary = summarize(controller, device, stats, extra)
-    faults = "".join(json.dumps(f) + "\n" for f in summary["faults"])
-    atomic_write(out_dir / "faults.jsonl", faults.encode())
-    atomic_write(out_dir / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+        # the hazards still active at the end get a record
+        controller.supervisor.close(max(stats.frames - 1, 0) / controller.control_rate_hz)
+        try:
+            log.close()
+        except BaseException as exc:
+            if error is None:
+                error = exc
+                stats.stop_reason = f"error: {type(exc).__name__}: {exc}"
+        summary = summarize(controller, device, stats, extra)
+        faults = "".join(json.dumps(f) + "\n" for f in summary["faults"])
+        atomic_write(out_dir / "faults.jsonl", faults.encode())
+        atomic_write(out_dir / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
     if error is not None:
         raise error
     return summary
