@@ -87,47 +87,95 @@ def machine() -> dict[str, Any]:
             "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
-def controller_step(split: bool = True) -> dict[str, float]:
-    """One control step on a recorded run's frames; ``split``: the sample's work over two
-    periods (``[control] split_sample_work``, the default) or all in one (the baseline)."""
+REPEATS = 5  # controller step: repeats of the whole recording; the median of their statistics
+
+
+def _recorded_frames(d: Path) -> tuple[Any, list[Any]]:
+    """The sensor frames of a simulated run on the bundled real recording (its log read back),
+    and the device they came from."""
     from kneectl.runtime.compose import Insoles, build_controller, sim_device
-    from kneectl.runtime.config import ControlConfig, LoopConfig, RuntimeConfig
-    from kneectl.runtime.log import INPUT_COLUMNS, RunLog, read_log, row
+    from kneectl.runtime.config import LoopConfig
+    from kneectl.runtime.log import INPUT_COLUMNS, read_log
     from kneectl.runtime.replay import LogReplay
     from kneectl.runtime.session import run_session
 
+    src = d / "sim"
+    dev = sim_device(Insoles(None), "walking", 83.0, 1000.0)
+    ctrl, m = build_controller(dev, 1000.0, mass_kg=83.0)
+    run_session(ctrl, dev, src, m, None, False, LoopConfig())
+    tab = read_log(src)
+    cols = {n: tab.column(n).to_numpy() for n in INPUT_COLUMNS}
+    return dev, list(LogReplay(cols, 100.0, dev.available, str(src))._frames)
+
+
+def _step_times(dev: Any, frames: list[Any], d: Path, control: Any) -> np.ndarray:
+    """One pass over ``frames``: each period's controller step plus its log row (us), timed
+    the way ``runtime/loop.py`` runs it (the collector's permanent generation frozen)."""
+    import gc
+
+    from kneectl.runtime.compose import build_controller
+    from kneectl.runtime.config import RuntimeConfig
+    from kneectl.runtime.log import RunLog
+
+    ctrl, _ = build_controller(dev, 1000.0, mass_kg=83.0, runtime=RuntimeConfig(control=control))
+    d.mkdir(parents=True, exist_ok=True)
+    log = RunLog(d, 1000, 0.5)
+    ns = time.perf_counter_ns
+    dt = np.empty(len(frames))
+    step = ctrl.step
+    record = log.record
+    nan = float("nan")
+    gc.collect()
+    gc.freeze()
+    try:
+        for i, f in enumerate(frames):
+            t0 = ns()
+            cmd = step(f)
+            record(f, cmd, 0.0, 0.0, False, 0.0, nan, 0.0)
+            dt[i] = ns() - t0
+    finally:
+        gc.unfreeze()
+        log.close()
+    return dt / 1e3
+
+
+def controller_step(split: bool = True, slices: int | None = None,
+                    repeats: int = REPEATS) -> dict[str, Any]:
+    """One control step on a recorded run's frames; ``split``: the sample's work over
+    ``slices`` periods (``[control] split_sample_work``, ``sample_slices``; None: the
+    default) or all in one (the baseline). ``repeats`` passes over the recording; every
+    statistic is the median of the per-pass ones (the per-pass p99s are kept too)."""
+    from kneectl.runtime.config import ControlConfig
+
+    kw: dict[str, Any] = {"split_sample_work": split}
+    if slices is not None and "sample_slices" in ControlConfig.model_fields:
+        kw["sample_slices"] = slices
+    control = ControlConfig(**kw)
     with tempfile.TemporaryDirectory() as d:
-        src = Path(d) / "sim"
-        dev = sim_device(Insoles(None), "walking", 83.0, 1000.0)
-        ctrl, m = build_controller(dev, 1000.0, mass_kg=83.0)
-        run_session(ctrl, dev, src, m, None, False, LoopConfig())
-        tab = read_log(src)
-        cols = {n: tab.column(n).to_numpy() for n in INPUT_COLUMNS}
-        frames = LogReplay(cols, 100.0, dev.available, str(src))._frames
-        ctrl, _ = build_controller(dev, 1000.0, mass_kg=83.0, runtime=RuntimeConfig(
-            control=ControlConfig(split_sample_work=split)))
-        log = RunLog(Path(d), 1000, 0.5)
-        ns = time.perf_counter_ns
-        dt = np.empty(len(frames))
+        dev, frames = _recorded_frames(Path(d))
         new = np.zeros(len(frames), dtype=bool)
         last = -2
         for i, f in enumerate(frames):
             new[i] = f.pressure_seq != last
             last = f.pressure_seq
-        step = ctrl.step
-        append = log.append
-        for i, f in enumerate(frames):
-            t0 = ns()
-            cmd = step(f)
-            append(row(f, cmd, 0.0, 0.0, False, 0.0), 0.0)
-            dt[i] = ns() - t0
-        log.close()
-    us = dt / 1e3
-    return {"controller_step_us_p50": round(float(np.percentile(us, 50)), 2),
-            "controller_step_us_p99": round(float(np.percentile(us, 99)), 2),
-            "controller_step_sample_us_p50": round(float(np.percentile(us[new], 50)), 2),
-            "controller_step_sample_us_p99": round(float(np.percentile(us[new], 99)), 2),
-            "controller_step_between_us_p99": round(float(np.percentile(us[~new], 99)), 2)}
+        passes = []
+        loads = []
+        for r in range(repeats):
+            us = _step_times(dev, frames, Path(d) / f"log{r}", control)
+            loads.append(os.getloadavg()[0])
+            passes.append({"controller_step_us_p50": float(np.percentile(us, 50)),
+                           "controller_step_us_p99": float(np.percentile(us, 99)),
+                           "controller_step_sample_us_p50": float(np.percentile(us[new], 50)),
+                           "controller_step_sample_us_p99": float(np.percentile(us[new], 99)),
+                           "controller_step_between_us_p99":
+                               float(np.percentile(us[~new], 99))})
+    out: dict[str, Any] = {k: round(float(np.median([p[k] for p in passes])), 2)
+                           for k in passes[0]}
+    out["controller_step_repeats"] = repeats
+    out["controller_step_us_p99_per_repeat"] = [round(p["controller_step_us_p99"], 2)
+                                                for p in passes]
+    out["controller_step_load_average_1min"] = [round(v, 2) for v in loads]
+    return out
 
 
 def osl_fsm() -> float | None:

@@ -429,3 +429,29 @@ def test_plan_run_composes_the_run_without_starting_it() -> None:
     assert plan.n_periods is None and plan.insoles.duration_s <= 3.0
     with pytest.raises(InputError, match="unknown leg"):
         plan_run(None, None, None, leg="crutch")
+
+
+def test_log_record_packs_the_same_bytes_as_row(tmp_path: Path) -> None:
+    """``RunLog.record`` (the loop's per-period call, packed with struct) writes exactly the
+    values of ``row`` (the reference tuple), on the frames and commands of a real run,
+    including NaN, negative, integer, enum and bool fields."""
+    from kneectl.runtime.compose import Insoles, build_controller, replay_device
+    from kneectl.runtime.log import _NCOL, RunLog, row
+
+    dev = replay_device(Insoles(None), 1000.0)
+    c, _ = build_controller(dev, 1000.0, mass_kg=83.0)
+    log = RunLog(tmp_path, 10000, 1.0)
+    ref = np.empty((7000, _NCOL))
+    with dev:
+        for i in range(7000):
+            f = dev.read()
+            cmd = c.step(f)
+            dev.write(cmd)
+            miss = i % 7 == 0
+            kt = math.nan if i % 3 else -0.25 * i
+            log.record(f, cmd, i * 1e-7, -i * 1e-8, miss, i * 1e-9, kt, 0.0)
+            ref[i] = row(f, cmd, i * 1e-7, -i * 1e-8, miss, i * 1e-9, kt)
+    got = log._block[:7000]
+    assert got.tobytes() == ref.tobytes()
+    assert c.engaged_at_s == c.engaged_at_s  # the rows cover the live controller, not only the hold
+    log.close()

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import os
 import queue
+import struct
 import threading
 import time
 from pathlib import Path
@@ -58,6 +59,10 @@ DECISION_COLUMNS = ("torque_nm", "setpoint_rad", "tg_angle_rad", "feedforward_nm
                     "portion_code", "phase", "tg_phase", "cycle_fraction", "stride_s", "walking",
                     "contact", "contact_other", "cadence_steps_per_min", "gait_seq", "engaged")
 _NCOL = len(COLUMNS)
+# one row packed straight into the block's bytes (:meth:`RunLog.record`): ~1.7 us against ~4 us
+# for building :func:`row`'s tuple and assigning it to a NumPy row (every value goes through
+# the same C double conversion, so the bytes are the same)
+_ROW = struct.Struct(f"{_NCOL}d")
 _PORTION_NAMES = [p.name for p in sorted(Portion, key=int)]
 _MODES = ("ok", "lock", "torque_off", "recovering")  # runtime.controller.MODES
 
@@ -126,6 +131,7 @@ class RunLog:
         self.flush_s = flush_s
         self.rows = 0
         self._block = np.empty((batch_rows, _NCOL))
+        self._bytes = memoryview(self._block).cast("B")
         self._n = 0
         self._last_flush = time.perf_counter()
         # bounded: when the disk falls behind (a --fast run makes rows faster than they can be
@@ -147,6 +153,21 @@ class RunLog:
         if n == self.batch_rows or now - self._last_flush >= self.flush_s:
             self.flush(now)
 
+    def record(self, frame: SensorFrame, cmd: Command, compute_s: float, late_s: float,
+               miss: bool, supervised_compute_s: float, knee_true_rad: float,
+               now: float) -> None:
+        """Add one period's row (the values of :func:`row`, packed straight into the block
+        without building the tuple; the per-period call of the loop); ``now`` as for
+        :meth:`append`."""
+        n = self._n
+        _ROW.pack_into(self._bytes, n * _ROW.size, frame[0], *frame[1], *frame[2:],
+                       supervised_compute_s, *cmd[1:6], cmd[8], cmd[7], *cmd[6],
+                       compute_s * 1e6, late_s * 1e6, miss, knee_true_rad)
+        self._n = n = n + 1
+        self.rows += 1
+        if n == self.batch_rows or now - self._last_flush >= self.flush_s:
+            self.flush(now)
+
     def flush(self, now: float | None = None) -> None:
         """Hand the buffered rows to the writer thread."""
         if self._error is not None:
@@ -154,6 +175,7 @@ class RunLog:
         if self._n:
             self._q.put(self._block[:self._n])
             self._block = np.empty((self.batch_rows, _NCOL))
+            self._bytes = memoryview(self._block).cast("B")
             self._n = 0
         self._last_flush = time.perf_counter() if now is None else now
 

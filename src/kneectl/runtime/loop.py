@@ -7,7 +7,7 @@
         frame = device.read()
         command = controller.step(frame)      # PRM -> TG -> REG -> supervisor
         device.write(command)
-        log.append(frame, command, timing)
+        log.record(frame, command, timing)
 
 ``realtime`` paces the loop on the wall clock the way opensourceleg's ``SoftRealtimeLoop``
 does (sleep, then busy-wait for the last ``spin_s``; the schedule is absolute, so lateness
@@ -41,7 +41,7 @@ from kneectl.errors import PlantDivergedError
 from kneectl.plant.device import Command, Device, SensorFrame
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
-from kneectl.runtime.log import RunLog, row
+from kneectl.runtime.log import RunLog
 
 _HIST_BINS = 20000  # lateness histogram: 1 us bins up to 20 ms (the last bin holds the rest)
 
@@ -111,6 +111,7 @@ def run_loop(controller: Controller, device: Device, n_periods: int | None,
     last_bin = _HIST_BINS - 1
     # what exists now (modules, tables, configuration) is never garbage: keep the collector's
     # full passes, which would walk it all, out of the control periods
+    record = log.record if log is not None else None
     gc.collect()
     gc.freeze()
     t0 = clock()
@@ -150,9 +151,9 @@ def run_loop(controller: Controller, device: Device, n_periods: int | None,
             # the supervisor's overrun rule sees the measured compute time of the previous
             # period in real time; a --fast run stays deterministic (0)
             controller.compute_s = compute if realtime else 0.0
-            if log is not None:
-                log.append(row(frame, cmd, compute, late, miss, supervised,
-                               device.true_knee_angle_rad), end)
+            if record is not None:
+                record(frame, cmd, compute, late, miss, supervised,
+                       device.true_knee_angle_rad, end)
             if cmd.safe_state:
                 stats.safe_periods += 1
             lu = late * 1e6
