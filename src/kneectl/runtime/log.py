@@ -131,7 +131,7 @@ class RunLog:
         self.flush_s = flush_s
         self.rows = 0
         self._block = np.empty((batch_rows, _NCOL))
-        self._bytes = memoryview(self._block).cast("B")
+        self._bytes = self._block.data.cast("B")
         self._n = 0
         self._last_flush = time.perf_counter()
         # bounded: when the disk falls behind (a --fast run makes rows faster than they can be
@@ -175,7 +175,7 @@ class RunLog:
         if self._n:
             self._q.put(self._block[:self._n])
             self._block = np.empty((self.batch_rows, _NCOL))
-            self._bytes = memoryview(self._block).cast("B")
+            self._bytes = self._block.data.cast("B")
             self._n = 0
         self._last_flush = time.perf_counter() if now is None else now
 
