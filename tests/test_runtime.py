@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -171,9 +172,11 @@ def test_online_calibration_holds_the_knee_then_hands_over() -> None:
     assert cal["online"] and cal["span_s"] == [0.0, 5.0]
     assert res.engaged is not None
     start = int(np.argmax(res.engaged))
-    # 5 s of samples, the PRM's catch-up (~0.55 s at 1 kHz), then the first sample whose TG
-    # angle is within 0.05 rad of the knee's (measured: 5.71 s)
-    assert 5.5 * FS < start < 7.0 * FS and res.engaged[start:].all()
+    # 5 s of samples, the PRM's catch-up (one slice of a sample's work per 1 kHz period, three
+    # per sample, 100 Hz samples arriving meanwhile: 500 / (1/3 - 1/10) periods, ~2.14 s),
+    # then the first sample whose TG angle is within 0.05 rad of the knee's (measured: 7.13 s;
+    # unsplit, one sample per period: ~0.55 s of catch-up, 5.73 s)
+    assert 7.0 * FS < start < 8.5 * FS and res.engaged[start:].all()
     # bumpless: the set point starts at the knee's angle, the knee does not jump
     assert abs(res.knee_deg[start] - res.knee_deg[start - 1]) < 1.0
     # held while calibrating and until the hand-over: the foot's recorded force loads it from
@@ -385,33 +388,87 @@ def test_live_status_renders_a_period() -> None:
     assert "STA" in text and "17.2 deg" in text and "12.5 N·m" in text and "2" in text
 
 
-def test_split_sample_work_delays_every_decision_by_exactly_one_period() -> None:
-    """``[control] split_sample_work``: the TG and set-point slice of a sample runs one
-    control period after its PRM slice; on the same inputs (the bundled sample replayed, the
-    knee held at 0.1 rad) every set point and TG angle is the unsplit one, one period later."""
-    from kneectl.runtime.compose import Insoles, build_controller, replay_device
+@pytest.mark.parametrize("slices", [2, 3])
+def test_split_sample_work_delays_every_decision_by_exactly_slices_minus_one_periods(
+        slices: int) -> None:
+    """``[control] split_sample_work``: a sample's last slice (TG and set point) runs
+    ``sample_slices - 1`` control periods after its first (the supervisor's checks and the
+    PRM's start); on the same inputs (the bundled sample replayed, the knee at the unsplit
+    controller's set points, the whole-recording calibration: no start-up catch-up) every
+    set point, TG angle and portion is the unsplit one, exactly that many periods later."""
+    from kneectl.runtime.compose import Insoles, build_controller, calibration_of, replay_device
     from kneectl.runtime.config import ControlConfig, RuntimeConfig
 
-    dev = replay_device(Insoles(None), 1000.0)
-    c0, _ = build_controller(dev, 1000.0, mass_kg=83.0)
+    ins = Insoles(None)
+    cal = calibration_of(ins)
+    dev = replay_device(ins, 1000.0)
+    c0, _ = build_controller(dev, 1000.0, mass_kg=83.0, calibration=cal)
     frames = []
+    knee = 0.0  # an ideal knee: at the unsplit controller's last set point (no hazard trips)
     with dev:
         for _ in range(12000):
-            f = dev.read()._replace(knee_angle_rad=0.1, knee_velocity_rad_s=0.0)
+            f = dev.read()._replace(knee_angle_rad=knee, knee_velocity_rad_s=0.0)
             frames.append(f)
-            dev.write(c0.step(f))
+            cmd = c0.step(f)
+            knee = cmd.setpoint_rad
+            dev.write(cmd)
     out = {}
     for split in (False, True):
-        c, _ = build_controller(dev, 1000.0, mass_kg=83.0, runtime=RuntimeConfig(
-            control=ControlConfig(split_sample_work=split)))
-        assert c._split is split
+        c, _ = build_controller(dev, 1000.0, mass_kg=83.0, calibration=cal,
+                                runtime=RuntimeConfig(control=ControlConfig(
+                                    split_sample_work=split, sample_slices=slices)))
+        assert c._split is split and c._slices == (slices if split else 1)
         rows = [c.step(f) for f in frames]
         out[split] = np.array([(r.setpoint_rad, r.tg_angle_rad, r.gait.portion, r.safe_state)
                                for r in rows], dtype=float)
     a, b = out[False], out[True]
+    d = slices - 1
     assert np.ptp(a[:, 0]) > 0.3  # the set point walks (not a constant)
-    assert np.array_equal(a[:-1, :3], b[1:, :3])
-    assert not np.array_equal(a[:-1, 0], a[1:, 0])  # a shift is visible
+    assert not a[:, 3].any() and not b[:, 3].any()  # no safe state in either
+    assert np.array_equal(a[:-d, :3], b[d:, :3])
+    assert not np.array_equal(a[:-d, 0], a[d:, 0])  # a shift is visible
+    assert not np.array_equal(a[:-(d + 1), 0], b[d + 1:, 0])  # ... of exactly d periods
+
+
+@pytest.mark.parametrize("slices", [1, 2, 3])
+def test_no_period_runs_more_than_one_slice_of_a_sample(slices: int,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The cyclic executive: with the work split, no control period - live or during the
+    start-up catch-up - runs more than one slice of a sample's work (3 slices:
+    PhaseRecognizer.begin, .finish or the TG; 2: the PRM's step, i.e. begin + finish, or the
+    TG), and every sample gets all of its slices; unsplit, one sample's whole work per period
+    at most (catch-up included)."""
+    from kneectl.recognition.prm.streaming import PhaseRecognizer
+    from kneectl.runtime.compose import Insoles, build_controller, replay_device
+    from kneectl.runtime.config import ControlConfig, RuntimeConfig
+    from kneectl.trajectory.generator import TrajectoryGenerator
+
+    calls = {"begin": 0, "finish": 0, "tg": 0}
+    begin, finish, tg = PhaseRecognizer.begin, PhaseRecognizer.finish, TrajectoryGenerator.step
+
+    def count(name: str, fn: Any) -> Any:
+        def w(*a: Any, **k: Any) -> Any:
+            calls[name] += 1
+            return fn(*a, **k)
+        return w
+
+    monkeypatch.setattr(PhaseRecognizer, "begin", count("begin", begin))
+    monkeypatch.setattr(PhaseRecognizer, "finish", count("finish", finish))
+    monkeypatch.setattr(TrajectoryGenerator, "step", count("tg", tg))
+    dev = replay_device(Insoles(None), 1000.0)
+    c, _ = build_controller(dev, 1000.0, mass_kg=83.0, runtime=RuntimeConfig(
+        control=ControlConfig(split_sample_work=slices > 1, sample_slices=max(slices, 2))))
+    worst = 0
+    with dev:
+        for _ in range(9000):
+            before = sum(calls.values())
+            dev.write(c.step(dev.read()._replace(knee_angle_rad=0.1, knee_velocity_rad_s=0.0)))
+            worst = max(worst, sum(calls.values()) - before)
+    assert c.engaged_at_s == c.engaged_at_s  # the catch-up ended, the controller took over
+    # calls per period: 3 slices one call; 2 slices the PRM's (begin + finish) or the TG's;
+    # unsplit the whole sample (begin + finish + TG)
+    assert worst == {1: 3, 2: 2, 3: 1}[slices]
+    assert calls["begin"] == calls["finish"] and abs(calls["tg"] - calls["begin"]) <= 1
 
 
 def test_plan_run_composes_the_run_without_starting_it() -> None:
@@ -441,9 +498,9 @@ def test_log_record_packs_the_same_bytes_as_row(tmp_path: Path) -> None:
     dev = replay_device(Insoles(None), 1000.0)
     c, _ = build_controller(dev, 1000.0, mass_kg=83.0)
     log = RunLog(tmp_path, 10000, 1.0)
-    ref = np.empty((7000, _NCOL))
+    ref = np.empty((9000, _NCOL))
     with dev:
-        for i in range(7000):
+        for i in range(9000):
             f = dev.read()
             cmd = c.step(f)
             dev.write(cmd)
@@ -451,7 +508,7 @@ def test_log_record_packs_the_same_bytes_as_row(tmp_path: Path) -> None:
             kt = math.nan if i % 3 else -0.25 * i
             log.record(f, cmd, i * 1e-7, -i * 1e-8, miss, i * 1e-9, kt, 0.0)
             ref[i] = row(f, cmd, i * 1e-7, -i * 1e-8, miss, i * 1e-9, kt)
-    got = log._block[:7000]
+    got = log._block[:9000]
     assert got.tobytes() == ref.tobytes()
     assert c.engaged_at_s == c.engaged_at_s  # the rows cover the live controller, not only the hold
     log.close()

@@ -102,10 +102,12 @@ def test_arbitrary_frames_never_escape_the_limits(
     grf = tab.column("grf_vertical_n").to_numpy()
     first = np.flatnonzero(np.diff(seq, prepend=-2) != 0)
     # the period whose set point is the sample's target: the sample's last one, or with the
-    # sample's work split over two periods ([control] split_sample_work) the ramp ends one
-    # period later, in the next sample's first
+    # sample's work split over k periods ([control] split_sample_work, sample_slices) the
+    # ramp ends k - 1 periods later, in the next sample's k-th period
     if ctrl._split:
-        last, first = first[1:], first[:-1]
+        last, first = first[1:] + ctrl._slices - 2, first[:-1]
+        keep = last < seq.size
+        last, first = last[keep], first[keep]
     else:
         last = np.append(first[1:] - 1, seq.size - 1)
     engaged = tab.column("engaged").to_numpy()[last]

@@ -26,13 +26,19 @@ class StartupConfig(StrictModel):
 class ControlConfig(StrictModel):
     """How the controller spreads its work over the control periods (section ``[control]``).
 
-    ``split_sample_work``: a new pressure sample's work is done in two slices, the supervisor's
-    frame checks and the PRM in the period the sample arrives, the TG and the set-point update
-    in the next one (a cyclic executive's minor frames): the worst period's compute is about
-    halved, at one control period of added set-point latency (1 ms against the 10 ms between
-    100 Hz samples). Only when there are at least two control periods per sample."""
+    ``split_sample_work``: a new pressure sample's work is done in ``sample_slices`` slices,
+    one per control period (a cyclic executive's minor frames), instead of all in the period
+    it arrives. With 3 (the default): the supervisor's frame checks, the load cell and the
+    PRM's first half (normalization, filters) in the period the sample arrives; the PRM's
+    second half (state machines, gait events, portion) in the next; the TG and the set-point
+    update in the one after - two control periods of added set-point latency (2 ms at 1 kHz
+    against the 10 ms between 100 Hz samples). With 2: the PRM in the first, the TG and the
+    set point in the second (one period). The start-up catch-up then runs one slice per
+    period too. At most as many slices as control periods per sample; none with fewer
+    than two."""
 
     split_sample_work: bool = True
+    sample_slices: int = Field(default=3, ge=2, le=3)
 
 
 class SimSensorConfig(StrictModel):

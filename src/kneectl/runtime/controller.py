@@ -7,7 +7,13 @@ whole-recording arrays, no look-ahead, no device type). Per period:
 * when the frame carries a new plantar-pressure sample (its ``pressure_seq`` changed), the
   streaming PRM recognizes it and the streaming TG gives the knee angle and moment; the angle,
   clipped to [0, max_angle_rad - 0.1] rad, moved no faster than ``setpoint_rate_rad_s``, is the
-  next set point target, and the TG moment x body mass the feed-forward;
+  next set point target, and the TG moment x body mass the feed-forward - by default in three
+  slices, one per control period (``[control] split_sample_work``, ``sample_slices``; a cyclic
+  executive's minor frames): the supervisor's frame checks, the load cell and
+  :meth:`~kneectl.recognition.prm.streaming.PhaseRecognizer.begin` when it arrives,
+  :meth:`~kneectl.recognition.prm.streaming.PhaseRecognizer.finish` in the next period, the TG
+  and the set point in the one after (two periods of set-point latency; the start-up catch-up
+  runs one slice per period too);
 * every period the regulator (one :class:`~kneectl.regulation.protocol.Regulator`, chosen at
   construction) follows a linear ramp from the previous target to this one over the control
   periods of one pressure sample (a step would kick the derivative term into saturation), and
@@ -61,6 +67,9 @@ from kneectl.trajectory.table import (
 )
 
 _PORTIONS = tuple(sorted(Portion, key=int))
+# ``Command(...)`` / ``GaitState(...)`` without the NamedTuple's Python-level ``__new__`` (one
+# frame less per control period; every field is given)
+_new_tuple = tuple.__new__
 _EVENT_FLAGS = STRIKE_REJECTED | CADENCE_LIMITED  # the TG's rejections, logged as events
 MODES = ("ok", "lock", "torque_off", "recovering")
 """The supervisor's modes (``Command.safe_mode`` code = index; the log's ``safe_state``)."""
@@ -109,8 +118,8 @@ class Controller:
     channels : tuple of 4 str
         The pressure channels' names (for the fault records).
     control : ControlConfig, optional
-        ``split_sample_work``: a new sample's work in two control periods (see
-        :class:`~kneectl.runtime.config.ControlConfig`).
+        ``split_sample_work`` and ``sample_slices``: a new sample's work in that many control
+        periods (see :class:`~kneectl.runtime.config.ControlConfig`).
 
     Attributes
     ----------
@@ -164,7 +173,11 @@ class Controller:
         self._use_ff = feedforward and self.regulator.uses_feedforward
         self._use_p = tg_mode != "time"
         self.control = control or ControlConfig()
-        self._split = self.control.split_sample_work and self._n_ramp >= 2
+        # a sample's work in this many slices, one per control period (all of them before
+        # the next sample is due)
+        self._slices = (min(self.control.sample_slices, self._n_ramp)
+                        if self.control.split_sample_work and self._n_ramp >= 2 else 1)
+        self._split = self._slices >= 2
         self._side = 1 if prm_config.prosthetic_side == "right" else 0
         self._hc, self._mc = (2, 3) if self._side == 1 else (0, 1)
         # the first PhaseRecognizer pays one-off costs (imports, caches): pay them here
@@ -174,7 +187,9 @@ class Controller:
         self._cal_n = max(2, int(round(self.startup.calibration_s * fs)))
         # the window, and the samples arriving while the PRM catches up (at most as many)
         self._cal_buf = np.empty((2 * self._cal_n + 2, 4))
-        self._catchup_per_period = 1 if self._n_ramp >= 2 else 2
+        # slices (whole samples when unsplit) per period: the catch-up must drain the buffer
+        # faster than samples arrive
+        self._catchup_per_period = self._slices // self._n_ramp + 1
         self.calibration_error_ = ""
         self._given = calibration
         self.reset()
@@ -212,7 +227,12 @@ class Controller:
         self._pending: Recognition | None = None  # a sample recognized, its TG slice to come
         self._tg_fresh = False  # the TG gave a new angle in this period
         self._pending_t = 0.0
-        self._pending_set = False  # the second slice is due in the next period
+        # the slice of the last sample's work due in the next period: 0 none, 1 the PRM's
+        # second half (3 slices), 2 the TG and the set point
+        self._stage = 0
+        self._begun = False  # the pending sample went through PhaseRecognizer.begin
+        self._cu_stage = 0  # the catch-up's slice of its current buffered sample
+        self._cu_rec: Recognition | None = None
         self._gait = GaitState(engaged=self._prm is not None)
         self.calibrated_at_s = 0.0 if self._prm is not None else math.nan
 
@@ -238,13 +258,17 @@ class Controller:
         """One control period: the torque for ``frame`` (see the module docstring)."""
         new = frame.pressure_seq != self._seq
         self._tg_fresh = False
-        if self._pending_set:
-            # the second slice of the last sample's work (split_sample_work); before a new
-            # sample's first slice, so that the order of the work never changes
-            self._pending_set = False
-            if self._pending is not None:
-                self._sample_tg(self._pending_t, self._pending)
-            self._update_target(self._pending_t)
+        stage = self._stage
+        if stage:
+            # the next slice of the last sample's work (split_sample_work); before a new
+            # sample's first slice, so that the order of the work never changes (a sample
+            # that comes early gets the remaining slices now)
+            if stage == 1:
+                self._slice_prm()
+                if new:
+                    self._slice_set()
+            else:
+                self._slice_set()
         if new:
             self._seq = frame.pressure_seq
             self._gait_t = frame.t
@@ -295,9 +319,10 @@ class Controller:
                 sp = self.supervisor.limit_setpoint(t, sp)
             self._target = self._prev = sp
             self._j = n
-        return Command(t, tau, sp, self._tg_angle, self._ff, self.supervisor.safe,
-                       self._gait, self.supervisor.brake, _MODE_CODE[self.supervisor.mode]
-                       if self.supervisor.safe else 0)
+        sup = self.supervisor
+        safe = sup.safe
+        return _new_tuple(Command, (t, tau, sp, self._tg_angle, self._ff, safe, self._gait,
+                                    sup.brake, _MODE_CODE[sup.mode] if safe else 0))
 
     def trip(self, t: float, code: str, detail: str) -> None:
         """Raise a hazard from outside the step (e.g. ``loop_overrun``)."""
@@ -367,15 +392,42 @@ class Controller:
         self._mode = _CATCHUP
 
     def _catch_up(self) -> None:
-        """The PRM and the TG go through buffered samples (the knee is held meanwhile)."""
+        """The PRM and the TG go through buffered samples (the knee is held meanwhile), in the
+        slices of a live sample, ``_catchup_per_period`` per period (whole samples when the
+        work is not split)."""
         buf = self._cal_buf
+        prm = self._prm
+        if prm is None:
+            raise RuntimeError("the PRM runs only once calibrated")
+        slices = self._slices
         for _ in range(self._catchup_per_period):
             c = self._caught
             if c == self._cal_m:
                 break
-            r = buf[c]
-            self._recognize((float(r[0]), float(r[1]), float(r[2]), float(r[3])))
-            self._caught = c + 1
+            st = self._cu_stage
+            if st == 0:
+                r = buf[c]
+                raw = (float(r[0]), float(r[1]), float(r[2]), float(r[3]))
+                if slices == 1:
+                    self._recognize(raw)
+                    self._caught = c + 1
+                elif slices == 2:
+                    self._cu_rec = prm.step(raw)
+                    self._cu_stage = 2
+                else:
+                    prm.begin(raw)
+                    self._cu_stage = 1
+            elif st == 1:
+                self._cu_rec = prm.finish()
+                self._cu_stage = 2
+            else:
+                rec = self._cu_rec
+                if rec is None:
+                    raise RuntimeError("catch-up: no recognized sample")
+                self._tg_step(rec)
+                self._cu_rec = None
+                self._cu_stage = 0
+                self._caught = c + 1
         if self._caught == self._cal_m:
             self._mode = _ARMED  # in step with the insoles; the next samples are live
 
@@ -407,8 +459,8 @@ class Controller:
 
     def _new_sample(self, frame: SensorFrame) -> None:
         """A new pressure sample while armed or live: the supervisor's checks, the PRM, the
-        load cell, then (now, or in the next period with ``split_sample_work``) the TG and
-        the set point."""
+        load cell, then (now, or ``sample_slices - 1`` periods later with
+        ``split_sample_work``) the TG and the set point."""
         raw = frame.pressures
         t = frame.t
         sup = self.supervisor
@@ -418,12 +470,20 @@ class Controller:
             prm = self._prm
             if prm is None:
                 raise RuntimeError("the PRM runs only once calibrated")
+            if self._slices == 3:
+                prm.begin(raw)
+                self._begun = True
+                if g_n == g_n:
+                    sup.axial_load(t, g_n / self._bw)  # the pylon load cell's axial force
+                self._stage = 1
+                self._pending_t = t
+                return
             rec = prm.step(raw)
             if self._split:
                 if g_n == g_n:
                     sup.axial_load(t, g_n / self._bw)  # the pylon load cell's axial force
                 self._pending = rec
-                self._pending_set = True
+                self._stage = 2
                 self._pending_t = t
                 return
             self._sample_tg(t, rec)
@@ -437,13 +497,29 @@ class Controller:
         if g_n == g_n:
             sup.axial_load(t, g_n / self._bw)
         if self._split:
-            # its set point in the next period too, so that every sample's takes effect at
-            # the same point of its periods
+            # its set point in the same later period too, so that every sample's takes effect
+            # at the same point of its periods
             self._pending = None
-            self._pending_set = True
+            self._begun = False
+            self._stage = 1 if self._slices == 3 else 2
             self._pending_t = t
             return
         self._update_target(t)
+
+    def _slice_prm(self) -> None:
+        """The second slice of a sample's work (3 slices): the PRM's second half."""
+        prm = self._prm
+        if self._begun and prm is not None:
+            self._pending = prm.finish()
+        self._begun = False
+        self._stage = 2
+
+    def _slice_set(self) -> None:
+        """The last slice of a sample's work: the TG and the set point."""
+        self._stage = 0
+        if self._pending is not None:
+            self._sample_tg(self._pending_t, self._pending)
+        self._update_target(self._pending_t)
 
     def _sample_tg(self, t: float, rec: Recognition) -> None:
         """The TG and the set point for a recognized sample received at ``t`` (s)."""
@@ -465,9 +541,9 @@ class Controller:
         g = self._gait
         stride = 120.0 / cad if cad == cad and cad > 0 else g.stride_s
         walking = int(portion) in _WALKING and not o.flags & NO_GAIT_EVENT
-        self._gait = GaitState(portion, rec.phase, o.phase, o.cycle_fraction, stride,
-                               walking, contact, other, cad, self._seq,
-                               self._mode == _LIVE)
+        self._gait = _new_tuple(GaitState, (portion, rec.phase, o.phase, o.cycle_fraction,
+                                            stride, walking, contact, other, cad, self._seq,
+                                            self._mode == _LIVE))
 
     def _update_target(self, t: float) -> None:
         sup = self.supervisor

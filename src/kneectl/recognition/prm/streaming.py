@@ -108,6 +108,8 @@ class PhaseRecognizer:
 
     def reset(self) -> None:
         self._pre = None
+        # a frame between begin() and finish(): normalized pressures, features, fault flag
+        self._begun: tuple[tuple[float, float, float, float], Features, bool] | None = None
         for sm in self._sm:
             sm.reset()
         for d in self._heel:
@@ -139,8 +141,16 @@ class PhaseRecognizer:
         """Push one frame of raw localized pressures (sensor units) and aux channels.
 
         Auxiliary values are NaN when the channel is absent (``aux_channels`` fixes which are
-        present for the whole run).
+        present for the whole run). The same as :meth:`begin` then :meth:`finish`.
         """
+        self.begin(raw)
+        return self.finish(gyro_shank_sound, gyro_thigh_prosthetic, knee_angle, gyro_yaw_pelvis)
+
+    def begin(self, raw: tuple[float, float, float, float]) -> None:
+        """The first half of :meth:`step` (a real-time controller's first slice of a sample's
+        work): the hold of non-finite values, block 106 normalization and the pre-processor
+        (filters, derivatives, binary codes). :meth:`finish` must follow before the next
+        ``begin``; the pair is :meth:`step`, operation for operation."""
         plan = self._plan
         z = self._zero
         w = plan.cal.weight
@@ -160,7 +170,20 @@ class PhaseRecognizer:
         pre = self._pre
         if pre is None:
             pre = self._pre = Preprocessor(plan.config.preprocess, plan.fs, x)
-        feat = pre.step(x)
+        self._begun = (x, pre.step(x), fault)
+
+    def finish(self, gyro_shank_sound: float = math.nan, gyro_thigh_prosthetic: float = math.nan,
+               knee_angle: float = math.nan, gyro_yaw_pelvis: float = math.nan) -> Recognition:
+        """The second half of :meth:`step` for the frame given to :meth:`begin` (with its
+        auxiliary channels): the heel/MP state machines, the phase word, the gait events,
+        the Table 16 events, the portion and the cadence."""
+        begun = self._begun
+        if begun is None:
+            raise RuntimeError("PhaseRecognizer.finish without begin")
+        self._begun = None
+        x, feat, fault = begun
+        plan = self._plan
+        av = plan.available
         codes = feat.codes
         sm = self._sm
         if plan.all_sensors:
