@@ -1,8 +1,12 @@
 """Runtime benchmarks (``make bench``): written to out/bench.json and docs/runtime.md.
 
-* ``controller_step_us_p50`` / ``_p99``: one control period of the controller (PRM + TG every
-  10th period, REG, supervisor) plus its log row, without a plant: the logged sensor frames of
-  a simulated run on the bundled real recording fed back one by one (40 000 periods);
+* ``controller_step_us_p50`` / ``_p99``: one control period of the controller (a new pressure
+  sample every 10th period, its work in ``[control] sample_slices`` slices, REG, supervisor)
+  plus its log row (``RunLog.record``), without a plant: the logged sensor frames of a
+  simulated run on the bundled real recording fed back one by one (40 000 periods), the
+  collector's generations frozen as ``runtime/loop.py`` does; ``REPEATS`` passes, each
+  statistic the median of the per-pass ones (``*_per_repeat``: each pass's p99, with the load
+  average after it); ``*_2slices``: two slices, ``*_unsplit``: a sample's work in one period;
 * ``osl_fsm_update_us_p50``: opensourceleg's ``StateMachine.update()`` with two states and one
   transition whose criterion is false - what a user of the Open-Source Leg pays before any
   control - measured in the opensourceleg environment (``.venv-osl``, ``make osl-test``) when
@@ -238,7 +242,8 @@ def hour_fast() -> dict[str, float]:
             "hour_500hz_rss_after_mb": round(after, 1),
             "hour_500hz_rss_growth_mb": round(marks["end"] - marks["minute"], 1),
             "hour_500hz_frames": s["frames"], "hour_500hz_hazards": s["hazard_codes"],
-            "hour_500hz_log_mb": round(size, 1)}
+            "hour_500hz_log_mb": round(size, 1),
+            "hour_500hz_load_average_1min": round(os.getloadavg()[0], 2)}
 
 
 def realtime_1khz() -> dict[str, float]:
@@ -255,7 +260,8 @@ def realtime_1khz() -> dict[str, float]:
             "realtime_1khz_worst_late_us": s["worst_late_us"],
             "realtime_1khz_deadline_misses": s["deadline_misses"],
             "realtime_1khz_compute_p99_us": s["compute_us_p99"],
-            "realtime_1khz_faults": s["hazard_codes"]}
+            "realtime_1khz_faults": s["hazard_codes"],
+            "realtime_1khz_load_average_1min": round(os.getloadavg()[0], 2)}
 
 
 def run_table() -> list[dict[str, Any]]:
@@ -296,28 +302,43 @@ def render(b: dict[str, Any]) -> str:
         "do not edit) -->",
         f"Measured on {m['cpu']}, {m['cores']} cores, {m['os']}, Python {m['python']}, "
         f"NumPy {m['numpy']}, load average {m['load_average_1min']} (a shared machine: "
-        "noisy), on " + b["date"] + ":",
+        "noisy), on " + b["date"] + f"; controller step figures: the median over "
+        f"{b.get('controller_step_repeats', 1)} passes of the per-pass statistic:",
         "",
         "| benchmark | value | target |",
         "|---|---|---|",
-        f"| controller step p50 (PRM + TG + REG + supervisor + log row, no plant) | "
-        f"{b['controller_step_us_p50']:.1f} us | <= 10 us |",
-        f"| controller step p99 | {b['controller_step_us_p99']:.1f} us | <= 30 us |",
-        f"| ... periods with a new pressure sample (its PRM slice; 1 in 10) p50 / p99 | "
+        f"| controller step p50 (PRM + TG + REG + supervisor + log row, no plant; a sample's "
+        f"work in three slices) | {b['controller_step_us_p50']:.1f} us | <= 10 us |",
+        f"| controller step p99 (per pass: "
+        f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_us_p99_per_repeat', []))} us;"
+        f" load average after each: "
+        f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_load_average_1min', []))}) | "
+        f"{b['controller_step_us_p99']:.1f} us | <= 30 us |",
+        f"| ... periods with a new pressure sample (its first slice; 1 in 10) p50 / p99 | "
         f"{b['controller_step_sample_us_p50']:.1f} / {b['controller_step_sample_us_p99']:.1f} us "
         "| - |",
+        "| baseline: two slices (the PRM, then the TG and the set point), step p50 / p99; the "
+        "sample periods p50 / p99 | " + (
+            f"{b['controller_step_us_p50_2slices']:.1f} / "
+            f"{b['controller_step_us_p99_2slices']:.1f} us; "
+            f"{b['controller_step_sample_us_p50_2slices']:.1f} / "
+            f"{b['controller_step_sample_us_p99_2slices']:.1f} us"
+            if "controller_step_us_p99_2slices" in b else "not measured") + " | - |",
         "| baseline: a sample's whole work (PRM + TG) in its arrival period, step p50 / p99; "
         "the sample periods p50 / p99 | "
         f"{b['controller_step_us_p50_unsplit']:.1f} / {b['controller_step_us_p99_unsplit']:.1f}"
         f" us; {b['controller_step_sample_us_p50_unsplit']:.1f} / "
         f"{b['controller_step_sample_us_p99_unsplit']:.1f} us | - |",
-        f"| ... the other periods (REG + supervisor + log row) p99 | "
+        f"| ... the periods without a new sample (REG + supervisor + log row; two in nine also "
+        f"the PRM's second half or the TG) p99 | "
         f"{b['controller_step_between_us_p99']:.1f} us | - |",
         "| opensourceleg `StateMachine.update()` p50 (2 states, 1 transition) | "
         + (f"{fsm:.1f} us" if fsm is not None else "not measured (no .venv-osl)")
         + f" | our whole step >= 2x faster: {ratio} |",
         f"| one hour of the walking leg at 500 Hz, --fast | {b['hour_500hz_fast_s']:.0f} s "
-        f"({b['hour_500hz_frames']} periods, log {b['hour_500hz_log_mb']:.0f} MB) | - |",
+        f"({b['hour_500hz_frames']} periods, log {b['hour_500hz_log_mb']:.0f} MB"
+        + (f"; load average {b['hour_500hz_load_average_1min']}"
+           if "hour_500hz_load_average_1min" in b else "") + ") | - |",
         f"| resident memory: before the run / after its first minute / at the end of the loop "
         f"/ after the log's conversion | {b['hour_500hz_rss_before_mb']:.0f} / "
         f"{b['hour_500hz_rss_1min_mb']:.0f} / {b['hour_500hz_rss_end_mb']:.0f} / "
@@ -326,7 +347,9 @@ def render(b: dict[str, Any]) -> str:
         f"| 20 s --realtime at 1 kHz: lateness p50 / p99 / worst | "
         f"{b['realtime_1khz_late_p50_us']} / {b['realtime_1khz_late_p99_us']} / "
         f"{b['realtime_1khz_worst_late_us']} us ({b['realtime_1khz_deadline_misses']} deadline "
-        f"misses; hazards: {', '.join(b['realtime_1khz_faults']) or 'none'}) | - |",
+        f"misses; hazards: {', '.join(b['realtime_1khz_faults']) or 'none'}"
+        + (f"; load average {b['realtime_1khz_load_average_1min']}"
+           if "realtime_1khz_load_average_1min" in b else "") + ") | - |",
         "| baseline: opensourceleg `SoftRealtimeLoop`, 1 kHz, empty body, 20 s: lateness p50 / "
         "p99 / worst | " + (
             f"{b['osl_softrealtime_1khz_late_p50_us']} / {b['osl_softrealtime_1khz_late_p99_us']}"
@@ -366,6 +389,9 @@ def main() -> int:
     cs = controller_step()
     b.update(cs)
     print(f"controller step: {cs} (target p50 10 us, p99 30 us)")
+    two = controller_step(slices=2)
+    b.update({f"{k}_2slices": v for k, v in two.items()})
+    print(f"controller step, a sample's work in two slices: {two}")
     one = controller_step(split=False)
     b.update({f"{k}_unsplit": v for k, v in one.items()})
     print(f"controller step, a sample's work in one period: {one}")
