@@ -71,3 +71,43 @@ def test_forward_shift() -> None:
     y = np.arange(10.0)
     assert forward_shift(y, 3).tolist() == [3, 4, 5, 6, 7, 8, 9, 9, 9, 9]
     assert forward_shift(y, 0).tolist() == y.tolist()
+
+
+def test_preprocessor_filters_are_the_eq4_kernel_bitwise() -> None:
+    """``Preprocessor.step`` writes the kernel ``eq4_step`` out (no call per filter); on real
+    pressures (the bundled sample, normalized) its outputs are those of the chain of
+    ``eq4_step`` calls, bit for bit (a signed zero and a steep step inserted)."""
+    from kneectl.recognition.config import load_prm_config
+    from kneectl.runtime.compose import Insoles, calibration_of
+    from kneectl.sensing.calibration import normalize_pressures
+    from kneectl.sensing.filters import eq4_step
+    from kneectl.sensing.preprocess import Preprocessor
+
+    ins = Insoles(None)
+    cal = calibration_of(ins)
+    cfg = load_prm_config().preprocess
+    fs = ins.rate_hz
+    xs = [normalize_pressures(*map(float, r), cal.zero, cal.weight, ins.available)
+          for r in np.asarray(ins.raw)[:3000]]
+    xs.insert(5, (-0.0, 0.0, -0.0, 0.0))
+    xs.insert(9, (5.0, -3.0, 7.0, 0.0))
+    pre = Preprocessor(cfg, fs, xs[0])
+    rc = second_order_coefficients(cfg.raw_filter.cutoff_hz, cfg.raw_filter.damping, fs)
+    dc = second_order_coefficients(cfg.derivative_filter.cutoff_hz,
+                                   cfg.derivative_filter.damping, fs)
+    ref = [list(s) for s in pre._state]
+    for k, x in enumerate(xs):
+        feat = pre.step(x)
+        for j in range(4):
+            s = ref[j]
+            y, s[0], s[1] = eq4_step(x[j], s[0], s[1], rc.b[1], rc.b[2], rc.a[1], rc.a[2])
+            ys = [y]
+            for lvl in range(3):
+                u = 0.0 * fs if k == 0 else (ys[-1] - s[2 + 3 * lvl]) * fs
+                s[2 + 3 * lvl] = ys[-1]
+                yn, s[3 + 3 * lvl], s[4 + 3 * lvl] = eq4_step(u, s[3 + 3 * lvl], s[4 + 3 * lvl],
+                                                              dc.b[1], dc.b[2], dc.a[1], dc.a[2])
+                ys.append(yn)
+            got = (feat.f[j], feat.d1[j], feat.d2[j], feat.d3[j])
+            assert np.array(got).tobytes() == np.array(ys).tobytes(), (k, j)
+        assert pre._state == ref

@@ -32,7 +32,6 @@ import numpy as np
 from kneectl._config import StrictModel
 from kneectl.sensing.filters import (
     FilterParams,
-    eq4_step,
     filter_batch,
     initial_state,
     second_order_coefficients,
@@ -107,7 +106,8 @@ class Preprocessor:
 
     The 16 filters (4 raw + 3 x 4 derivative) are the kernel
     :func:`~kneectl.sensing.filters.eq4_step` on flat state lists (the same kernel as the batch
-    form's, so the same bits).
+    form's, so the same bits), written out in :meth:`step` (the per-frame control path; a test
+    ties the two, bit for bit).
 
     Parameters
     ----------
@@ -156,19 +156,31 @@ class Preprocessor:
         d3 = [0.0, 0.0, 0.0, 0.0]
         codes = [0, 0, 0, 0]
         # sensor by sensor: raw filter, then three rounds of {backward difference, filter}
-        # (the first frame's differences are 0); the filters are the kernel eq4_step
+        # (the first frame's differences are 0). The filters are the kernel eq4_step written
+        # out, expression for expression (``y = z0 + 0.0 * x; z0' = z1 + x * b1 - y * a1;
+        # z1' = x * b2 - y * a2``): 16 calls less per frame on the control path, the same bits
+        # (tests/test_filters.py ties it to eq4_step, tests/test_prm.py to the batch face)
         for j in range(4):
             s = self._state[j]
-            y, s[0], s[1] = eq4_step(x[j], s[0], s[1], b1, b2, a1, a2)
+            v = x[j]
+            y = s[0] + 0.0 * v
+            s[0] = s[1] + v * b1 - y * a1
+            s[1] = v * b2 - y * a2
             u = 0.0 * fs if first else (y - s[2]) * fs
             s[2] = y
-            y1, s[3], s[4] = eq4_step(u, s[3], s[4], db1, db2, da1, da2)
+            y1 = s[3] + 0.0 * u
+            s[3] = s[4] + u * db1 - y1 * da1
+            s[4] = u * db2 - y1 * da2
             u = 0.0 * fs if first else (y1 - s[5]) * fs
             s[5] = y1
-            y2, s[6], s[7] = eq4_step(u, s[6], s[7], db1, db2, da1, da2)
+            y2 = s[6] + 0.0 * u
+            s[6] = s[7] + u * db1 - y2 * da1
+            s[7] = u * db2 - y2 * da2
             u = 0.0 * fs if first else (y2 - s[8]) * fs
             s[8] = y2
-            y3, s[9], s[10] = eq4_step(u, s[9], s[10], db1, db2, da1, da2)
+            y3 = s[9] + 0.0 * u
+            s[9] = s[10] + u * db1 - y3 * da1
+            s[10] = u * db2 - y3 * da2
             f[j] = y
             d1[j] = y1
             d2[j] = y2
