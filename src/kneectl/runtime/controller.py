@@ -522,27 +522,29 @@ class Controller:
         self._update_target(self._pending_t)
 
     def _sample_tg(self, t: float, rec: Recognition) -> None:
-        """The TG and the set point for a recognized sample received at ``t`` (s)."""
+        """The TG and the set point for a recognized sample received at ``t`` (s) (the TG's
+        call of :meth:`_tg_step` written out: the recognition and the TG output unpacked once,
+        on the control path)."""
         self._pending = None
         self._tg_fresh = True  # the hand-over compares the knee with this TG angle
-        sup = self.supervisor
-        o = self._tg_step(rec)
-        if o.flags & _EVENT_FLAGS:
-            sup.event(t, flag_names(o.flags & _EVENT_FLAGS), "tg")
+        f, _, rec_phase, rec_portion, strikes, _, contacts, rec_cad, _ = rec
         side = self._side
-        contact = rec.contact[side]
-        other = rec.contact[1 - side]
-        portion = _PORTIONS[rec.portion]
-        self._tg_d = self._tg_angle = min(max(math.radians(o.knee_angle_deg), 0.0),
-                                          self._max_sp)
+        contact = contacts[side]
+        other = contacts[1 - side]
+        angle_deg, moment, tg_phase, frac, flags, cad = self._tg.step(
+            rec_portion, strikes[side], rec_cad, f if self._use_p else None, (contact, other),
+            f[self._hc] + f[self._mc])
+        if flags & _EVENT_FLAGS:
+            self.supervisor.event(t, flag_names(flags & _EVENT_FLAGS), "tg")
+        portion = _PORTIONS[rec_portion]
+        self._tg_d = self._tg_angle = min(max(math.radians(angle_deg), 0.0), self._max_sp)
         # the TG moment is a walking leg's (flexion sign: the knee torque that produces it)
-        self._ff = -o.knee_moment_nm_per_kg * self.mass_kg if self._use_ff else 0.0
-        cad = o.cadence_steps_per_min  # the TG's: implausible estimates rejected
-        g = self._gait
-        stride = 120.0 / cad if cad == cad and cad > 0 else g.stride_s
-        walking = int(portion) in _WALKING and not o.flags & NO_GAIT_EVENT
-        self._gait = _new_tuple(GaitState, (portion, rec.phase, o.phase, o.cycle_fraction,
-                                            stride, walking, contact, other, cad, self._seq,
+        self._ff = -moment * self.mass_kg if self._use_ff else 0.0
+        # cad: the TG's cadence (implausible estimates rejected)
+        stride = 120.0 / cad if cad == cad and cad > 0 else self._gait.stride_s
+        walking = portion in _WALKING and not flags & NO_GAIT_EVENT
+        self._gait = _new_tuple(GaitState, (portion, rec_phase, tg_phase, frac, stride, walking,
+                                            contact, other, cad, self._seq,
                                             self._mode == _LIVE))
 
     def _update_target(self, t: float) -> None:

@@ -507,51 +507,63 @@ class SafetySupervisor:
         z = self.zero
         w = self.inv_weight
         norm = [0.0, 0.0, 0.0, 0.0]
+        # per-sample path: the thresholds and state lists bound once (no rule below rebinds
+        # them; a channel's name is looked up only for a record)
+        av = self.available
+        prev_norm = self._prev_norm
+        stuck_s = self._stuck_s
+        pmin = self._pmin
+        pmax = th.pressure_max
+        spike = th.spike_per_frame
+        stuck_min = th.stuck_min_load
+        isfinite = math.isfinite
         for j in range(4):
-            if not self.available[j]:
+            if not av[j]:
                 continue
             v = raw[j]
-            ch = self.channels[j]
-            if not math.isfinite(v):
+            if not isfinite(v):
+                ch = self.channels[j]
                 self._raise(NONFINITE, t, f"{ch} = {v}", ch)
                 ok = False
-                self._prev_norm[j] = math.nan
+                prev_norm[j] = math.nan
                 continue
             x = (v - z[j]) * w
             norm[j] = x
-            if not self._pmin <= x <= th.pressure_max:
+            if not pmin <= x <= pmax:
+                ch = self.channels[j]
                 self._raise(RANGE, t, f"{ch} at {x:.3g} standing totals", ch)
                 ok = False
-                if x > th.pressure_max and j in self.own:
+                if x > pmax and j in self.own:
                     # an overload (or a short) on the prosthetic foot: count it as loaded, the
                     # conservative reading for the stance brake
                     self.loaded = True
                     self._load_t = t
-            p = self._prev_norm[j]
+            p = prev_norm[j]
             if p == p:
-                if abs(x - p) > th.spike_per_frame:
+                if abs(x - p) > spike:
+                    ch = self.channels[j]
                     self._raise(SPIKE, t, f"{ch} changed by {x - p:.3g} in one frame", ch)
                     ok = False
-                if x == p and x > th.stuck_min_load:
-                    if self._stuck_s[j] == 0.0:
-                        self._stuck_ref[j] = self._prev_norm[j ^ 1]
+                if x == p and x > stuck_min:
+                    if stuck_s[j] == 0.0:
+                        self._stuck_ref[j] = prev_norm[j ^ 1]
                         self._stuck_moved[j] = 0.0
-                    self._stuck_s[j] += self._frame_dt
+                    stuck_s[j] += self._frame_dt
                     # stuck only while the same foot's other sensor moves: quantized sensors of
                     # a foot standing still read constant values, all of them (the largest
                     # move since the value froze counts: a gait brings the partner back)
-                    q = self._prev_norm[j ^ 1]
+                    q = prev_norm[j ^ 1]
                     if q == q:
                         self._stuck_moved[j] = max(self._stuck_moved[j],
                                                    abs(q - self._stuck_ref[j]))
-                    if (self._stuck_s[j] >= th.stuck_s
+                    if (stuck_s[j] >= th.stuck_s
                             and self._stuck_moved[j] > th.stuck_partner_change):
-                        self._raise(STUCK, t, f"{ch} at {x:.4g} for {self._stuck_s[j]:.2f} s",
-                                    ch)
+                        ch = self.channels[j]
+                        self._raise(STUCK, t, f"{ch} at {x:.4g} for {stuck_s[j]:.2f} s", ch)
                         ok = False
                 else:
-                    self._stuck_s[j] = 0.0
-            self._prev_norm[j] = x
+                    stuck_s[j] = 0.0
+            prev_norm[j] = x
         if ok:
             load = norm[self.own[0]] + norm[self.own[1]]
             self._insole = load
