@@ -512,3 +512,17 @@ def test_log_record_packs_the_same_bytes_as_row(tmp_path: Path) -> None:
     assert got.tobytes() == ref.tobytes()
     assert c.engaged_at_s == c.engaged_at_s  # the rows cover the live controller, not only the hold
     log.close()
+
+
+def test_replay_rebuilds_the_slicing_a_logged_run_had() -> None:
+    """``run.json`` records ``[control]``; a run logged before ``sample_slices`` existed split
+    a sample's work in two (one before ``[control]`` existed, not at all), so replaying an
+    old run rebuilds that controller, not today's default."""
+    from kneectl.runtime.compose import controller_from_manifest, plan_run
+
+    m = plan_run(None, None, None, max_duration_s=3.0).manifest
+    assert controller_from_manifest(m, "run.json")._slices == 3
+    old = dict(m, control={"split_sample_work": True})
+    assert controller_from_manifest(old, "run.json")._slices == 2
+    older = {k: v for k, v in m.items() if k != "control"}
+    assert controller_from_manifest(older, "run.json")._slices == 1

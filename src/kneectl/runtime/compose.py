@@ -289,6 +289,15 @@ def build_controller(device: Device, rate_hz: float, regulator: str = "pid",
     return ctrl, manifest
 
 
+def _control_of(m: dict[str, Any]) -> ControlConfig:
+    """The ``[control]`` section a logged run ran with: a manifest written before
+    ``sample_slices`` existed split a sample's work in two; one without ``control`` predates
+    the split (one period)."""
+    ctl = dict(m.get("control", {"split_sample_work": False}))
+    ctl.setdefault("sample_slices", 2)
+    return ControlConfig.model_validate(ctl)
+
+
 def controller_from_manifest(m: dict[str, Any], source: str = "run.json") -> Controller:
     """The controller a run's manifest describes (its configuration as it was, not as the
     packaged files are now); the table must be the same file (checked by its hash)."""
@@ -308,7 +317,7 @@ def controller_from_manifest(m: dict[str, Any], source: str = "run.json") -> Con
             None if cal is None else Calibration(tuple(cal["zero"]), float(cal["weight"]),
                                                  cal["method"], tuple(cal["span_s"])),
             StartupConfig.model_validate(m["startup"]),
-            control=ControlConfig.model_validate(m.get("control", {})))
+            control=_control_of(m))
     except KeyError as exc:
         raise InputError(f"{source}: field {exc} missing") from None
 
