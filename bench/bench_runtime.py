@@ -164,8 +164,10 @@ def controller_step(split: bool = True, slices: int | None = None,
             last = f.pressure_seq
         passes = []
         loads = []
+        fastest = np.full(len(frames), np.inf)
         for r in range(repeats):
             us = _step_times(dev, frames, Path(d) / f"log{r}", control)
+            np.minimum(fastest, us, out=fastest)
             loads.append(os.getloadavg()[0])
             passes.append({"controller_step_us_p50": float(np.percentile(us, 50)),
                            "controller_step_us_p99": float(np.percentile(us, 99)),
@@ -176,6 +178,10 @@ def controller_step(split: bool = True, slices: int | None = None,
     out: dict[str, Any] = {k: round(float(np.median([p[k] for p in passes])), 2)
                            for k in passes[0]}
     out["controller_step_repeats"] = repeats
+    # each period's fastest pass: the work's own cost with most of the machine's preemptions
+    # filtered out (a period is the same work in every pass) - for comparing versions on a
+    # loaded machine, not the real-time figure
+    out["controller_step_fastest_us_p99"] = round(float(np.percentile(fastest, 99)), 2)
     out["controller_step_us_p99_per_repeat"] = [round(p["controller_step_us_p99"], 2)
                                                 for p in passes]
     out["controller_step_load_average_1min"] = [round(v, 2) for v in loads]
@@ -368,6 +374,13 @@ def render(b: dict[str, Any]) -> str:
         "at the torque limit (s) | hazards | TG drives the knee from (s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    if "controller_step_fastest_us_p99_unsplit" in b:
+        lines.insert(lines.index("|---|---|---|") + 3, (
+            "| ... each period's fastest of the passes (its own work, most of the machine's "
+            "preemptions filtered out; for comparing versions, not a real-time figure) p99 | "
+            f"{b['controller_step_fastest_us_p99']:.1f} us; two slices "
+            f"{b['controller_step_fastest_us_p99_2slices']:.1f}, unsplit "
+            f"{b['controller_step_fastest_us_p99_unsplit']:.1f} us | - |"))
     for r in b["run_table"]:
         lines.append(f"| {r['regulator']} | {r['calibration']} | {r['rms_deg']} | "
                      f"{r['rms_vs_tg_deg']} | {r['max_deg']} | {r['saturated_s']} | "
