@@ -1,8 +1,12 @@
 """Runtime benchmarks (``make bench``): written to out/bench.json and docs/runtime.md.
 
-* ``controller_step_us_p50`` / ``_p99``: one control period of the controller (PRM + TG every
-  10th period, REG, supervisor) plus its log row, without a plant: the logged sensor frames of
-  a simulated run on the bundled real recording fed back one by one (40 000 periods);
+* ``controller_step_us_p50`` / ``_p99``: one control period of the controller (a new pressure
+  sample every 10th period, its work in ``[control] sample_slices`` slices, REG, supervisor)
+  plus its log row (``RunLog.record``), without a plant: the logged sensor frames of a
+  simulated run on the bundled real recording fed back one by one (40 000 periods), the
+  collector's generations frozen as ``runtime/loop.py`` does; ``REPEATS`` passes, each
+  statistic the median of the per-pass ones (``*_per_repeat``: each pass's p99, with the load
+  average after it); ``*_2slices``: two slices, ``*_unsplit``: a sample's work in one period;
 * ``osl_fsm_update_us_p50``: opensourceleg's ``StateMachine.update()`` with two states and one
   transition whose criterion is false - what a user of the Open-Source Leg pays before any
   control - measured in the opensourceleg environment (``.venv-osl``, ``make osl-test``) when
@@ -87,47 +91,101 @@ def machine() -> dict[str, Any]:
             "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
-def controller_step(split: bool = True) -> dict[str, float]:
-    """One control step on a recorded run's frames; ``split``: the sample's work over two
-    periods (``[control] split_sample_work``, the default) or all in one (the baseline)."""
+REPEATS = 5  # controller step: repeats of the whole recording; the median of their statistics
+
+
+def _recorded_frames(d: Path) -> tuple[Any, list[Any]]:
+    """The sensor frames of a simulated run on the bundled real recording (its log read back),
+    and the device they came from."""
     from kneectl.runtime.compose import Insoles, build_controller, sim_device
-    from kneectl.runtime.config import ControlConfig, LoopConfig, RuntimeConfig
-    from kneectl.runtime.log import INPUT_COLUMNS, RunLog, read_log, row
+    from kneectl.runtime.config import LoopConfig
+    from kneectl.runtime.log import INPUT_COLUMNS, read_log
     from kneectl.runtime.replay import LogReplay
     from kneectl.runtime.session import run_session
 
+    src = d / "sim"
+    dev = sim_device(Insoles(None), "walking", 83.0, 1000.0)
+    ctrl, m = build_controller(dev, 1000.0, mass_kg=83.0)
+    run_session(ctrl, dev, src, m, None, False, LoopConfig())
+    tab = read_log(src)
+    cols = {n: tab.column(n).to_numpy() for n in INPUT_COLUMNS}
+    return dev, list(LogReplay(cols, 100.0, dev.available, str(src))._frames)
+
+
+def _step_times(dev: Any, frames: list[Any], d: Path, control: Any) -> np.ndarray:
+    """One pass over ``frames``: each period's controller step plus its log row (us), timed
+    the way ``runtime/loop.py`` runs it (the collector's permanent generation frozen)."""
+    import gc
+
+    from kneectl.runtime.compose import build_controller
+    from kneectl.runtime.config import RuntimeConfig
+    from kneectl.runtime.log import RunLog
+
+    ctrl, _ = build_controller(dev, 1000.0, mass_kg=83.0, runtime=RuntimeConfig(control=control))
+    d.mkdir(parents=True, exist_ok=True)
+    log = RunLog(d, 1000, 0.5)
+    ns = time.perf_counter_ns
+    dt = np.empty(len(frames))
+    step = ctrl.step
+    record = log.record
+    nan = float("nan")
+    gc.collect()
+    gc.freeze()
+    try:
+        for i, f in enumerate(frames):
+            t0 = ns()
+            cmd = step(f)
+            record(f, cmd, 0.0, 0.0, False, 0.0, nan, 0.0)
+            dt[i] = ns() - t0
+    finally:
+        gc.unfreeze()
+        log.close()
+    return dt / 1e3
+
+
+def controller_step(split: bool = True, slices: int | None = None,
+                    repeats: int = REPEATS) -> dict[str, Any]:
+    """One control step on a recorded run's frames; ``split``: the sample's work over
+    ``slices`` periods (``[control] split_sample_work``, ``sample_slices``; None: the
+    default) or all in one (the baseline). ``repeats`` passes over the recording; every
+    statistic is the median of the per-pass ones (the per-pass p99s are kept too)."""
+    from kneectl.runtime.config import ControlConfig
+
+    kw: dict[str, Any] = {"split_sample_work": split}
+    if slices is not None and "sample_slices" in ControlConfig.model_fields:
+        kw["sample_slices"] = slices
+    control = ControlConfig(**kw)
     with tempfile.TemporaryDirectory() as d:
-        src = Path(d) / "sim"
-        dev = sim_device(Insoles(None), "walking", 83.0, 1000.0)
-        ctrl, m = build_controller(dev, 1000.0, mass_kg=83.0)
-        run_session(ctrl, dev, src, m, None, False, LoopConfig())
-        tab = read_log(src)
-        cols = {n: tab.column(n).to_numpy() for n in INPUT_COLUMNS}
-        frames = LogReplay(cols, 100.0, dev.available, str(src))._frames
-        ctrl, _ = build_controller(dev, 1000.0, mass_kg=83.0, runtime=RuntimeConfig(
-            control=ControlConfig(split_sample_work=split)))
-        log = RunLog(Path(d), 1000, 0.5)
-        ns = time.perf_counter_ns
-        dt = np.empty(len(frames))
+        dev, frames = _recorded_frames(Path(d))
         new = np.zeros(len(frames), dtype=bool)
         last = -2
         for i, f in enumerate(frames):
             new[i] = f.pressure_seq != last
             last = f.pressure_seq
-        step = ctrl.step
-        append = log.append
-        for i, f in enumerate(frames):
-            t0 = ns()
-            cmd = step(f)
-            append(row(f, cmd, 0.0, 0.0, False, 0.0), 0.0)
-            dt[i] = ns() - t0
-        log.close()
-    us = dt / 1e3
-    return {"controller_step_us_p50": round(float(np.percentile(us, 50)), 2),
-            "controller_step_us_p99": round(float(np.percentile(us, 99)), 2),
-            "controller_step_sample_us_p50": round(float(np.percentile(us[new], 50)), 2),
-            "controller_step_sample_us_p99": round(float(np.percentile(us[new], 99)), 2),
-            "controller_step_between_us_p99": round(float(np.percentile(us[~new], 99)), 2)}
+        passes = []
+        loads = []
+        fastest = np.full(len(frames), np.inf)
+        for r in range(repeats):
+            us = _step_times(dev, frames, Path(d) / f"log{r}", control)
+            np.minimum(fastest, us, out=fastest)
+            loads.append(os.getloadavg()[0])
+            passes.append({"controller_step_us_p50": float(np.percentile(us, 50)),
+                           "controller_step_us_p99": float(np.percentile(us, 99)),
+                           "controller_step_sample_us_p50": float(np.percentile(us[new], 50)),
+                           "controller_step_sample_us_p99": float(np.percentile(us[new], 99)),
+                           "controller_step_between_us_p99":
+                               float(np.percentile(us[~new], 99))})
+    out: dict[str, Any] = {k: round(float(np.median([p[k] for p in passes])), 2)
+                           for k in passes[0]}
+    out["controller_step_repeats"] = repeats
+    # each period's fastest pass: the work's own cost with most of the machine's preemptions
+    # filtered out (a period is the same work in every pass) - for comparing versions on a
+    # loaded machine, not the real-time figure
+    out["controller_step_fastest_us_p99"] = round(float(np.percentile(fastest, 99)), 2)
+    out["controller_step_us_p99_per_repeat"] = [round(p["controller_step_us_p99"], 2)
+                                                for p in passes]
+    out["controller_step_load_average_1min"] = [round(v, 2) for v in loads]
+    return out
 
 
 def osl_fsm() -> float | None:
@@ -190,7 +248,8 @@ def hour_fast() -> dict[str, float]:
             "hour_500hz_rss_after_mb": round(after, 1),
             "hour_500hz_rss_growth_mb": round(marks["end"] - marks["minute"], 1),
             "hour_500hz_frames": s["frames"], "hour_500hz_hazards": s["hazard_codes"],
-            "hour_500hz_log_mb": round(size, 1)}
+            "hour_500hz_log_mb": round(size, 1),
+            "hour_500hz_load_average_1min": round(os.getloadavg()[0], 2)}
 
 
 def realtime_1khz() -> dict[str, float]:
@@ -207,7 +266,8 @@ def realtime_1khz() -> dict[str, float]:
             "realtime_1khz_worst_late_us": s["worst_late_us"],
             "realtime_1khz_deadline_misses": s["deadline_misses"],
             "realtime_1khz_compute_p99_us": s["compute_us_p99"],
-            "realtime_1khz_faults": s["hazard_codes"]}
+            "realtime_1khz_faults": s["hazard_codes"],
+            "realtime_1khz_load_average_1min": round(os.getloadavg()[0], 2)}
 
 
 def run_table() -> list[dict[str, Any]]:
@@ -248,28 +308,43 @@ def render(b: dict[str, Any]) -> str:
         "do not edit) -->",
         f"Measured on {m['cpu']}, {m['cores']} cores, {m['os']}, Python {m['python']}, "
         f"NumPy {m['numpy']}, load average {m['load_average_1min']} (a shared machine: "
-        "noisy), on " + b["date"] + ":",
+        "noisy), on " + b["date"] + f"; controller step figures: the median over "
+        f"{b.get('controller_step_repeats', 1)} passes of the per-pass statistic:",
         "",
         "| benchmark | value | target |",
         "|---|---|---|",
-        f"| controller step p50 (PRM + TG + REG + supervisor + log row, no plant) | "
-        f"{b['controller_step_us_p50']:.1f} us | <= 10 us |",
-        f"| controller step p99 | {b['controller_step_us_p99']:.1f} us | <= 30 us |",
-        f"| ... periods with a new pressure sample (its PRM slice; 1 in 10) p50 / p99 | "
+        f"| controller step p50 (PRM + TG + REG + supervisor + log row, no plant; a sample's "
+        f"work in three slices) | {b['controller_step_us_p50']:.1f} us | <= 10 us |",
+        f"| controller step p99 (per pass: "
+        f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_us_p99_per_repeat', []))} us;"
+        f" load average after each: "
+        f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_load_average_1min', []))}) | "
+        f"{b['controller_step_us_p99']:.1f} us | <= 30 us |",
+        f"| ... periods with a new pressure sample (its first slice; 1 in 10) p50 / p99 | "
         f"{b['controller_step_sample_us_p50']:.1f} / {b['controller_step_sample_us_p99']:.1f} us "
         "| - |",
+        "| baseline: two slices (the PRM, then the TG and the set point), step p50 / p99; the "
+        "sample periods p50 / p99 | " + (
+            f"{b['controller_step_us_p50_2slices']:.1f} / "
+            f"{b['controller_step_us_p99_2slices']:.1f} us; "
+            f"{b['controller_step_sample_us_p50_2slices']:.1f} / "
+            f"{b['controller_step_sample_us_p99_2slices']:.1f} us"
+            if "controller_step_us_p99_2slices" in b else "not measured") + " | - |",
         "| baseline: a sample's whole work (PRM + TG) in its arrival period, step p50 / p99; "
         "the sample periods p50 / p99 | "
         f"{b['controller_step_us_p50_unsplit']:.1f} / {b['controller_step_us_p99_unsplit']:.1f}"
         f" us; {b['controller_step_sample_us_p50_unsplit']:.1f} / "
         f"{b['controller_step_sample_us_p99_unsplit']:.1f} us | - |",
-        f"| ... the other periods (REG + supervisor + log row) p99 | "
+        f"| ... the periods without a new sample (REG + supervisor + log row; two in nine also "
+        f"the PRM's second half or the TG) p99 | "
         f"{b['controller_step_between_us_p99']:.1f} us | - |",
         "| opensourceleg `StateMachine.update()` p50 (2 states, 1 transition) | "
         + (f"{fsm:.1f} us" if fsm is not None else "not measured (no .venv-osl)")
         + f" | our whole step >= 2x faster: {ratio} |",
         f"| one hour of the walking leg at 500 Hz, --fast | {b['hour_500hz_fast_s']:.0f} s "
-        f"({b['hour_500hz_frames']} periods, log {b['hour_500hz_log_mb']:.0f} MB) | - |",
+        f"({b['hour_500hz_frames']} periods, log {b['hour_500hz_log_mb']:.0f} MB"
+        + (f"; load average {b['hour_500hz_load_average_1min']}"
+           if "hour_500hz_load_average_1min" in b else "") + ") | - |",
         f"| resident memory: before the run / after its first minute / at the end of the loop "
         f"/ after the log's conversion | {b['hour_500hz_rss_before_mb']:.0f} / "
         f"{b['hour_500hz_rss_1min_mb']:.0f} / {b['hour_500hz_rss_end_mb']:.0f} / "
@@ -278,7 +353,9 @@ def render(b: dict[str, Any]) -> str:
         f"| 20 s --realtime at 1 kHz: lateness p50 / p99 / worst | "
         f"{b['realtime_1khz_late_p50_us']} / {b['realtime_1khz_late_p99_us']} / "
         f"{b['realtime_1khz_worst_late_us']} us ({b['realtime_1khz_deadline_misses']} deadline "
-        f"misses; hazards: {', '.join(b['realtime_1khz_faults']) or 'none'}) | - |",
+        f"misses; hazards: {', '.join(b['realtime_1khz_faults']) or 'none'}"
+        + (f"; load average {b['realtime_1khz_load_average_1min']}"
+           if "realtime_1khz_load_average_1min" in b else "") + ") | - |",
         "| baseline: opensourceleg `SoftRealtimeLoop`, 1 kHz, empty body, 20 s: lateness p50 / "
         "p99 / worst | " + (
             f"{b['osl_softrealtime_1khz_late_p50_us']} / {b['osl_softrealtime_1khz_late_p99_us']}"
@@ -297,6 +374,13 @@ def render(b: dict[str, Any]) -> str:
         "at the torque limit (s) | hazards | TG drives the knee from (s) |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    if "controller_step_fastest_us_p99_unsplit" in b:
+        lines.insert(lines.index("|---|---|---|") + 3, (
+            "| ... each period's fastest of the passes (its own work, most of the machine's "
+            "preemptions filtered out; for comparing versions, not a real-time figure) p99 | "
+            f"{b['controller_step_fastest_us_p99']:.1f} us; two slices "
+            f"{b['controller_step_fastest_us_p99_2slices']:.1f}, unsplit "
+            f"{b['controller_step_fastest_us_p99_unsplit']:.1f} us | - |"))
     for r in b["run_table"]:
         lines.append(f"| {r['regulator']} | {r['calibration']} | {r['rms_deg']} | "
                      f"{r['rms_vs_tg_deg']} | {r['max_deg']} | {r['saturated_s']} | "
@@ -318,6 +402,9 @@ def main() -> int:
     cs = controller_step()
     b.update(cs)
     print(f"controller step: {cs} (target p50 10 us, p99 30 us)")
+    two = controller_step(slices=2)
+    b.update({f"{k}_2slices": v for k, v in two.items()})
+    print(f"controller step, a sample's work in two slices: {two}")
     one = controller_step(split=False)
     b.update({f"{k}_unsplit": v for k, v in one.items()})
     print(f"controller step, a sample's work in one period: {one}")
