@@ -42,7 +42,13 @@ def _onset(kind: str) -> tuple[float, float]:
     b = _baseline()
     vel = np.gradient(np.radians(b.knee_deg), b.t)
     if kind == "encoder_frozen":
-        return _first_time(np.abs(vel) > 3.0, b.t, 5.0), TH.encoder_frozen_s
+        # inside a fast stretch (above 3 rad/s for 50 ms on): the rule's precondition (a
+        # moving knee) then holds from the injection on, whatever the last period's rate
+        fast = np.abs(vel) > 3.0
+        held = fast.copy()
+        for k in range(1, 6):
+            held[:-k] &= fast[k:]
+        return _first_time(held, b.t, 5.0), TH.encoder_frozen_s
     if kind in ("motor_dead", "motor_reversed", "motor_weak"):
         return _first_time(np.abs(b.torque_nm) > 40.0, b.t, 5.0), TH.disagreement_s
     if kind == "stuck":
@@ -277,6 +283,9 @@ def test_injection_syntax_and_listing() -> None:
     assert len(lines) == len(FAULT_KINDS) and all("\t-> " in ln for ln in lines)
     with pytest.raises(InputError, match="outside"):
         run_closed_loop(None, None, None, injections=[parse_injection("nan@99")])
+    # --inject-nan-at is relative to the recording's start: before it is outside the run too
+    with pytest.raises(InputError, match="outside"):
+        run_closed_loop(None, None, -1.0)
     with pytest.raises(InputError, match="--mass"):
         run_closed_loop(None, math.inf, None)
 
@@ -376,3 +385,22 @@ def test_flexion_reflex_brakes_only_a_knee_flexing_beyond_its_set_point() -> Non
     assert not sup.brake
     sup.check(0.003, 1.0 - m + 0.01, 1.0, 3.0, 10.0)    # flexing within the margin
     assert not sup.brake and not sup.safe
+
+
+def test_a_frozen_insole_is_caught_by_the_load_cell() -> None:
+    """A hung insole task that keeps sending its last frame (every channel unchanged; red team
+    F6: 60 s of walking on a knee locked straight, nothing logged) is sensor_stuck once the
+    load cell, an independent witness, moves; the same still frames with a still load cell
+    (quiet standing on quantized sensors) are not."""
+    for cell_moves, faults in ((True, True), (False, False)):
+        sup = SafetySupervisor(CFG, DT)
+        sup.calibrated((0.0, 0.0, 0.0, 0.0), 1.0)
+        frame = (0.25, 0.25, 0.2, 0.3)
+        for k in range(100):  # 1 s of frames at 100 Hz
+            t = k * 0.01
+            sup.frame(t, t, frame)
+            sup.axial_load(t, 0.5 + (0.4 * math.sin(6.0 * t) if cell_moves else 0.0))
+        recs = [r for r in sup.log if r.code == "sensor_stuck"]
+        assert bool(recs) is faults
+        if faults:
+            assert recs[0].channel == "insole" and recs[0].t <= TH.stuck_s + 0.03

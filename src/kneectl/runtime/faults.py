@@ -111,7 +111,7 @@ def parse_injection(text: str) -> Injection:
 def check_injections(injections: list[Injection], duration_s: float) -> None:
     """Refuse an injection that starts outside the run (one line)."""
     for inj in injections:
-        if not inj.t_s < duration_s:
+        if not 0.0 <= inj.t_s < duration_s:
             raise InputError(f"--inject {inj.kind}@{inj.t_s:g}: the run lasts "
                              f"{duration_s:.3f} s; the time is outside it")
 

@@ -17,9 +17,11 @@ controller and a simulated device see the same frames, so the decisions are iden
 Every period's **compute time** (read + step + write + log) and **lateness** (how late it
 started against its schedule) are measured. A **deadline miss** is a period whose command went
 out after the next period was due (lateness + compute > period; realtime only; counted and
-logged). The compute time goes to the supervisor at the next period (``Controller.compute_s``),
-whose ``loop_overrun`` rule (``data/safety.toml``: more than ``overrun_budget`` periods above
-``max_step_s`` within ``overrun_window_s``) brakes the knee; it is logged
+logged). The response time (lateness + compute: from when the period was due to when its
+command went out) goes to the supervisor at the next period (``Controller.compute_s``), whose
+``loop_overrun`` rule (``data/safety.toml``: more than ``overrun_budget`` periods above
+``max_step_s`` within ``overrun_window_s``) brakes the knee - a loop starved by the operating
+system is as late as a slow one; it is logged
 (``supervised_compute_s``), so a replay gives the supervisor the same times.
 
 The loop stops at the end of the duration (``duration``), when the device has no more frames
@@ -148,9 +150,9 @@ def run_loop(controller: Controller, device: Device, n_periods: int | None,
             miss = realtime and late + compute > period
             if miss:
                 stats.deadline_misses += 1
-            # the supervisor's overrun rule sees the measured compute time of the previous
-            # period in real time; a --fast run stays deterministic (0)
-            controller.compute_s = compute if realtime else 0.0
+            # the supervisor's overrun rule sees the previous period's response time (its
+            # lateness + compute) in real time; a --fast run stays deterministic (0)
+            controller.compute_s = late + compute if realtime else 0.0
             if record is not None:
                 record(frame, cmd, compute, late, miss, supervised,
                        device.true_knee_angle_rad, end)

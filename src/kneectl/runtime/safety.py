@@ -337,6 +337,9 @@ class SafetySupervisor:
         self._stuck_s = [0.0] * 4
         self._stuck_ref = [0.0] * 4
         self._stuck_moved = [0.0] * 4
+        self._ins_frozen_s = 0.0  # the whole insole frozen (s) ...
+        self._ins_frozen_ref = 0.0  # ... the load cell when it froze (body weights)
+        self._ins_frozen_moved = 0.0  # ... and its largest move since
         self._frame_dt = 0.01
         self._pv_n = 0  # start-up frames accepted, their per-sensor minimum and mean total
         self._pv_z = [math.inf] * 4
@@ -477,6 +480,7 @@ class SafetySupervisor:
         self._pmin = self._th.pressure_min
         self._prev_norm = [math.nan] * 4
         self._stuck_s = [0.0] * 4
+        self._ins_frozen_s = 0.0
 
     def _frame_time(self, t: float, frame_t: float) -> bool:
         """The timestamp rules of a frame arriving at control time ``t`` (s) stamped
@@ -517,11 +521,13 @@ class SafetySupervisor:
         spike = th.spike_per_frame
         stuck_min = th.stuck_min_load
         isfinite = math.isfinite
+        same = True  # every available channel equal to its previous value
         for j in range(4):
             if not av[j]:
                 continue
             v = raw[j]
             if not isfinite(v):
+                same = False
                 ch = self.channels[j]
                 self._raise(NONFINITE, t, f"{ch} = {v}", ch)
                 ok = False
@@ -539,6 +545,8 @@ class SafetySupervisor:
                     self.loaded = True
                     self._load_t = t
             p = prev_norm[j]
+            if x != p:
+                same = False
             if p == p:
                 if abs(x - p) > spike:
                     ch = self.channels[j]
@@ -564,6 +572,25 @@ class SafetySupervisor:
                 else:
                     stuck_s[j] = 0.0
             prev_norm[j] = x
+        # the whole insole frozen (a hung insole task that keeps sending its last frame):
+        # every channel repeats its value while the pylon load cell, an independent witness,
+        # moves - quiet standing keeps both still
+        if same and self._axial == self._axial:
+            if self._ins_frozen_s == 0.0:
+                self._ins_frozen_ref = self._axial
+                self._ins_frozen_moved = 0.0
+            self._ins_frozen_s += self._frame_dt
+            d = abs(self._axial - self._ins_frozen_ref)
+            if d > self._ins_frozen_moved:
+                self._ins_frozen_moved = d
+            if (self._ins_frozen_s >= th.stuck_s
+                    and self._ins_frozen_moved > th.stuck_partner_change):
+                self._raise(STUCK, t, "every insole channel unchanged for "
+                            f"{self._ins_frozen_s:.2f} s while the load cell moved by "
+                            f"{self._ins_frozen_moved:.2f} body weights", "insole")
+                ok = False
+        else:
+            self._ins_frozen_s = 0.0
         if ok:
             load = norm[self.own[0]] + norm[self.own[1]]
             self._insole = load
