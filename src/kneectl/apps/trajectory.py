@@ -158,8 +158,14 @@ def build(data_dir: Path, names: Sequence[str], out: Path, n_phases: int = 25,
         sources = [*sources, src]
     say("regression (FIG. 19)")
     try:
+        from kneectl.datasets.tg_cycles import subject_of
+
+        # with wbds the bins are the pooled curve and the speed model's curves made from it
+        # (nothing independent to cross-validate); else the speed dimension by regression
         table = build_table(cycles, sources, n_phases=n_phases, order_time=order_time,
                             order_static=order_static, linear_variant=linear_variant,
+                            speed_fit="bins" if info is not None else "cv",
+                            group_of=lambda c: subject_of(c.label),
                             created_by=f"kneectl {__version__} table build {' '.join(names)}")
     except ValueError as exc:  # pydantic's ValidationError too: its first error, one line
         errs = getattr(exc, "errors", None)

@@ -110,7 +110,10 @@ def _at(c: TrainingCycle, x: np.ndarray, moment: bool = False) -> np.ndarray:
 
 
 def _normative_table(cycles: list[TrainingCycle]) -> CompiledTable:
-    return CompiledTable(build_table(cycles, [BOVI_SOURCE], linear_variant=True))
+    """A table from normative curves: the speed dimension by regression, the cadence model
+    chosen by inner CV over the training curves only (``build_table``'s ``speed_fit="cv"``)."""
+    return CompiledTable(build_table(cycles, [BOVI_SOURCE], linear_variant=True,
+                                     group_of=lambda c: subject_of(c.label)))
 
 
 @dataclass
@@ -217,7 +220,9 @@ def recipe_table(cycles: list[TrainingCycle], recipe: Recipe) -> TableFile:
     wb = WbdsCadence((), recipe.wbds_cadences, recipe.leg_length_m, 0)
     targets = wbds_model_cadences(wb, (min(cads), max(cads)))
     mod = modelled_cycles(base, recipe.model, targets, recipe.leg_length_m)
-    return build_table([base, *mod], [BOVI_SOURCE], linear_variant=False)
+    # the bins are one pooled curve and the speed model's curves made from it: the speed
+    # dimension already is a regression, with nothing independent to cross-validate over
+    return build_table([base, *mod], [BOVI_SOURCE], linear_variant=False, speed_fit="bins")
 
 
 def gait_lab_pool(data_dir: Path) -> list[TrainingCycle]:
@@ -335,7 +340,7 @@ def _modelled_checks(data_dir: Path, bovi: list[TrainingCycle], sz: list[Trainin
     cads = [c.cadence_steps_per_min for c in bmc]
     lo, hi = MODELLED_RANGE_STEPS_PER_MIN
     pooled = CompiledTable(build_table([pooled_cycle(bmc, "pooled")], [BOVI_SOURCE]))
-    per_cycle = CompiledTable(build_table(bmc, [BOVI_SOURCE]))
+    per_cycle = CompiledTable(build_table(bmc, [BOVI_SOURCE], speed_fit="bins"))
     out = []
     for held_set, recipe in ((bovi, recipe_s), (sz, recipe_b)):
         ext = CompiledTable(recipe_table(bmc, recipe))

@@ -28,18 +28,20 @@ See docs/trajectory.md for the model, its sources and its validation.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from kneectl.trajectory.config import SpeedFitConfig, load_tg_config
 from kneectl.trajectory.table import (
     FORMAT,
     VERSION,
     Entry,
     Fallback,
     Source,
+    SpeedFitInfo,
     SpeedModelInfo,
     StaticFit,
     TableFile,
@@ -276,23 +278,39 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
                 samples_per_cycle: int = 1000, merge_steps_per_min: float = 1.0,
                 created_by: str = "kneectl table build", linear_variant: bool = False,
                 binary_threshold_bw: float = 0.02, min_code_samples: int = 10,
-                knee_floor_deg: float | None = 0.0) -> TableFile:
+                knee_floor_deg: float | None = 0.0, speed_fit: str = "cv",
+                group_of: Callable[[TrainingCycle], str] | None = None,
+                speed_fit_config: SpeedFitConfig | None = None) -> TableFile:
     """Fit every (portion, phase, speed) cell of the table from the training cycles.
 
     ``linear_variant`` adds FIG. 20-21's breakdown: within each cell, a linear static
     characteristic per binary-formatted pressure code (pressure j >= ``binary_threshold_bw``
     sets bit j), for the codes with at least ``min_code_samples`` samples. ``knee_floor_deg``:
     the least knee angle the table commands (0: never hyperextension; None: no floor).
+
+    ``speed_fit``: ``"cv"`` regresses the time equations on cadence with the model chosen by
+    inner cross-validation (:func:`fit_speed_dimension`; ``group_of`` names each cycle's
+    subject for the inner folds, ``speed_fit_config`` defaults to ``[build]`` of tg.toml);
+    ``"bins"`` keeps one independent fit per speed bin.
     """
+    if speed_fit not in ("cv", "bins"):
+        raise ValueError(f"speed_fit must be 'cv' or 'bins', not {speed_fit!r}")
     grid = (np.arange(samples_per_cycle) + 0.5) / samples_per_cycle
     # group cycles into speed bins per portion
     bins: dict[tuple[str, float], list[TrainingCycle]] = {}
-    for c in sorted(cycles, key=lambda c: (c.portion, c.cadence_steps_per_min)):
+    members: dict[tuple[str, float], list[int]] = {}
+    order = sorted(range(len(cycles)),
+                   key=lambda i: (cycles[i].portion, cycles[i].cadence_steps_per_min))
+    for i in order:
+        c = cycles[i]
         key = None
         for (por, cad) in bins:
             if por == c.portion and abs(cad - c.cadence_steps_per_min) <= merge_steps_per_min:
                 key = (por, cad)
-        bins.setdefault(key or (c.portion, c.cadence_steps_per_min), []).append(c)
+        key = key or (c.portion, c.cadence_steps_per_min)
+        bins.setdefault(key, []).append(c)
+        members.setdefault(key, []).append(i)
+    bin_of = {i: b for b, key in enumerate(bins) for i in members[key]}
     entries: list[Entry] = []
     moment_less: list[int] = []  # indices into entries of bins without any moment
     for (portion, _), group in bins.items():
@@ -376,6 +394,11 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
                 moment_less.append(len(entries))
             entries.append(e)
     _fill_moments(entries, moment_less)
+    infos = None
+    if speed_fit == "cv":
+        entries, infos = fit_speed_dimension(
+            entries, cycles, bin_of, group_of, n_phases, order_time, ridge, samples_per_cycle,
+            speed_fit_config or load_tg_config().build)
     units = {"knee_angle": "deg, flexion positive", "knee_moment": "N·m/kg, extension positive",
              "speed": "steps/min (cadence)",
              "time_input": "time within the phase as a fraction of the phase (0..1)",
@@ -389,4 +412,292 @@ def build_table(cycles: Sequence[TrainingCycle], sources: Sequence[Source], n_ph
                          "moments divided by body mass (N·m/kg); pressures normalized per entry "
                          "to [0, 1] (block 502/506), so the table is independent of body weight"),
                      portion_fallbacks=DEFAULT_FALLBACKS, entries=entries,
-                     knee_floor_deg=knee_floor_deg)
+                     knee_floor_deg=knee_floor_deg, speed_fit=infos)
+
+
+# --- the speed dimension by regression (docs/trajectory.md) ----------------------------------
+
+
+@dataclass(frozen=True)
+class _Unit:
+    """One bin's (or one subject's part of one bin's) time coefficients per phase."""
+
+    bin: int
+    group: str
+    cadence: float
+    n_cycles: int
+    n_moment: int
+    angle: FloatArray    # (n_phases, k); NaN rows: that phase has no fit
+    moment: FloatArray
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    name: str
+    kind: str      # "constant", "linear", "quadratic", "bins"
+    k: float = 1.0
+    extrapolate: bool = False
+    min_cadences: int = 1
+
+
+def speed_candidates(shrinkage: Sequence[float]) -> list[_Candidate]:
+    """The candidate cadence models, simplest first (the order that breaks ties)."""
+    out = [_Candidate("constant", "constant")]
+    for k in shrinkage:
+        out.append(_Candidate(f"linear k={k:g}", "linear", k, False, 2))
+        out.append(_Candidate(f"linear k={k:g} extrapolated", "linear", k, True, 2))
+    out += [_Candidate("quadratic", "quadratic", min_cadences=3), _Candidate("bins", "bins")]
+    return out
+
+
+def _unit_coeffs(cycles: Sequence[TrainingCycle], grid: FloatArray, n_phases: int,
+                 order: int, ridge: float) -> tuple[FloatArray, FloatArray]:
+    """Per phase the cubic time coefficients of angle and moment of ``cycles`` pooled (NaN
+    rows where a phase has too few samples; moment NaN where no cycle has one)."""
+    phase_of = np.minimum((grid * n_phases).astype(int), n_phases - 1)
+    tau = grid * n_phases - phase_of
+    k = order + 1
+    out = []
+    for moment in (False, True):
+        rows = [_on_grid(grid, c.cycle, c.knee_moment_nm_per_kg if moment else c.knee_angle_deg)
+                for c in cycles if not moment or c.knee_moment_nm_per_kg is not None]
+        co = np.full((n_phases, k), np.nan)
+        for ph in range(n_phases):
+            if not rows:
+                break
+            sel = phase_of == ph
+            t = np.concatenate([tau[sel]] * len(rows))
+            y = np.concatenate([r[sel] for r in rows])
+            fin = np.isfinite(y)
+            if fin.sum() < k:
+                continue
+            co[ph] = _ridge(np.column_stack([t[fin] ** i for i in range(k)]), y[fin], ridge)
+        out.append(co)
+    return out[0], out[1]
+
+
+def _param_model(cand: _Candidate, x: FloatArray, w: FloatArray, y: FloatArray,
+                 q: FloatArray) -> FloatArray:
+    """A parametric candidate fitted per phase to units at cadences ``x`` (n,) with weights
+    ``w`` (n, P) and coefficients ``y`` (n, P, k), evaluated at cadences ``q`` (m,): (m, P, k)
+    (NaN for a phase without data)."""
+    y = np.where(w[:, :, None] > 0, y, 0.0)
+    sw = w.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.einsum("np,npk->pk", w, y) / sw[:, None]
+        xbar = (w * x[:, None]).sum(axis=0) / sw
+    d = q[:, None] - xbar[None, :]                                  # (m, P)
+    if cand.kind == "constant":
+        return np.broadcast_to(mean, (q.size, *mean.shape)).copy()
+    xc = x[:, None] - xbar[None, :]
+    if cand.kind == "linear":
+        sxx = (w * xc**2).sum(axis=0)
+        sxy = np.einsum("np,np,npk->pk", w, xc, y)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            b = np.where(sxx[:, None] > 1e-12, sxy / sxx[:, None], 0.0)
+        return np.asarray(mean[None] + cand.k * b[None] * d[:, :, None], dtype=np.float64)
+    # quadratic: weighted least squares per phase on the standardized cadence
+    out = np.full((q.size, *mean.shape), np.nan)
+    for p in range(w.shape[1]):
+        wp = w[:, p]
+        if wp.sum() <= 0:
+            continue
+        s = float(np.sqrt((wp * xc[:, p] ** 2).sum() / wp.sum())) or 1.0
+        z = xc[:, p] / s
+        a = np.column_stack([np.ones_like(z), z, z**2]) * np.sqrt(wp)[:, None]
+        coef, *_ = np.linalg.lstsq(a, y[:, p, :] * np.sqrt(wp)[:, None], rcond=None)
+        zq = d[:, p] / s
+        out[:, p, :] = np.column_stack([np.ones_like(zq), zq, zq**2]) @ coef
+    return out
+
+
+def _interp_nodes(q: float, xs: FloatArray, v: FloatArray) -> FloatArray:
+    """The table's evaluation in cadence: linear between the two bracketing nodes, clamped
+    outside; ``xs`` (m,) increasing, ``v`` (m, k) -> (k,)."""
+    if q <= xs[0] or xs.size == 1:
+        return np.asarray(v[0], dtype=np.float64)
+    if q >= xs[-1]:
+        return np.asarray(v[-1], dtype=np.float64)
+    i = int(np.searchsorted(xs, q, side="right"))
+    t = (q - xs[i - 1]) / (xs[i] - xs[i - 1])
+    return np.asarray(v[i - 1] + t * (v[i] - v[i - 1]), dtype=np.float64)
+
+
+def _table_nodes(cand: _Candidate, units: Sequence[_Unit], w: FloatArray, y: FloatArray,
+                 extrapolation: float) -> tuple[list[FloatArray], list[FloatArray]]:
+    """The nodes (cadences, coefficients) per phase that a table built from ``units`` with
+    ``cand`` holds: one node per bin (the bin's weighted cadence), plus the two extrapolation
+    nodes. Per phase only the bins that have data there."""
+    bins = sorted({u.bin for u in units})
+    x = np.array([u.cadence for u in units])
+    n = np.array([float(u.n_cycles) for u in units])
+    bx = np.array([float(np.average([x[i] for i, u in enumerate(units) if u.bin == b],
+                                    weights=[n[i] for i, u in enumerate(units) if u.bin == b]))
+                   for b in bins])
+    order = np.argsort(bx)
+    bins = [bins[i] for i in order]
+    bx = bx[order]
+    if cand.kind == "bins":
+        vals = np.full((len(bins), w.shape[1], y.shape[2]), np.nan)
+        for j, b in enumerate(bins):
+            idx = [i for i, u in enumerate(units) if u.bin == b]
+            wb = w[idx]
+            yb = np.where(wb[:, :, None] > 0, y[idx], 0.0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                vals[j] = np.einsum("np,npk->pk", wb, yb) / wb.sum(axis=0)[:, None]
+        xs_all = bx
+    else:
+        xs_all = bx
+        if cand.extrapolate:
+            xs_all = np.concatenate(([bx[0] - extrapolation], bx, [bx[-1] + extrapolation]))
+        vals = _param_model(cand, x, w, y, xs_all)
+        # a phase's nodes: the bins with data there (the model's value is defined everywhere)
+    xs_out, v_out = [], []
+    for p in range(w.shape[1]):
+        have = np.array([w[[i for i, u in enumerate(units) if u.bin == b], p].sum() > 0
+                         for b in bins])
+        if cand.kind != "bins" and cand.extrapolate:
+            have = np.concatenate(([have.any()], have, [have.any()]))
+        ok = have & np.isfinite(vals[:, p, 0])
+        xs_out.append(xs_all[ok])
+        v_out.append(vals[ok, p, :])
+    return xs_out, v_out
+
+
+def _inner_cv(cands: Sequence[_Candidate], units: Sequence[_Unit], w: FloatArray,
+              y: FloatArray, folds: list[list[int]], basis: FloatArray,
+              extrapolation: float) -> dict[str, float]:
+    """Each eligible candidate's inner-CV score: mean over the folds of the held-out units'
+    RMSE (over phases and ``basis``'s points per phase, weighted by cycles)."""
+    scores: dict[str, float] = {}
+    for cand in cands:
+        errs = []
+        ok = True
+        for held in folds:
+            tr = [i for i in range(len(units)) if i not in held]
+            if len({units[i].bin for i in tr}) < cand.min_cadences:
+                ok = False
+                break
+            xs, vs = _table_nodes(cand, [units[i] for i in tr], w[tr], y[tr], extrapolation)
+            se = wsum = 0.0
+            for i in held:
+                for p in range(w.shape[1]):
+                    if w[i, p] <= 0 or xs[p].size == 0:
+                        continue
+                    d = (_interp_nodes(units[i].cadence, xs[p], vs[p]) - y[i, p]) @ basis.T
+                    se += w[i, p] * float(np.mean(d**2))
+                    wsum += w[i, p]
+            if wsum > 0:
+                errs.append(float(np.sqrt(se / wsum)))
+        if ok and errs:
+            scores[cand.name] = float(np.mean(errs))
+    return scores
+
+
+def fit_speed_dimension(entries: list[Entry], cycles: Sequence[TrainingCycle],
+                        bin_of: dict[int, int], group_of: Callable[[TrainingCycle], str] | None,
+                        n_phases: int, order_time: int, ridge: float, samples: int,
+                        config: SpeedFitConfig) -> tuple[list[Entry], list[SpeedFitInfo]]:
+    """The speed dimension of the table by regression, its complexity chosen by inner
+    cross-validation on the training cycles (rule: docs/trajectory.md).
+
+    ``entries``: the per-bin entries, bin by bin in order (n_phases each); ``bin_of``: cycle
+    index -> bin index. Returns the new entries (the chosen model's values at the bins, plus
+    the extrapolation entries) and the choice per portion and quantity.
+    """
+    grid = (np.arange(samples) + 0.5) / samples
+    tpts = (np.arange(config.points_per_phase) + 0.5) / config.points_per_phase
+    basis = np.column_stack([tpts**i for i in range(order_time + 1)])
+    cands = speed_candidates(config.slope_shrinkage)
+    n_bins = len(entries) // n_phases
+    out = list(entries)
+    extra: list[Entry] = []
+    infos: list[SpeedFitInfo] = []
+    portions = list(dict.fromkeys(entries[b * n_phases].portion for b in range(n_bins)))
+    for portion in portions:
+        bins = [b for b in range(n_bins) if entries[b * n_phases].portion == portion]
+        idx = [i for i, b in bin_of.items() if b in bins]
+        groups = {i: (group_of(cycles[i]) if group_of is not None else "") for i in idx}
+        by_subject = len(set(groups.values())) >= config.min_subjects
+        keyed: dict[tuple[int, str], list[int]] = {}
+        for i in idx:
+            keyed.setdefault((bin_of[i], groups[i] if by_subject else f"bin{bin_of[i]}"),
+                             []).append(i)
+        units = []
+        for (b, g), members in keyed.items():
+            cs = [cycles[i] for i in members]
+            ca, cm = _unit_coeffs(cs, grid, n_phases, order_time, ridge)
+            units.append(_Unit(b, g, float(np.mean([c.cadence_steps_per_min for c in cs])),
+                               len(cs), sum(c.knee_moment_nm_per_kg is not None for c in cs),
+                               ca, cm))
+        fold_keys = list(dict.fromkeys(u.group for u in units))
+        folds = [[i for i, u in enumerate(units) if u.group == g] for g in fold_keys]
+        grouping = "subject" if by_subject else "speed bin"
+        extrapolated: dict[str, tuple[FloatArray, list[FloatArray], list[FloatArray]]] = {}
+        for quantity in ("angle", "moment"):
+            y = np.array([u.angle if quantity == "angle" else u.moment for u in units])
+            cnt = np.array([u.n_cycles if quantity == "angle" else u.n_moment for u in units],
+                           dtype=float)
+            w = np.where(np.isfinite(y[:, :, 0]), cnt[:, None], 0.0)
+            y = np.nan_to_num(y)
+            if len(folds) < config.min_inner_folds:
+                infos.append(SpeedFitInfo(portion=portion, quantity=quantity, chosen="bins",
+                                          inner_folds=len(folds), grouping="none", scores={}))
+                continue
+            scores = _inner_cv(cands, units, w, y, folds, basis,
+                               config.extrapolation_steps_per_min)
+            best = min(scores.values())
+            chosen = next(c for c in cands if c.name in scores
+                          and scores[c.name] <= best * (1 + 1e-9) + 1e-15)
+            infos.append(SpeedFitInfo(portion=portion, quantity=quantity, chosen=chosen.name,
+                                      inner_folds=len(folds), grouping=grouping,
+                                      scores={k: round(v, 9) for k, v in scores.items()}))
+            if chosen.kind == "bins":
+                continue
+            bx = np.array([entries[b * n_phases].speed_steps_per_min for b in bins])
+            x = np.array([u.cadence for u in units])
+            q = bx
+            if chosen.extrapolate:
+                q = np.concatenate((bx, [bx.min() - config.extrapolation_steps_per_min,
+                                         bx.max() + config.extrapolation_steps_per_min]))
+            vals = _param_model(chosen, x, w, y, q)
+            for j, b in enumerate(bins):
+                for ph in range(n_phases):
+                    if not np.isfinite(vals[j, ph, 0]):
+                        continue
+                    e = out[b * n_phases + ph]
+                    t = (TimeFit(angle=vals[j, ph].tolist(), moment=e.time.moment)
+                         if quantity == "angle" else
+                         TimeFit(angle=e.time.angle, moment=vals[j, ph].tolist()))
+                    upd: dict[str, object] = {"time": t}
+                    if quantity == "moment" and e.fallback and "no moment in this bin" in e.fallback:
+                        upd["fallback"] = "moment from the cadence model (no moment in this bin)"
+                    out[b * n_phases + ph] = e.model_copy(update=upd)
+            if chosen.extrapolate:
+                extrapolated[quantity] = (q[-2:], [vals[-2, ph] for ph in range(n_phases)],
+                                          [vals[-1, ph] for ph in range(n_phases)])
+        if extrapolated:
+            speeds = [entries[b * n_phases].speed_steps_per_min for b in bins]
+            ends = (bins[int(np.argmin(speeds))], bins[int(np.argmax(speeds))])
+            e_speed = (min(speeds) - config.extrapolation_steps_per_min,
+                       max(speeds) + config.extrapolation_steps_per_min)
+            for side in (0, 1):
+                if e_speed[side] <= 0:
+                    continue
+                for ph in range(n_phases):
+                    src = out[ends[side] * n_phases + ph]
+                    ang, mom = src.time.angle, src.time.moment
+                    if "angle" in extrapolated and np.isfinite(extrapolated["angle"][1 + side][ph][0]):
+                        ang = extrapolated["angle"][1 + side][ph].tolist()
+                    if "moment" in extrapolated and np.isfinite(extrapolated["moment"][1 + side][ph][0]):
+                        mom = extrapolated["moment"][1 + side][ph].tolist()
+                    extra.append(src.model_copy(update={
+                        "speed_steps_per_min": float(e_speed[side]),
+                        "time": TimeFit(angle=ang, moment=mom), "n_samples": 0, "n_cycles": 0,
+                        "modelled": (f"extrapolated {config.extrapolation_steps_per_min:g} "
+                                     "steps/min beyond the training cadences by the cadence "
+                                     "model chosen by inner CV ("
+                                     + ", ".join(f"{k}: {i.chosen}" for k, i in
+                                                 ((i.quantity, i) for i in infos
+                                                  if i.portion == portion)) + ")")}))
+    return out + extra, infos

@@ -44,9 +44,36 @@ class KneeZeroConfig(StrictModel):
     strides (0 = use ``offset_deg`` as it is)."""
 
 
+class SpeedFitConfig(StrictModel):
+    """How ``build_table`` regresses the table's speed dimension (see
+    :func:`kneectl.trajectory.build.fit_speed_dimension` and docs/trajectory.md)."""
+
+    slope_shrinkage: list[float] = Field(default=[0.25, 0.5, 0.75, 1.0], min_length=1)
+    """The linear candidates' slope factors k (ridge shrinkage toward 0; 1 = the plain line),
+    each in (0, 1]."""
+    extrapolation_steps_per_min: float = Field(default=20.0, ge=0.0, le=60.0)
+    """How far (steps/min) an extrapolated line is carried beyond the training cadences."""
+    min_inner_folds: int = Field(default=3, ge=2)
+    """Fewer inner folds than this: no choice is made, the per-bin fits stay."""
+    min_subjects: int = Field(default=3, ge=2)
+    """Inner folds leave out one subject when a portion has at least this many, else one
+    speed bin."""
+    points_per_phase: int = Field(default=10, ge=1)
+    """Points per phase at which the inner-CV error compares the time equations."""
+
+    @model_validator(mode="after")
+    def _factors(self) -> SpeedFitConfig:
+        if not all(0.0 < k <= 1.0 for k in self.slope_shrinkage):
+            raise ValueError("slope_shrinkage: every factor must be in (0, 1]")
+        if sorted(self.slope_shrinkage) != self.slope_shrinkage:
+            raise ValueError("slope_shrinkage: factors must be increasing")
+        return self
+
+
 class TGConfig(StrictModel):
     gate: GateConfig = GateConfig()
     knee: KneeZeroConfig = KneeZeroConfig()
+    build: SpeedFitConfig = SpeedFitConfig()
 
 
 def load_tg_config(path: str | Path | None = None) -> TGConfig:

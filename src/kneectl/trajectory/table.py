@@ -147,6 +147,21 @@ class SpeedModelInfo(StrictModel):
     description: str
 
 
+class SpeedFitInfo(StrictModel):
+    """The cadence model the inner cross-validation chose for one portion and quantity
+    (:func:`kneectl.trajectory.build.fit_speed_dimension`)."""
+
+    portion: str
+    quantity: Literal["angle", "moment"]
+    chosen: str
+    inner_folds: int = Field(ge=0)
+    grouping: str
+    """What an inner fold leaves out: 'subject' or 'speed bin' ('none': too few folds)."""
+    scores: dict[str, float]
+    """Every eligible candidate's inner-CV score (mean over the inner folds of the held-out
+    group's RMSE; deg or N·m/kg)."""
+
+
 class Fallback(StrictModel):
     portion: str
     phase: int | None = None  # None: same phase; an int: hold that phase (tau = 0)
@@ -170,6 +185,8 @@ class TableFile(StrictModel):
     """The least knee angle (deg) the table commands, in its own zero: 0 = no hyperextension.
     None: no floor (tables written before the floor existed)."""
     speed_model: SpeedModelInfo | None = None
+    speed_fit: list[SpeedFitInfo] | None = None
+    """How the speed dimension was regressed (None: per-bin fits, no choice recorded)."""
 
     @model_validator(mode="after")
     def _check(self) -> TableFile:
@@ -211,7 +228,10 @@ def load_table(path: str | Path) -> TableFile:
 
 def table_json(table: TableFile) -> str:
     """The table's file content (JSON, one space of indent: readable and diff-able)."""
-    return json.dumps(table.model_dump(), indent=1) + "\n"
+    data = table.model_dump()
+    if data.get("speed_fit") is None:  # tables without a recorded choice keep their old form
+        data.pop("speed_fit", None)
+    return json.dumps(data, indent=1) + "\n"
 
 
 
