@@ -6,6 +6,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,9 @@ from kneectl.trajectory.table import (
     SPEED_CLAMPED,
     CompiledTable,
     Source,
+    TableFile,
     load_table,
+    table_json,
 )
 
 SRC = Source(name="synthetic", files=[], licence="test", citation="test", cycles=[])
@@ -308,13 +311,18 @@ def test_folds_leave_whole_subjects_out(tg_res) -> None:  # type: ignore[no-unty
 def test_baselines_on_a_synthetic_fold() -> None:
     from kneectl.evaluation.tg import _fold, _normative_table
 
-    train = [synthetic(90.0, 50.0), synthetic(110.0, 60.0), synthetic(130.0, 90.0)]
+    # amplitude linear in cadence: the inner CV picks a line, which predicts 100 steps/min
+    train = [synthetic(90.0, 50.0), synthetic(110.0, 60.0), synthetic(130.0, 70.0)]
     held = synthetic(100.0, 55.0)
-    f = _fold("syn", held, _normative_table(train), train)
+    tab = _normative_table(train)
+    assert tab.table.speed_fit is not None
+    assert next(i for i in tab.table.speed_fit if i.quantity == "angle").chosen.startswith(
+        "linear k=1")
+    f = _fold("syn", held, tab, train)
     rms = float(np.sqrt(np.mean(np.sin(np.pi * held.cycle) ** 4)))  # RMS of sin^2
-    assert f.angle["TG"] < 0.1  # interpolated between 90 and 110
+    assert f.angle["TG"] < 0.1
     assert f.angle["nearest curve"] == pytest.approx(5.0 * rms, rel=1e-6)
-    assert f.angle["mean curve"] == pytest.approx((200.0 / 3 - 55.0) * rms, rel=1e-6)
+    assert f.angle["mean curve"] == pytest.approx((60.0 - 55.0) * rms, rel=1e-6)
     assert f.moment["mean curve"] == pytest.approx(0.0, abs=1e-12)  # same moment everywhere
     assert f.angle_shape["nearest curve"] < f.angle["nearest curve"]
 
@@ -760,3 +768,146 @@ def test_table_takes_the_portion_enum_not_its_name(table: CompiledTable) -> None
     assert flag_names(int(TGFlag.NO_CADENCE | TGFlag.STRIKE_FROM_LOAD)) == \
         "no_cadence|strike_from_load"
     assert list(FLAG_NAMES) == [int(f) for f in TGFlag]
+
+
+# --- the speed dimension by regression, chosen by inner CV (docs/trajectory.md) ------------
+
+
+def _noisy_curves(rng: np.random.Generator, slope_deg: float, noise_deg: float,
+                  cadences: Sequence[float] = tuple(np.linspace(85.0, 135.0, 8)),
+                  subject: str = "s") -> list[TrainingCycle]:
+    """Curves whose angle changes by ``slope_deg`` x sin^2 per steps/min around 110, plus a
+    smooth random error of four harmonics per curve (the between-curve scatter)."""
+    c = np.linspace(0, 1, 101)
+    out = []
+    for cad in cadences:
+        e = sum(rng.standard_normal() * np.sin((h + 1) * np.pi * c) for h in range(4))
+        e = e * noise_deg / 2
+        ang = (40 * np.sin(np.pi * c) ** 2 + slope_deg * (cad - 110) * np.sin(np.pi * c) ** 2
+               + e)
+        mom = 0.1 * np.cos(2 * np.pi * c) + 0.005 * e
+        out.append(TrainingCycle(f"{subject}:{cad:.1f}", "CTW", float(cad), c, ang, mom, None))
+    return out
+
+
+def _table_slope(t: TableFile, lo: float = 95.0, hi: float = 125.0) -> float:
+    """The table's angle change per steps/min at mid-stance of the cycle (phase 12, tau 0.5),
+    divided by sin^2 there (the synthetic effect's shape)."""
+    ct = CompiledTable(t)
+    a = [ct.evaluate(Portion.CTW, 12, 0.5, x)[0] for x in (lo, hi)]
+    return (a[1] - a[0]) / (hi - lo) / float(np.sin(np.pi * 0.5) ** 2)
+
+
+def test_speed_fit_recovers_a_linear_cadence_effect() -> None:
+    rng = np.random.default_rng(1)
+    t = build_table(_noisy_curves(rng, 0.3, 0.5), [SRC])
+    assert t.speed_fit is not None
+    info = {i.quantity: i for i in t.speed_fit}
+    assert info["angle"].chosen.startswith("linear k=1")
+    assert info["angle"].grouping == "speed bin" and info["angle"].inner_folds == 8
+    # the true slope within the scatter's uncertainty (about 0.01 per steps/min here), and
+    # the plain least-squares line through the curves
+    cs = _noisy_curves(np.random.default_rng(1), 0.3, 0.5)
+    x = np.array([c.cadence_steps_per_min for c in cs])
+    y = np.array([np.interp(0.5, c.cycle, c.knee_angle_deg) for c in cs])
+    assert _table_slope(t) == pytest.approx(0.3, rel=0.1)
+    assert _table_slope(t) == pytest.approx(float(np.polyfit(x, y, 1)[0]), rel=0.02)
+    # the line beat the constant and the per-bin fits in the inner CV
+    sc = info["angle"].scores
+    assert sc[info["angle"].chosen] < min(sc["constant"], sc["bins"])
+
+
+def test_speed_fit_selects_the_constant_for_pure_noise() -> None:
+    """No cadence effect, only between-curve scatter: the constant is the inner CV's most
+    frequent choice, and the table's slopes are shrunk toward 0 against plain lines."""
+    from collections import Counter
+
+    choices: Counter[str] = Counter()
+    tab_slopes, ols_slopes = [], []
+    for seed in range(20):
+        cs = _noisy_curves(np.random.default_rng(seed), 0.0, 2.0)
+        t = build_table(cs, [SRC])
+        assert t.speed_fit is not None
+        chosen = next(i for i in t.speed_fit if i.quantity == "angle").chosen
+        choices[chosen] += 1
+        tab_slopes.append(abs(_table_slope(t)))
+        if chosen == "constant":  # every bin holds the same curve
+            assert tab_slopes[-1] == pytest.approx(0.0, abs=1e-9)
+        x = np.array([c.cadence_steps_per_min for c in cs])
+        y = np.array([np.interp(0.5, c.cycle, c.knee_angle_deg) for c in cs])
+        ols_slopes.append(abs(float(np.polyfit(x, y, 1)[0])))
+    assert choices.most_common(1)[0][0] == "constant", choices
+    assert choices["constant"] >= 8
+    assert np.mean(tab_slopes) < 0.5 * np.mean(ols_slopes)
+
+
+def test_speed_fit_extrapolates_only_when_chosen_and_marks_it() -> None:
+    rng = np.random.default_rng(1)
+    t = build_table(_noisy_curves(rng, 0.3, 0.5), [SRC])
+    assert t.speed_fit is not None
+    chosen = next(i for i in t.speed_fit if i.quantity == "angle").chosen
+    speeds = sorted({e.speed_steps_per_min for e in t.entries})
+    extra = [e for e in t.entries if e.modelled]
+    if chosen.endswith("extrapolated"):
+        assert speeds[0] == pytest.approx(65.0) and speeds[-1] == pytest.approx(155.0)
+        assert extra and all("inner CV" in (e.modelled or "") for e in extra)
+        assert {e.n_cycles for e in extra} == {0}
+        ct = CompiledTable(t)
+        # inside the extrapolated span: the line, not flagged; beyond it: clamped and flagged
+        a140, _, f = ct.evaluate(Portion.CTW, 12, 0.5, 145.0)
+        a125 = ct.evaluate(Portion.CTW, 12, 0.5, 125.0)[0]
+        assert (a140 - a125) / 20.0 == pytest.approx(_table_slope(t), rel=1e-6) and f == 0
+        assert ct.evaluate(Portion.CTW, 12, 0.5, 170.0)[2] & SPEED_CLAMPED
+    else:
+        assert not extra and speeds[0] == pytest.approx(85.0)
+    # a clamped choice: no extrapolation entries
+    for seed in range(20):
+        t0 = build_table(_noisy_curves(np.random.default_rng(seed), 0.0, 2.0), [SRC])
+        assert t0.speed_fit is not None
+        if not any(i.chosen.endswith("extrapolated") for i in t0.speed_fit):
+            assert not [e for e in t0.entries if e.modelled]
+            break
+    else:
+        raise AssertionError("no clamped choice in 20 noise sets")
+
+
+def test_speed_fit_inner_folds_by_subject_and_too_few_folds() -> None:
+    rng = np.random.default_rng(3)
+    cs = []
+    for j, subj in enumerate(("a", "b", "c", "d")):
+        cs += _noisy_curves(rng, 0.3, 0.5, (95.0 + 10 * j, 100.0 + 10 * j), subject=subj)
+    t = build_table(cs, [SRC], group_of=lambda c: c.label.split(":")[0])
+    assert t.speed_fit is not None
+    info = t.speed_fit[0]
+    assert info.grouping == "subject" and info.inner_folds == 4
+    assert info.chosen.startswith("linear")
+    # two bins: no evidence either way, the per-bin fits stay and the choice says so
+    two = build_table([synthetic(90.0, 50.0), synthetic(120.0, 60.0)], [SRC])
+    assert two.speed_fit is not None
+    assert {(i.chosen, i.grouping) for i in two.speed_fit} == {("bins", "none")}
+    bins = build_table([synthetic(90.0, 50.0), synthetic(120.0, 60.0)], [SRC], speed_fit="bins")
+    assert [e.time for e in bins.entries] == [e.time for e in two.entries]
+    assert bins.speed_fit is None
+    with pytest.raises(ValueError, match="speed_fit"):
+        build_table(cs, [SRC], speed_fit="nearest")
+    # the choice is part of the file and survives a round trip; files without it still load
+    again = TableFile.model_validate_json(table_json(t))
+    assert again.speed_fit == t.speed_fit
+    assert '"speed_fit"' not in table_json(bins)
+    from kneectl.apps.trajectory import show
+
+    text = show(t)
+    assert "speed fit CTW angle: linear" in text and "4 folds by subject" in text
+    assert "too few to choose" in show(two)
+
+
+def test_speed_fit_config_is_data_and_validated(tmp_path: Path) -> None:
+    from kneectl.trajectory.config import load_tg_config
+
+    b = load_tg_config().build
+    assert b.slope_shrinkage == [0.25, 0.5, 0.75, 1.0]
+    assert b.extrapolation_steps_per_min == 20.0
+    bad = tmp_path / "tg.toml"
+    bad.write_text("[build]\nslope_shrinkage = [0.5, 1.5]\n")
+    with pytest.raises(ConfigError, match=r"tg.toml: field 'build'"):
+        load_tg_config(bad)

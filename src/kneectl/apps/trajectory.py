@@ -209,6 +209,16 @@ def show(table: TableFile, portion: str | None = None, phase: int = 0) -> str:
                      f"{sm.measured_speed_steps_per_min:.1f} steps/min, modelled "
                      + ", ".join(f"{s:.1f}" for s in sm.modelled_speeds_steps_per_min)
                      + f" steps/min; {sm.citation}")
+    for i in table.speed_fit or []:
+        sc = i.scores.get(i.chosen)
+        if i.grouping == "none":
+            lines.append(f"  speed fit {i.portion} {i.quantity}: {i.chosen} ({i.inner_folds} "
+                         "inner folds, too few to choose: per-bin fits kept)")
+            continue
+        lines.append(f"  speed fit {i.portion} {i.quantity}: {i.chosen} (inner CV, "
+                     f"{i.inner_folds} folds by {i.grouping}"
+                     + (f"; score {sc:.4g}, constant {i.scores['constant']:.4g}"
+                        if sc is not None and "constant" in i.scores else "") + ")")
     lines.append("  knee floor: " + ("none" if table.knee_floor_deg is None else
                                      f"{table.knee_floor_deg:g} deg (no angle below it is "
                                      "commanded; the user's knee offset is added after it)"))

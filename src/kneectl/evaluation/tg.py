@@ -60,7 +60,7 @@ from kneectl.trajectory.build import (
     pooled_cycle,
 )
 from kneectl.trajectory.knee_zero import offset_from_standing, offset_from_strides
-from kneectl.trajectory.table import CompiledTable, TableFile, load_table
+from kneectl.trajectory.table import CompiledTable, SpeedFitInfo, TableFile, load_table
 
 # fixed before measuring (pre-registered; never loosened after a measurement)
 ANGLE_TARGET_DEG = 5.0
@@ -180,11 +180,19 @@ CROSS = "cross-dataset (Bovi <-> Schwartz)"
 GAITLAB = "gait-lab, leave-one-subject-out (shipped recipe)"
 
 
-def _bovi_folds(bovi: list[TrainingCycle]) -> list[Fold]:
+SpeedFits = list[tuple[str, str, list[SpeedFitInfo]]]
+"""(protocol, what the table was trained on, the inner CV's choices) per outer-fold table."""
+
+
+def _bovi_folds(bovi: list[TrainingCycle], choices: SpeedFits | None = None) -> list[Fold]:
     out = []
     for group in ("young", "adult"):
         train = [c for c in bovi if f":{group}:" not in c.label]
         tab = _normative_table(train)
+        if choices is not None:
+            other = "adult" if group == "young" else "young"
+            choices.append((BOVI_LOGO.split(" (")[0], f"Bovi {other}",
+                            list(tab.table.speed_fit or [])))
         for held in bovi:
             if f":{group}:" in held.label:
                 proto = BOVI_LOGO if held.portion == "CTW" else BOVI_STAIRS
@@ -192,11 +200,14 @@ def _bovi_folds(bovi: list[TrainingCycle]) -> list[Fold]:
     return out
 
 
-def _cross_folds(bovi: list[TrainingCycle], sz: list[TrainingCycle]) -> list[Fold]:
+def _cross_folds(bovi: list[TrainingCycle], sz: list[TrainingCycle],
+                 choices: SpeedFits | None = None) -> list[Fold]:
     level = [c for c in bovi if c.portion == "CTW"]
     out = []
-    for held_set, train in ((sz, level), (level, sz)):
+    for held_set, train, name in ((sz, level, "Bovi"), (level, sz, "Schwartz")):
         tab = _normative_table(train)
+        if choices is not None:
+            choices.append((CROSS, name, list(tab.table.speed_fit or [])))
         out += [_fold(CROSS, h, tab, train) for h in held_set]
     return out
 
@@ -386,6 +397,8 @@ class TGResults:
     shipped_created_by: str
     standing_check: list[tuple[str, str, float, float]] = field(default_factory=list)
     summary: dict[str, float] = field(default_factory=dict)
+    speed_fits: SpeedFits = field(default_factory=list)
+    """The cadence model each outer-fold table's inner CV chose (normative protocols)."""
 
 
 def _stats(values: list[float]) -> tuple[float, float]:
@@ -408,11 +421,12 @@ def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
     from kneectl.resources import default_table_path
 
     bovi = bovi_cycles(data_dir)
-    folds = _bovi_folds(bovi)
+    choices: SpeedFits = []
+    folds = _bovi_folds(bovi, choices)
     sz: list[TrainingCycle] = []
     if (data_dir / SCHWARTZ_FILE).exists():
         sz = schwartz_cycles(data_dir)
-        folds += _cross_folds(bovi, sz)
+        folds += _cross_folds(bovi, sz, choices)
     wbds = load_wbds(data_dir)
     recipe_s = Recipe(speed_model(data_dir, "schwartz"), wbds.cadence_steps_per_min,
                       wbds.leg_length_m)
@@ -423,7 +437,7 @@ def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
     res = TGResults(folds, _unseen(data_dir, shipped),
                     _modelled_checks(data_dir, bovi, sz, recipe_s, recipe_b),
                     inverse_dynamics_check(data_dir), shipped.created_by,
-                    standing_vs_late_stance(data_dir))
+                    standing_vs_late_stance(data_dir), speed_fits=choices)
     summ = protocol_summary(folds)
     for key, per in summ.items():
         proto, q = key.split("|")

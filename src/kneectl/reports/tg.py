@@ -44,7 +44,11 @@ def render_tg(res: TGResults) -> list[str]:
     summ = protocol_summary(res.folds)
     lines = [
         "## Trajectory Generator (knee angle and moment)", "",
-        "Tables built by regression (25 phases per cycle, cubic time equations) and evaluated "
+        "Tables built by regression (25 phases per cycle, cubic time equations; on the "
+        "normative protocols the speed dimension by regression too, the cadence model chosen "
+        "by inner cross-validation on the training curves only, see docs/trajectory.md and "
+        "the choices below; the gait-lab protocol uses the shipped recipe, whose speed "
+        "dimension is the cited speed model) and evaluated "
         "on folds that leave out whole subjects, or a whole data set (see "
         "`kneectl.evaluation.tg`); near-duplicate curves of one population are always "
         "in the same fold. Beside the TG, on the same folds: the **mean curve** (the mean of "
@@ -70,6 +74,22 @@ def render_tg(res: TGResults) -> list[str]:
         lines.append(f"| {proto} | {qn} | {n} | " + " | ".join(cells)
                      + f" | {_beats(per, tol)} | "
                      + ("yes" if per["TG"][0] <= target else "**no**") + " |")
+    if res.speed_fits:
+        lines += ["", "Cadence model chosen by each outer-fold table's inner cross-validation "
+                  "(level walking; one portion with a single training curve keeps it: "
+                  "'bins'), with its inner-CV score beside the constant's and the per-bin "
+                  "fits' (deg; N·m/kg):", "",
+                  "| protocol | table trained on | quantity | inner folds (by) | chosen | "
+                  "inner-CV chosen / constant / bins |", "|---|---|---|---|---|---|"]
+        for proto, trained, infos in res.speed_fits:
+            for i in infos:
+                if i.portion != "CTW":
+                    continue
+                spec = ".3f" if i.quantity == "angle" else ".4f"
+                sc = " / ".join(_f(i.scores.get(k, float("nan")), spec)
+                                for k in (i.chosen, "constant", "bins"))
+                lines.append(f"| {proto} | {trained} | {i.quantity} | {i.inner_folds} "
+                             f"({i.grouping}) | {i.chosen} | {sc} |")
     lines += [
         "", "'angle, first-stride offset': each method's offset learned on the same knee's "
         "first stride of the held-out subject and applied to its later strides (the first "

@@ -14,6 +14,14 @@ where the file's moment lacks the ground reaction); the angle is fitted from eve
 bin and the moment from those that have one. A speed bin with no moment at all takes the moment
 coefficients of the nearest speed bin of its portion that has them, marked in ``fallback``.
 
+**Speed dimension by regression** (:func:`fit_speed_dimension`, ``speed_fit="cv"``, the
+default): the bins' time equations are regressed on cadence per (portion, phase) and quantity -
+constant, a line with its slope shrunk toward 0 (clamped, or extrapolated a fixed span), a
+parabola, or the per-bin fits - with the model chosen per portion and quantity by inner
+cross-validation on the training cycles only (leave one subject, else one speed bin, out); the
+chosen model's values at the bins become the entries, so the file format and the O(1)
+evaluation stay. The rule was fixed before the outer folds were run: docs/trajectory.md.
+
 **Speed model** (:class:`SpeedModel`, :func:`modelled_cycles`): a table built from a few
 gait-lab recordings covers only their cadences, and with one subject per cadence its speed
 axis mostly separates subjects. The extended recipe pools the measured level-walking cycles into
@@ -459,8 +467,9 @@ def _unit_coeffs(cycles: Sequence[TrainingCycle], grid: FloatArray, n_phases: in
     k = order + 1
     out = []
     for moment in (False, True):
-        rows = [_on_grid(grid, c.cycle, c.knee_moment_nm_per_kg if moment else c.knee_angle_deg)
-                for c in cycles if not moment or c.knee_moment_nm_per_kg is not None]
+        ys = [c.knee_moment_nm_per_kg if moment else c.knee_angle_deg for c in cycles]
+        rows = [_on_grid(grid, c.cycle, y) for c, y in zip(cycles, ys, strict=True)
+                if y is not None]
         co = np.full((n_phases, k), np.nan)
         for ph in range(n_phases):
             if not rows:
@@ -633,7 +642,7 @@ def fit_speed_dimension(entries: list[Entry], cycles: Sequence[TrainingCycle],
         fold_keys = list(dict.fromkeys(u.group for u in units))
         folds = [[i for i, u in enumerate(units) if u.group == g] for g in fold_keys]
         grouping = "subject" if by_subject else "speed bin"
-        extrapolated: dict[str, tuple[FloatArray, list[FloatArray], list[FloatArray]]] = {}
+        extrapolated: dict[str, FloatArray] = {}  # quantity -> (2, n_phases, k): low, high
         for quantity in ("angle", "moment"):
             y = np.array([u.angle if quantity == "angle" else u.moment for u in units])
             cnt = np.array([u.n_cycles if quantity == "angle" else u.n_moment for u in units],
@@ -670,12 +679,13 @@ def fit_speed_dimension(entries: list[Entry], cycles: Sequence[TrainingCycle],
                          if quantity == "angle" else
                          TimeFit(angle=e.time.angle, moment=vals[j, ph].tolist()))
                     upd: dict[str, object] = {"time": t}
-                    if quantity == "moment" and e.fallback and "no moment in this bin" in e.fallback:
-                        upd["fallback"] = "moment from the cadence model (no moment in this bin)"
+                    if (quantity == "moment" and e.fallback
+                            and "no moment in this bin" in e.fallback):
+                        upd["fallback"] = ("moment from the cadence model (no moment in this "
+                                           "bin)")
                     out[b * n_phases + ph] = e.model_copy(update=upd)
             if chosen.extrapolate:
-                extrapolated[quantity] = (q[-2:], [vals[-2, ph] for ph in range(n_phases)],
-                                          [vals[-1, ph] for ph in range(n_phases)])
+                extrapolated[quantity] = vals[-2:]
         if extrapolated:
             speeds = [entries[b * n_phases].speed_steps_per_min for b in bins]
             ends = (bins[int(np.argmin(speeds))], bins[int(np.argmax(speeds))])
@@ -687,10 +697,11 @@ def fit_speed_dimension(entries: list[Entry], cycles: Sequence[TrainingCycle],
                 for ph in range(n_phases):
                     src = out[ends[side] * n_phases + ph]
                     ang, mom = src.time.angle, src.time.moment
-                    if "angle" in extrapolated and np.isfinite(extrapolated["angle"][1 + side][ph][0]):
-                        ang = extrapolated["angle"][1 + side][ph].tolist()
-                    if "moment" in extrapolated and np.isfinite(extrapolated["moment"][1 + side][ph][0]):
-                        mom = extrapolated["moment"][1 + side][ph].tolist()
+                    va, vm = extrapolated.get("angle"), extrapolated.get("moment")
+                    if va is not None and np.isfinite(va[side, ph, 0]):
+                        ang = va[side, ph].tolist()
+                    if vm is not None and np.isfinite(vm[side, ph, 0]):
+                        mom = vm[side, ph].tolist()
                     extra.append(src.model_copy(update={
                         "speed_steps_per_min": float(e_speed[side]),
                         "time": TimeFit(angle=ang, moment=mom), "n_samples": 0, "n_cycles": 0,

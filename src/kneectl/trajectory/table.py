@@ -13,7 +13,8 @@ knee angle theta (deg, flexion positive) and moment m (N·m/kg, extension positi
 Phases: the gait cycle of the prosthetic leg (heel strike to heel strike) in ``n_phases`` equal
 parts (25 by default, the granularity of the patent's Table 14). Speed: cadence in steps/min;
 between two bins the outputs of both are interpolated linearly; outside the bins the nearest bin
-is used and the output is flagged (never extrapolated).
+is used and the output is flagged (never extrapolated here; a table whose inner CV chose an
+extrapolating cadence line carries two extra bins, marked ``modelled``, see ``speed_fit``).
 
 File format (JSON, human-readable): see ``docs/trajectory.md``; validated on load.
 """
