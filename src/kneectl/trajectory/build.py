@@ -540,16 +540,17 @@ def _table_nodes(cand: _Candidate, units: Sequence[_Unit], w: FloatArray, y: Flo
     bins = sorted({u.bin for u in units})
     x = np.array([u.cadence for u in units])
     n = np.array([float(u.n_cycles) for u in units])
-    bx = np.array([float(np.average([x[i] for i, u in enumerate(units) if u.bin == b],
-                                    weights=[n[i] for i, u in enumerate(units) if u.bin == b]))
-                   for b in bins])
+    ub = np.array([u.bin for u in units])
+    members = [np.flatnonzero(ub == b) for b in bins]
+    bx = np.array([float(np.average(x[m], weights=n[m])) for m in members])
     order = np.argsort(bx)
     bins = [bins[i] for i in order]
+    members = [members[i] for i in order]
     bx = bx[order]
+    bin_w = np.array([w[m].sum(axis=0) for m in members])    # (bins, P)
     if cand.kind == "bins":
         vals = np.full((len(bins), w.shape[1], y.shape[2]), np.nan)
-        for j, b in enumerate(bins):
-            idx = [i for i, u in enumerate(units) if u.bin == b]
+        for j, idx in enumerate(members):
             wb = w[idx]
             yb = np.where(wb[:, :, None] > 0, y[idx], 0.0)
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -563,8 +564,7 @@ def _table_nodes(cand: _Candidate, units: Sequence[_Unit], w: FloatArray, y: Flo
         # a phase's nodes: the bins with data there (the model's value is defined everywhere)
     xs_out, v_out = [], []
     for p in range(w.shape[1]):
-        have = np.array([w[[i for i, u in enumerate(units) if u.bin == b], p].sum() > 0
-                         for b in bins])
+        have = bin_w[:, p] > 0
         if cand.kind != "bins" and cand.extrapolate:
             have = np.concatenate(([have.any()], have, [have.any()]))
         ok = have & np.isfinite(vals[:, p, 0])
@@ -583,7 +583,8 @@ def _inner_cv(cands: Sequence[_Candidate], units: Sequence[_Unit], w: FloatArray
         errs = []
         ok = True
         for held in folds:
-            tr = [i for i in range(len(units)) if i not in held]
+            out_ = set(held)
+            tr = [i for i in range(len(units)) if i not in out_]
             if len({units[i].bin for i in tr}) < cand.min_cadences:
                 ok = False
                 break
