@@ -22,29 +22,16 @@ import numpy as np
 
 from kneectl.recognition.portion import Portion
 from kneectl.recognition.states import HeelState, MPState
+from kneectl.reports.gait import PORTION_COLORS, shade_portions
 
 if TYPE_CHECKING:
     from kneectl.runtime.recognition import RecognitionRun
 
-PORTION_COLORS = {Portion.STA: "#d9d9d9", Portion.BTW: "#fdd49e", Portion.CTW: "#c7e9c0",
-                  Portion.ETW: "#fcbba1", Portion.SDW: "#dadaeb", Portion.SIT: "#bcbddc",
-                  Portion.SUP: "#9e9ac8"}
 STATE_COLORS = {1: "#08519c", 2: "#3182bd", 3: "#6baed6", 4: "#fd8d3c", 5: "#f16913",
                 6: "#d94801", 7: "#ffffff", 8: "#31a354", 0: "#000000"}
 SENSOR_LABELS = ("left heel (f_r1)", "left MP (f_r2)", "right heel (f_r3)", "right MP (f_r4)")
 MAX_STRIDE_S = 4.0
 DEFAULT_WINDOW_S = 8.0
-
-
-def _shade_portions(ax: Any, t: np.ndarray, portion: np.ndarray) -> None:
-    if t.size == 0:
-        return
-    edges = np.flatnonzero(np.diff(portion.astype(np.int64)) != 0) + 1
-    starts = np.concatenate(([0], edges))
-    ends = np.concatenate((edges, [len(t) - 1]))
-    for a, b in zip(starts, ends, strict=True):
-        p = Portion(int(portion[a]))
-        ax.axvspan(t[a], t[b], color=PORTION_COLORS.get(p, "#fee391"), lw=0, zorder=0)
 
 
 def default_window(run: RecognitionRun, window_s: float = DEFAULT_WINDOW_S) -> tuple[float,
@@ -118,7 +105,7 @@ def timeline_figure(run: RecognitionRun, window: tuple[float, float] | None = No
     hl, hr = run.heel_strike_times
     # overview: portions, cadence, heel strikes (not the raw loads: minutes of them are a band)
     ax = ax_all[0]
-    _shade_portions(ax, t, res.portion)
+    shade_portions(ax, t, res.portion)
     cad = np.asarray(res.cadence_steps_per_min, dtype=float)
     ax.plot(t, cad, color="k", lw=1.0, label="cadence (steps/min)")
     finite = cad[np.isfinite(cad)]
@@ -143,7 +130,7 @@ def timeline_figure(run: RecognitionRun, window: tuple[float, float] | None = No
     hs, to = res.heel_strike, res.toe_off
     for row, j in enumerate(sensors, start=1):
         ax = ax_all[row]
-        _shade_portions(ax, t[win], res.portion[win])
+        shade_portions(ax, t[win], res.portion[win])
         ax.plot(t[win], f[win, j], color="k", lw=1.0, label="normalized load")
         ax.plot(t[win], res.f_filtered[win, j], color="#6a51a3", lw=1.0, ls="--",
                 label="filtered (Eq. 4)")

@@ -54,6 +54,12 @@ class TimeUnit(StrEnum):
     ms = "ms"
 
 
+# the --time-unit option of the commands that read one recording
+TimeUnitOption = Annotated[TimeUnit, typer.Option(
+    "--time-unit", help="Unit of a CSV/Parquet frame table's t column (the schema's is s; "
+                        "ms is converted).")]
+
+
 class NanPolicy(StrEnum):
     error = "error"
     hold = "hold"
@@ -179,9 +185,7 @@ def run(
         "--window", help="Zoom window of report.html, START:END in s on the recording's clock "
                          "(default: the first 8 s; clipped to the run).", show_default=False)
     ] = None,
-    time_unit: Annotated[TimeUnit, typer.Option(
-        "--time-unit", help="Unit of a CSV/Parquet frame table's t column (the schema's is s; "
-                            "ms is converted).")] = TimeUnit.s,
+    time_unit: TimeUnitOption = TimeUnit.s,
 ) -> None:
     """The main job: the controller (PRM -> TG -> REG -> safety supervisor) on a device.
 
@@ -341,9 +345,7 @@ def recognize(
     window: Annotated[str | None, typer.Option(
         "--window", help="Zoom window of timeline.png and report.html, START:END in s "
                          "(default: the first 8 s of walking).", show_default=False)] = None,
-    time_unit: Annotated[TimeUnit, typer.Option(
-        "--time-unit", help="Unit of a CSV/Parquet frame table's t column (the schema's is s; "
-                            "ms is converted).")] = TimeUnit.s,
+    time_unit: TimeUnitOption = TimeUnit.s,
 ) -> None:
     """Run the Phase Recognition Module on one recording.
 
@@ -583,9 +585,7 @@ def trajectory(
     window: Annotated[str | None, typer.Option(
         "--window", help="Zoom window of report.html, START:END in s (default: the first "
                          "8 s; clipped to the recording).", show_default=False)] = None,
-    time_unit: Annotated[TimeUnit, typer.Option(
-        "--time-unit", help="Unit of a CSV/Parquet frame table's t column (the schema's is s; "
-                            "ms is converted).")] = TimeUnit.s,
+    time_unit: TimeUnitOption = TimeUnit.s,
 ) -> None:
     """Knee angle and moment from the Trajectory Generator, per frame.
 

@@ -164,7 +164,8 @@ def clip_window(window: tuple[float, float] | None, t: np.ndarray,
     return (a, b), note
 
 
-def _shade(ax: Any, t: np.ndarray, portion: np.ndarray) -> None:
+def shade_portions(ax: Any, t: np.ndarray, portion: np.ndarray) -> None:
+    """Shade each stretch of one portion of locomotion behind a time plot."""
     if t.size == 0:
         return
     edges = np.flatnonzero(np.diff(portion.astype(np.int64)) != 0) + 1
@@ -199,7 +200,7 @@ def cadence_png(series: GaitSeries) -> bytes:
     t = series.t
     k = _decimate(t.size)
     fig, ax = plt.subplots(figsize=(12, 2.8))
-    _shade(ax, t[k], series.portion[k])
+    shade_portions(ax, t[k], series.portion[k])
     ax.plot(t[k], series.cadence_steps_per_min[k], color="k", lw=1.0,
             label="cadence (Eq. 5, steps/min)")
     cad = np.asarray(series.cadence_steps_per_min, dtype=float)
@@ -255,7 +256,7 @@ def window_png(series: GaitSeries, window: tuple[float, float],
                      loc="left")
         row = 1
     for (label, unit, y), ax in zip(traces, ax_all[row:], strict=False):
-        _shade(ax, t[win], series.portion[win])
+        shade_portions(ax, t[win], series.portion[win])
         ax.plot(t[win], y[win], color="k", lw=1.0)
         ax.set_ylabel(f"{label}\n({unit})", fontsize=8)
     for ax in ax_all:

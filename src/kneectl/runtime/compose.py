@@ -109,30 +109,27 @@ class Insoles:
             raise InputError(f"{self.path}: the walking leg needs each foot's total vertical "
                              "force (channels L_total, R_total, as in gaitpdb); use --leg rig")
         total = (ch["L_total"] + ch["R_total"])[:self._n]
+        # force plates measure newtons, one foot at a time (the mean total is not the body
+        # weight): applied as measured; insoles are scaled to the body weight
+        plates = self.layout_name.startswith("c3d")
+        # an absurd sample (a 1e30 glitch) is the sensor's, not the world's: it must not set
+        # the scale (one of them made the whole simulated walk weightless) nor kick the
+        # simulated leg. Ten times the typical total is far above any real foot load: the
+        # body weight for plates (their median is a noise floor when the feet are mostly
+        # off them), the median total for insoles (uncalibrated newtons)
         ok = np.isfinite(total)
         if ok.any():
-            # an absurd sample (a 1e30 glitch) is the sensor's, not the world's: it must not
-            # set the scale (one of them made the whole simulated walk weightless) nor kick
-            # the simulated leg; 10 x the median total is far above any real foot load
-            med = float(np.median(total[ok]))
-            if med > 0:
-                ok &= total <= 10.0 * med
+            ref = mass_kg * 9.81 if plates else float(np.median(total[ok]))
+            if ref > 0:
+                ok &= total <= 10.0 * ref
         if not ok.any() or float(np.mean(total[ok])) <= 0:
             raise InputError(f"{self.path}: channels L_total/R_total carry no load")
-        if self.layout_name.startswith("c3d"):
-            # force plates measure newtons, one foot at a time (the mean total is not the body
-            # weight): applied as measured
-            scale = 1.0
-        else:
-            scale = mass_kg * 9.81 / float(np.mean(total[ok]))
-        force = np.nan_to_num(ch[own][:self._n], nan=0.0)
-        bad = np.flatnonzero(~ok)
-        if bad.size:
-            # the world's force holds its last plausible value over such samples (the
-            # controller still sees them in the pressures, where the supervisor must catch them)
-            force = force.copy()
-            for k in bad:
-                force[k] = force[k - 1] if k > 0 else 0.0
+        scale = 1.0 if plates else mass_kg * 9.81 / float(np.mean(total[ok]))
+        force = np.nan_to_num(ch[own][:self._n], nan=0.0)  # a new array: edited in place
+        # the world's force holds its last plausible value over such samples (the controller
+        # still sees them in the pressures, where the supervisor must catch them)
+        for k in np.flatnonzero(~ok):
+            force[k] = force[k - 1] if k > 0 else 0.0
         return np.asarray(force * scale)
 
 

@@ -574,8 +574,8 @@ class SafetySupervisor:
             prev_norm[j] = x
         # the whole insole frozen (a hung insole task that keeps sending its last frame):
         # every channel repeats its value while the pylon load cell, an independent witness,
-        # moves - quiet standing keeps both still
-        if same and self._axial == self._axial:
+        # moves - quiet standing keeps both still (without a load cell _axial stays 0: never)
+        if same:
             if self._ins_frozen_s == 0.0:
                 self._ins_frozen_ref = self._axial
                 self._ins_frozen_moved = 0.0
