@@ -37,7 +37,8 @@ from kneectl.runtime.session import run_session
 RATE = 1000  # control periods per second (the default)
 FS = 100  # the bundled recording's pressure samples per second
 IDEAL = RuntimeConfig(sim=SimSensorConfig(encoder_bits=0, velocity_noise_rad_s=0.0,
-                                          moment_noise_nm=0.0, force_noise_n=0.0))
+                                          moment_noise_nm=0.0, force_noise_n=0.0,
+                                          gyro_noise_rad_s=0.0))
 
 
 def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
@@ -578,3 +579,38 @@ def test_replay_rebuilds_the_slicing_a_logged_run_had() -> None:
     assert controller_from_manifest(old, "run.json")._slices == 2
     older = {k: v for k, v in m.items() if k != "control"}
     assert controller_from_manifest(older, "run.json")._slices == 1
+
+
+def test_simulated_thigh_gyro_reads_the_thigh_rate(tmp_path: Path) -> None:
+    """The simulated leg's thigh IMU: its gyro is the thigh angle's rate (the TG's swing rule
+    reads it) with the configured white noise, and exact with no noise."""
+    for cfg, lo, hi in ((IDEAL, 0.0, 0.008), (RuntimeConfig(), 0.009, 0.014)):
+        out = tmp_path / f"g{hi}"
+        run_closed_loop(None, None, None, leg="walking", max_duration_s=12.0, out=out,
+                        runtime=cfg)
+        tab = read_log(out)
+        th = tab.column("thigh_angle_rad").to_numpy()
+        gy = tab.column("gyro_thigh_rad_s").to_numpy()
+        assert np.isfinite(gy).all()
+        rate = np.gradient(th) * RATE
+        walking = slice(5 * RATE, None)
+        assert np.ptp(gy[walking]) > 3.0  # it walks: the thigh swings at several rad/s
+        err = gy[walking] - rate[walking]
+        # the angle's central difference is itself off by ~0.005 rad/s (the thigh
+        # accelerates within a period); the gyro's 0.01 rad/s noise adds to it
+        assert abs(float(np.mean(err))) < 0.01
+        assert lo <= float(np.std(err)) < hi
+
+
+def test_gaitpdb_body_masses_from_demographics(tmp_path: Path) -> None:
+    from kneectl.errors import InputError
+    from kneectl.evaluation.closed_loop import gaitpdb_body_masses_kg
+
+    (tmp_path / "demographics.txt").write_text(
+        "ID\tStudy\tWeight\nGaCo07\tGa\t95\nGaPt04\tGa\tNaN\nGaPt05\tGa\t51\nshort\n")
+    assert gaitpdb_body_masses_kg(tmp_path) == {"GaCo07": 95.0, "GaPt05": 51.0}
+    (tmp_path / "demographics.txt").write_text("ID\tStudy\tMass\nGaCo07\tGa\t95\n")
+    with pytest.raises(InputError, match="demographics.txt.*'Weight'"):
+        gaitpdb_body_masses_kg(tmp_path)
+    with pytest.raises(InputError, match="cannot read"):
+        gaitpdb_body_masses_kg(tmp_path / "missing")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -911,3 +912,33 @@ def test_speed_fit_config_is_data_and_validated(tmp_path: Path) -> None:
     bad.write_text("[build]\nslope_shrinkage = [0.5, 1.5]\n")
     with pytest.raises(ConfigError, match=r"tg.toml: field 'build'"):
         load_tg_config(bad)
+
+
+def test_no_swing_without_the_thigh_swinging(table: CompiledTable) -> None:
+    """A foot lifted while the thigh stands still or moves back (GaCo07_01 at 95 kg, 49.5 s:
+    a 0.19 s "swing" after a 0.36 s stance, the thigh moving back at 0.9 rad/s; the swing
+    started on it put the knee at 51 deg when the foot came down under the body) starts no
+    swing: the fraction waits at terminal stance. The swing starts in the first frame the
+    thigh swings forward at ``toe_off_thigh_rate_rad_s``; without a gyro (NaN) as before."""
+    from kneectl.trajectory.table import STANCE_HELD
+
+    por = int(Portion.CTW)
+    for rate, starts in ((-0.9, False), (0.0, False), (0.29, False), (0.3, True),
+                         (2.0, True), (math.nan, True)):
+        tg = _gate_tg(table)
+        tg.step(por, True, 120.0, None, (True, False), 0.9, rate)
+        for _ in range(40):
+            tg.step(por, False, 120.0, None, (True, True), 0.9, rate)
+        fr = [tg.step(por, False, 120.0, None, (False, True), 0.0, rate) for _ in range(20)]
+        if starts:
+            assert fr[0].cycle_fraction == pytest.approx(0.6), rate
+            assert fr[-1].cycle_fraction > 0.6, rate
+        else:
+            assert all(o.cycle_fraction <= 0.45 for o in fr), rate
+            assert all(o.cycle_fraction == pytest.approx(0.45, abs=1e-6)
+                       and o.flags & STANCE_HELD for o in fr[5:]), rate
+            # the thigh starts to swing: the swing starts there
+            o = tg.step(por, False, 120.0, None, (False, True), 0.0, 1.5)
+            assert o.cycle_fraction == pytest.approx(0.6), rate
+    with pytest.raises(ValueError, match="toe_off_thigh_rate_rad_s"):
+        TrajectoryGenerator(table, 100.0, "right", toe_off_thigh_rate_rad_s=math.inf)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from kneectl.errors import InputError
 from kneectl.plant.device import Command, SensorFrame
 from kneectl.recognition.config import PRMConfig
 from kneectl.regulation.pid import load_regulator_config
@@ -30,8 +31,14 @@ from kneectl.runtime.safety import FaultRecord
 from kneectl.runtime.session import run_session
 
 __all__ = ["DEFAULT_MASS_KG", "SAMPLE_MASS_KG", "ClosedLoopRecord", "LoopResult",
-           "closed_loop_results", "result_from_log", "run_closed_loop", "tracking_summary"]
+           "closed_loop_results", "closed_loop_results_own_mass", "gaitpdb_body_masses_kg",
+           "result_from_log", "run_closed_loop", "tracking_summary"]
 
+
+# A swing of the world's foot, for the swing-flexion figures: its recorded force below the
+# simulated leg's contact floor (20 N) for at least a quarter of a second
+SWING_FORCE_N = 20.0
+MIN_SWING_S = 0.25
 
 @dataclass
 class LoopResult:
@@ -103,6 +110,20 @@ class LoopResult:
         if flexing_only:
             m &= np.gradient(self.knee_deg) > 0
         return float(np.max(self.knee_deg[m])) if m.any() else float("nan")
+
+    def swing_peak_flexion_deg(self, max_force_n: float = SWING_FORCE_N,
+                               min_swing_s: float = MIN_SWING_S) -> np.ndarray:
+        """The largest knee flexion (deg) of each swing of the world's foot (its force below
+        ``max_force_n`` for ``min_swing_s`` or longer): a controller that kept the knee
+        straight would never buckle, and would trip its user - swing flexion must stay."""
+        if self.grf_vertical_n is None or self.t.size == 0:
+            return np.empty(0)
+        m = np.nan_to_num(self.grf_vertical_n) < max_force_n
+        d = np.diff(np.concatenate(([0], m.astype(np.int8), [0])))
+        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        n = min_swing_s * self.rate_hz
+        return np.array([float(np.max(self.knee_deg[a:b]))
+                         for a, b in zip(starts, ends, strict=True) if b - a >= n])
 
     def longest_flexed_under_load_s(self, body_weight_n: float, flexion_deg: float,
                                     share: float) -> float:
@@ -220,6 +241,7 @@ def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
     under_load = res.max_flexion_under_load_deg(bw, BUCKLE_LOAD_SHARE)
     giving_way = res.max_flexion_under_load_deg(bw, BUCKLE_LOAD_SHARE, flexing_only=True)
     held_s = res.longest_flexed_under_load_s(bw, BUCKLE_FLEXION_DEG, HELD_FLEXED_LOAD_SHARE)
+    swing = res.swing_peak_flexion_deg()
     fs = res.rate_hz
 
     def r(v: float, nd: int = 3) -> float | None:
@@ -232,6 +254,9 @@ def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
         "knee_max_flexion_under_load_deg": r(under_load, 2),
         "knee_max_flexion_while_flexing_under_load_deg": r(giving_way, 2),
         "knee_held_flexed_under_load_s": round(held_s, 3),
+        "swings": int(swing.size),
+        "knee_swing_peak_flexion_median_deg": (round(float(np.median(swing)), 2)
+                                               if swing.size else None),
         "buckle_criterion": buckle_criterion(),
         "knee_rms_error_deg": r(rms),
         "knee_rms_error_whole_run_deg": r(rms_all),
@@ -265,23 +290,94 @@ class ClosedLoopRecord:
     buckled: bool
     baseline_max_flexion_flexing_under_load_deg: float
     baseline_buckled: bool
+    mass_kg: float = DEFAULT_MASS_KG
+    side: str = "right"
+    swings: int = 0
+    swing_peak_median_deg: float = float("nan")
+    baseline_swing_peak_median_deg: float = float("nan")
+
+
+def gaitpdb_body_masses_kg(gaitpdb: Path) -> dict[str, float]:
+    """Each subject's body mass (kg) from gaitpdb's ``demographics.txt`` (tab-separated, a
+    header row with ``ID`` and ``Weight``); subjects without a finite weight are left out."""
+    path = gaitpdb / "demographics.txt"
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read: {e.strerror or e}") from None
+    if not lines:
+        raise InputError(f"{path}: empty")
+    head = [h.strip() for h in lines[0].split("\t")]
+    if "ID" not in head or "Weight" not in head:
+        raise InputError(f"{path}: the header has no 'ID' or 'Weight' column")
+    i, w = head.index("ID"), head.index("Weight")
+    out: dict[str, float] = {}
+    for ln in lines[1:]:
+        c = ln.split("\t")
+        if len(c) <= max(i, w):
+            continue
+        try:
+            m = float(c[w])
+        except ValueError:
+            continue
+        if np.isfinite(m) and m > 0:
+            out[c[i].strip()] = m
+    return out
+
+
+def _record(f: Path, mass_kg: float, side: str, baseline: bool) -> ClosedLoopRecord:
+    from kneectl.recognition.config import load_prm_config
+
+    prm = load_prm_config().model_copy(update={"prosthetic_side": side})
+    _, s = run_closed_loop(f, mass_kg, None, prm=prm)
+    b = (run_closed_loop(f, mass_kg, None, stance_envelope=False, prm=prm)[1]
+         if baseline else None)
+    starts = [x for x in s["faults"] if x["event"] == "start"
+              and x["code"] != "implausible_event"]
+    nan = float("nan")
+    return ClosedLoopRecord(
+        f.name, s["duration_s"], float(s["knee_rms_error_deg"] or np.nan),
+        float(s["knee_rms_error_vs_tg_deg"] or np.nan),
+        float(s["knee_rms_error_whole_run_deg"] or np.nan), s["knee_torque_saturated_s"],
+        tuple(f"{x['code']} at {x['t']:.2f} s" for x in starts), s["safe_state_s"],
+        float(s["knee_max_flexion_under_load_deg"] or np.nan),
+        float(s["knee_max_flexion_while_flexing_under_load_deg"] or np.nan), s["buckled"],
+        nan if b is None else float(b["knee_max_flexion_while_flexing_under_load_deg"] or nan),
+        False if b is None else b["buckled"], mass_kg, side, int(s["swings"]),
+        float(s["knee_swing_peak_flexion_median_deg"] or nan),
+        nan if b is None else float(b["knee_swing_peak_flexion_median_deg"] or nan))
+
+
+def _record_args(a: tuple[Path, float, str, bool]) -> ClosedLoopRecord:
+    return _record(*a)
+
+
+def _map_records(jobs: list[tuple[Path, float, str, bool]]) -> list[ClosedLoopRecord]:
+    """The runs on up to 2 processes (each run is deterministic and independent)."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    workers = min(2, os.cpu_count() or 1, len(jobs))
+    if workers <= 1:
+        return [_record_args(j) for j in jobs]
+    with ProcessPoolExecutor(workers) as ex:
+        return list(ex.map(_record_args, jobs))
 
 
 def closed_loop_results(gaitpdb: Path) -> list[ClosedLoopRecord]:
     """The walking leg (PID, time equations, 70 kg) on every gaitpdb recording, and the same
     with the stance envelope off (the baseline: what the envelope buys)."""
-    out = []
+    return _map_records([(f, DEFAULT_MASS_KG, "right", True)
+                         for f in sorted(gaitpdb.glob("Ga*_01.txt"))])
+
+
+def closed_loop_results_own_mass(gaitpdb: Path) -> list[ClosedLoopRecord]:
+    """The walking leg at each subject's own body mass (``demographics.txt``; 70 kg where it
+    has none), with the prosthesis on the right and on the left: the new user's run of the
+    issue that found the buckles (a heavier body loads the same knee more)."""
+    masses = gaitpdb_body_masses_kg(gaitpdb)
+    jobs = []
     for f in sorted(gaitpdb.glob("Ga*_01.txt")):
-        _, s = run_closed_loop(f, DEFAULT_MASS_KG, None)
-        _, b = run_closed_loop(f, DEFAULT_MASS_KG, None, stance_envelope=False)
-        starts = [x for x in s["faults"] if x["event"] == "start"
-                  and x["code"] != "implausible_event"]
-        out.append(ClosedLoopRecord(
-            f.name, s["duration_s"], float(s["knee_rms_error_deg"] or np.nan),
-            float(s["knee_rms_error_vs_tg_deg"] or np.nan),
-            float(s["knee_rms_error_whole_run_deg"] or np.nan), s["knee_torque_saturated_s"],
-            tuple(f"{x['code']} at {x['t']:.2f} s" for x in starts), s["safe_state_s"],
-            float(s["knee_max_flexion_under_load_deg"] or np.nan),
-            float(s["knee_max_flexion_while_flexing_under_load_deg"] or np.nan), s["buckled"],
-            float(b["knee_max_flexion_while_flexing_under_load_deg"] or np.nan), b["buckled"]))
-    return out
+        m = masses.get(f.name.split("_")[0], DEFAULT_MASS_KG)
+        jobs += [(f, m, "right", False), (f, m, "left", False)]
+    return _map_records(jobs)

@@ -202,6 +202,11 @@ class Leg(ABC):
 
     @property
     @abstractmethod
+    def thigh_rate_rad_s(self) -> float:
+        """d phi_T / dt (rad/s, knee forward positive): what a thigh IMU's gyro reads."""
+
+    @property
+    @abstractmethod
     def knee_angle_rad(self) -> float:
         """Knee flexion now (rad), without the side effects of :meth:`sense`."""
 
@@ -226,6 +231,10 @@ class KneeTestRig(Leg):
 
     @property
     def thigh_angle_rad(self) -> float:
+        return 0.0
+
+    @property
+    def thigh_rate_rad_s(self) -> float:
         return 0.0
 
     @property
@@ -299,6 +308,10 @@ class WalkingLegSim(Leg):
     @property
     def thigh_angle_rad(self) -> float:
         return self.x[2]
+
+    @property
+    def thigh_rate_rad_s(self) -> float:
+        return self.x[3]
 
     @property
     def knee_angle_rad(self) -> float:

@@ -10,7 +10,9 @@ of :mod:`kneectl.plant.leg` (walking leg or knee test rig) behind the
   quantization of :class:`~kneectl.runtime.config.SimSensorConfig` (``data/runtime.toml``
   ``[sim]``): the knee angle quantized like a 14-bit absolute joint encoder (2 pi / 2^14 =
   0.38 mrad), its rate with white noise (0.01 rad/s), the pylon load cell's moment and axial
-  force with white noise (0.2 N·m, 2 N), the thigh angle (IMU) exact; noise from
+  force with white noise (0.2 N·m, 2 N), the thigh angle (IMU) exact, on the walking leg its
+  rate (the IMU's gyro; the knee rig's clamped thigh has none) with white noise (0.01 rad/s,
+  from its own generator, so that the other sensors' noise does not depend on it); noise from
   ``random.Random(seed)`` (reproducible);
 * the **knee** applies the command's torque for one control period (ideal motor; the
   regulator's output limit is the motor's).
@@ -98,7 +100,7 @@ class SimulatedLeg(Device):
                  ankle_fraction: float = 0.25, encoder_bits: int = 14,
                  velocity_noise_rad_s: float = 0.01, moment_noise_nm: float = 0.2,
                  force_noise_n: float = 2.0, seed: int = 0, repeat: bool = False,
-                 source: str = "recording") -> None:
+                 source: str = "recording", gyro_noise_rad_s: float = 0.01) -> None:
         super().__init__()
         self.raw = np.asarray(raw, dtype=np.float64)
         self._rows = [(float(r[0]), float(r[1]), float(r[2]), float(r[3])) for r in self.raw]
@@ -117,6 +119,7 @@ class SimulatedLeg(Device):
         self.ankle_fraction = ankle_fraction
         self._q = 2.0 * math.pi / (1 << encoder_bits) if encoder_bits > 0 else 0.0
         self._sv, self._sm, self._sf = velocity_noise_rad_s, moment_noise_nm, force_noise_n
+        self._sg = gyro_noise_rad_s
         self._seed = seed
         self.repeat = repeat
         self._source = source
@@ -134,6 +137,7 @@ class SimulatedLeg(Device):
         self._k = -1
         self._fz = 0.0
         self._rng = random.Random(self._seed)
+        self._rng_gyro = random.Random(self._seed + 1)
         self._world = WorldGait(np.asarray(self._force if self._force is not None else
                                            np.zeros(self._n)), self.fs)
 
@@ -181,9 +185,16 @@ class SimulatedLeg(Device):
         fz = self._fz
         if self._sf and fz > 0.0:
             fz += g(0.0, self._sf)
+        # the walking leg's thigh IMU; the knee rig's thigh is clamped to the bench and has
+        # none (NaN: the TG's swing does not wait for a thigh that cannot swing)
+        gyro = NAN
+        if self._walking:
+            gyro = self.leg.thigh_rate_rad_s
+            if self._sg:
+                gyro += self._rng_gyro.gauss(0.0, self._sg)
         return SensorFrame(self._i / self.rate, p, k, theta, dtheta, moment,
                            self.leg.measured_torque_nm, NAN, fz, self.leg.thigh_angle_rad,
-                           NAN, NAN, k / self.fs)
+                           gyro, NAN, k / self.fs)
 
     @property
     def true_knee_angle_rad(self) -> float:

@@ -8,9 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from kneectl.evaluation.closed_loop import (
+    MIN_SWING_S,
+    SWING_FORCE_N,
     ClosedLoopRecord,
     buckle_criterion,
     closed_loop_results,
+    closed_loop_results_own_mass,
 )
 
 
@@ -18,8 +21,9 @@ def render_closed_loop(results: list[ClosedLoopRecord]) -> list[str]:
     rows = ["| recording | duration (s) | knee RMS outside / whole run (deg) | knee RMS vs the "
             "TG angle (deg) | at the torque limit (s) | hazards (safe state) | time in safe "
             "state (s) | largest flexion under load (deg) | ... while flexing: kneectl / "
-            "envelope off (deg) | buckled: kneectl / envelope off |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+            "envelope off (deg) | buckled: kneectl / envelope off | swings | median peak "
+            "swing flexion: kneectl / envelope off (deg) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         rows.append(
             f"| {r.name} | {r.duration_s:.1f} | {r.rms_deg:.2f} / {r.rms_whole_run_deg:.2f} | "
@@ -27,13 +31,17 @@ def render_closed_loop(results: list[ClosedLoopRecord]) -> list[str]:
             f"{r.safe_state_s:.2f} | {r.max_flexion_under_load_deg:.1f} | "
             f"{r.max_flexion_flexing_under_load_deg:.1f} / "
             f"{r.baseline_max_flexion_flexing_under_load_deg:.1f} | "
-            f"{'yes' if r.buckled else 'no'} / {'yes' if r.baseline_buckled else 'no'} |")
+            f"{'yes' if r.buckled else 'no'} / {'yes' if r.baseline_buckled else 'no'} | "
+            f"{r.swings} | {r.swing_peak_median_deg:.1f} / "
+            f"{r.baseline_swing_peak_median_deg:.1f} |")
     n = len(results)
     clean = sum(1 for r in results if not r.hazards)
     buckles = sum(r.buckled for r in results)
     base_buckles = sum(r.baseline_buckled for r in results)
     worst = max(results, key=lambda r: r.max_flexion_flexing_under_load_deg)
     rms = [r.rms_deg for r in results]
+    peaks = [r.swing_peak_median_deg for r in results]
+    base_peaks = [r.baseline_swing_peak_median_deg for r in results]
     return ["## Closed loop: the walking leg on whole gaitpdb recordings", "",
             "`kneectl run` (walking leg, PID, time-dependent equations, 70 kg) on each "
             "recording's full length: PRM -> TG -> PID at 1 kHz -> supervisor -> Popović's "
@@ -47,9 +55,55 @@ def render_closed_loop(results: list[ClosedLoopRecord]) -> list[str]:
             f"recordings that never needed the safe state: {clean} of {n}; largest flexion "
             f"while flexing under load {worst.max_flexion_flexing_under_load_deg:.1f} deg "
             f"({worst.name}); knee tracking RMS outside the safe state "
-            f"{np.nanmin(rms):.2f}-{np.nanmax(rms):.2f} deg", ""] + rows + [""]
+            f"{np.nanmin(rms):.2f}-{np.nanmax(rms):.2f} deg; median peak flexion of the "
+            f"world foot's swings (its force below {SWING_FORCE_N:g} N for {MIN_SWING_S:g} s "
+            "or longer: a knee kept straight would never buckle, and would trip its user) "
+            f"{np.nanmin(peaks):.1f}-{np.nanmax(peaks):.1f} deg (envelope off "
+            f"{np.nanmin(base_peaks):.1f}-{np.nanmax(base_peaks):.1f})", ""] + rows + [""]
+
+
+def render_own_mass(results: list[ClosedLoopRecord]) -> list[str]:
+    """The runs at the subjects' own masses, right and left prosthetic side side by side."""
+    by = {(r.name, r.side): r for r in results}
+    names = sorted({r.name for r in results})
+    rows = ["| recording | body mass (kg) | right: buckled | right: largest flexion under load "
+            "/ while flexing (deg) | right: hazards (safe state) | right: time in safe state "
+            "(s) | right: median peak swing flexion (deg) | left: buckled | left: largest "
+            "flexion under load / while flexing (deg) | left: hazards (safe state) | left: time "
+            "in safe state (s) | left: median peak swing flexion (deg) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n in names:
+        cells = [n, f"{by[(n, 'right')].mass_kg:g}"]
+        for side in ("right", "left"):
+            r = by[(n, side)]
+            cells += ["yes" if r.buckled else "no",
+                      f"{r.max_flexion_under_load_deg:.1f} / "
+                      f"{r.max_flexion_flexing_under_load_deg:.1f}",
+                      "; ".join(r.hazards) or "-", f"{r.safe_state_s:.2f}",
+                      f"{r.swing_peak_median_deg:.1f}"]
+        rows.append("| " + " | ".join(cells) + " |")
+    summary = []
+    for side in ("right", "left"):
+        rs = [r for r in results if r.side == side]
+        worst = max(rs, key=lambda r: r.max_flexion_flexing_under_load_deg)
+        summary.append(
+            f"- prosthesis on the {side}: buckles **{sum(r.buckled for r in rs)} of "
+            f"{len(rs)}**; recordings that never needed the safe state: "
+            f"{sum(1 for r in rs if not r.hazards)} of {len(rs)}; largest flexion while "
+            f"flexing under load {worst.max_flexion_flexing_under_load_deg:.1f} deg "
+            f"({worst.name})")
+    masses = [r.mass_kg for r in results]
+    return ["### At each subject's own body mass, prosthesis on either side", "",
+            "The same loop at the body mass in gaitpdb's `demographics.txt` (70 kg where it "
+            f"has none; {min(masses):g}-{max(masses):g} kg), with the prosthetic side the "
+            "recording's right foot and, separately, its left (`--side left`): a heavier body "
+            "loads the same knee more, and the other foot's steps are another set of steps. "
+            "The TG's thigh rule (`tg.toml` `toe_off_thigh_rate_rad_s`, docs/safety.md) was "
+            "designed on these runs (GaCo07_01 at 95 kg; GaCo01_01, GaCo05_01 and GaCo09_01 "
+            "on the left), so they too are not held out.", ""] + summary + [""] + rows + [""]
 
 
 def closed_loop_markdown(gaitpdb: Path) -> list[str]:
-    """:func:`closed_loop_results` rendered."""
-    return render_closed_loop(closed_loop_results(gaitpdb))
+    """:func:`closed_loop_results` and :func:`closed_loop_results_own_mass` rendered."""
+    return (render_closed_loop(closed_loop_results(gaitpdb))
+            + render_own_mass(closed_loop_results_own_mass(gaitpdb)))

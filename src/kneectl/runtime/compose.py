@@ -159,7 +159,8 @@ def sim_device(insoles: Insoles, leg: str, mass_kg: float, rate_hz: float,
                         prosthetic_side, encoder_bits=s.encoder_bits,
                         velocity_noise_rad_s=s.velocity_noise_rad_s,
                         moment_noise_nm=s.moment_noise_nm, force_noise_n=s.force_noise_n,
-                        seed=s.seed, repeat=repeat, source=str(insoles.path))
+                        seed=s.seed, repeat=repeat, source=str(insoles.path),
+                        gyro_noise_rad_s=s.gyro_noise_rad_s)
 
 
 def replay_device(insoles: Insoles, rate_hz: float) -> RecordingReplay:

@@ -46,6 +46,7 @@ class SimSensorConfig(StrictModel):
     velocity_noise_rad_s: float = Field(default=0.01, ge=0)
     moment_noise_nm: float = Field(default=0.2, ge=0)
     force_noise_n: float = Field(default=2.0, ge=0)
+    gyro_noise_rad_s: float = Field(default=0.01, ge=0)
     seed: int = 0
 
 

@@ -227,6 +227,9 @@ class Controller:
         self._pending: Recognition | None = None  # a sample recognized, its TG slice to come
         self._tg_fresh = False  # the TG gave a new angle in this period
         self._pending_t = 0.0
+        # the thigh gyro (rad/s) at the pending sample (NaN: none; the TG's swing rule is off,
+        # also for the buffered samples of the calibration's catch-up)
+        self._pending_thigh = math.nan
         # the slice of the last sample's work due in the next period: 0 none, 1 the PRM's
         # second half (3 slices), 2 the TG and the set point
         self._stage = 0
@@ -455,7 +458,7 @@ class Controller:
         return self._tg.step(rec.portion, rec.heel_strike[side], rec.cadence_steps_per_min,
                              f if self._use_p else None,
                              (rec.contact[side], rec.contact[1 - side]),
-                             f[self._hc] + f[self._mc])
+                             f[self._hc] + f[self._mc], math.nan)
 
     def _new_sample(self, frame: SensorFrame) -> None:
         """A new pressure sample while armed or live: the supervisor's checks, the PRM, the
@@ -464,6 +467,7 @@ class Controller:
         raw = frame.pressures
         t = frame.t
         sup = self.supervisor
+        self._pending_thigh = frame.gyro_thigh_rad_s
         valid = sup.frame(t, frame.pressure_t, raw)
         g_n = frame.grf_vertical_n
         if valid:
@@ -533,7 +537,7 @@ class Controller:
         other = contacts[1 - side]
         angle_deg, moment, tg_phase, frac, flags, cad = self._tg.step(
             rec_portion, strikes[side], rec_cad, f if self._use_p else None, (contact, other),
-            f[self._hc] + f[self._mc])
+            f[self._hc] + f[self._mc], self._pending_thigh)
         if flags & _EVENT_FLAGS:
             self.supervisor.event(t, flag_names(flags & _EVENT_FLAGS), "tg")
         portion = _PORTIONS[rec_portion]

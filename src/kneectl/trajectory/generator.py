@@ -44,7 +44,12 @@ or running on while the prosthetic foot carries the body:
   starts no second swing before the real landing; and no sooner than
   ``min_stance_s`` after the strike (a stance lasts 0.4 s or more up to 180 steps/min: a
   shorter one was found in noise, and a second swing started on it lands the foot on a
-  flexed knee).
+  flexed knee); and, with a thigh gyro (``thigh_rate_rad_s``), only while the thigh swings
+  forward at ``toe_off_thigh_rate_rad_s`` or faster: hip flexion starts the swing (in pre-swing
+  the thigh already flexes at 1-3 rad/s), and a foot that leaves the ground while the thigh
+  stands still or moves back (a shuffle, a weight shift, a stop) comes down again within
+  0.1-0.3 s - a swing started there lands on a knee flexed 40-50 deg under the body (the
+  stance waits at its end instead; flag ``stance_held``).
 
 Without contacts (C3D trials, which have no contact signal) the clock alone places the frame.
 The clock's stride time is 120 / cadence s for cadences within ``cadence_range_steps_per_min``
@@ -130,13 +135,16 @@ class TrajectoryGenerator:
     landing_hold_s : float
         ... and only once the foot's load stayed at or above ``landing_load`` this long (s)
         since the strike.
+    toe_off_thigh_rate_rad_s : float
+        ... and, given the thigh's rate (``thigh_rate_rad_s``, rad/s, forward positive; NaN:
+        unknown, the rule is off), only while it is at least this.
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
                  "_frac", "_swing", "_loaded", "terminal", "cadence_range", "_cadence",
                  "_peak_load", "_prev_own", "landing", "max_cadence_change",
                  "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames",
-                 "hold_frames", "_load_run", "_took_load")
+                 "hold_frames", "_load_run", "_took_load", "toe_off_thigh_rate")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -148,7 +156,8 @@ class TrajectoryGenerator:
                    g.terminal_stance_fraction,
                    (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min),
                    g.landing_fraction, g.max_cadence_change_per_step, g.landing_load,
-                   g.toe_off_load, g.min_stance_s, g.landing_hold_s)
+                   g.toe_off_load, g.min_stance_s, g.landing_hold_s,
+                   g.toe_off_thigh_rate_rad_s)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
@@ -156,7 +165,8 @@ class TrajectoryGenerator:
                  cadence_range_steps_per_min: tuple[float, float] = (40.0, 180.0),
                  landing_fraction: float = 0.9, max_cadence_change_per_step: float = 0.15,
                  landing_load: float = 0.25, toe_off_load: float = 0.2,
-                 min_stance_s: float = 0.25, landing_hold_s: float = 0.05) -> None:
+                 min_stance_s: float = 0.25, landing_hold_s: float = 0.05,
+                 toe_off_thigh_rate_rad_s: float = 0.3) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
@@ -182,6 +192,10 @@ class TrajectoryGenerator:
             raise ValueError(f"landing_hold_s must be >= 0, got {landing_hold_s}")
         # frames of load at or above landing_load (at least one: the old single-sample rule)
         self.hold_frames = max(1, int(round(float(landing_hold_s) * float(sampling_rate_hz))))
+        if not math.isfinite(toe_off_thigh_rate_rad_s):
+            raise ValueError(f"toe_off_thigh_rate_rad_s must be finite, got "
+                             f"{toe_off_thigh_rate_rad_s}")
+        self.toe_off_thigh_rate = float(toe_off_thigh_rate_rad_s)
         self.cadence_range = (float(cadence_range_steps_per_min[0]),
                               float(cadence_range_steps_per_min[1]))
         self.table = table
@@ -208,11 +222,13 @@ class TrajectoryGenerator:
              cadence_steps_per_min: float,
              pressures: tuple[float, float, float, float] | None = None,
              contact: tuple[bool, bool] | None = None,
-             load_prosthetic: float | None = None) -> TGOutput:
+             load_prosthetic: float | None = None,
+             thigh_rate_rad_s: float = math.nan) -> TGOutput:
         """One frame. ``contact`` (the PRM's contacts: prosthetic foot, other foot) switches
         the contact gate on for this frame; ``load_prosthetic`` (the prosthetic foot's load,
-        any unit, e.g. its heel + MP normalized pressures) paces pre-swing (see the module
-        docstring)."""
+        any unit, e.g. its heel + MP normalized pressures) paces pre-swing;
+        ``thigh_rate_rad_s`` (a thigh gyro, forward positive; NaN: none) lets the swing start
+        only with the thigh swinging (see the module docstring)."""
         flags = 0
         cad = cadence_steps_per_min
         if cad == cad:
@@ -274,6 +290,8 @@ class TrajectoryGenerator:
                 # contact gate: the clock moves the fraction, the feet decide the sub-phase
                 frac = self._frac + (1.0 / stride_frames if self._since > 0 else 0.0)
                 own, other = contact
+                # the thigh stands still or moves back (False without a gyro: NaN)
+                thigh_still = thigh_rate_rad_s < self.toe_off_thigh_rate
                 if not self._swing and own:
                     self._loaded = True
                     hold = (self.stance if other else self.terminal) - 1e-9
@@ -303,7 +321,8 @@ class TrajectoryGenerator:
                 elif not self._swing and self._loaded and self._since >= self.min_stance_frames \
                         and (load_prosthetic is None
                              or (load_prosthetic <= self.toe_off_load
-                                 and self._took_load)):
+                                 and self._took_load)) \
+                        and not thigh_still:
                     # toe-off: the contact ends after it began (the PRM's contact may start a
                     # few frames after its heel strike) and the foot has unloaded (a contact
                     # that flickers under a loaded foot - noise in quiet standing - is not a
@@ -317,10 +336,14 @@ class TrajectoryGenerator:
                 elif not self._swing:
                     # the contact is gone but no toe-off was accepted (the foot still loaded,
                     # the stance too short, or never loaded: a strike found in the noise of a
-                    # foot in the air): the clock may not carry the knee into swing flexion.
-                    # A stance that carried weight waits at its end; one that never did, at
-                    # terminal stance (the knee near extension for the real landing)
-                    hold = (self.stance if self._took_load else self.terminal) - 1e-9
+                    # foot in the air; the thigh not swinging forward: a shuffle or a weight
+                    # shift, the foot back down within 0.1-0.3 s): the clock may not carry the
+                    # knee into swing flexion.
+                    # A stance that carried weight waits at its end; one that never did, or a
+                    # foot lifted without the thigh's swing (it comes down again), at terminal
+                    # stance (the knee near extension for the landing)
+                    hold = (self.stance if self._took_load and not thigh_still
+                            else self.terminal) - 1e-9
                     if frac > hold:
                         frac = hold
                         flags |= STANCE_HELD
@@ -345,10 +368,11 @@ def generate_batch(table: CompiledTable, sampling_rate_hz: float, portion: np.nd
                    mode: str = "time",
                    contact: np.ndarray | None = None,
                    load_prosthetic: np.ndarray | None = None,
-                   config: TGConfig | None = None) -> dict[str, np.ndarray]:
+                   config: TGConfig | None = None,
+                   thigh_rate_rad_s: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The TG over whole arrays (a loop over :meth:`TrajectoryGenerator.step`); ``contact``
-    (n, 2): prosthetic foot, other foot; ``load_prosthetic`` (n,). Gate from ``config``
-    (default: the packaged ``tg.toml``)."""
+    (n, 2): prosthetic foot, other foot; ``load_prosthetic`` (n,); ``thigh_rate_rad_s`` (n,)
+    the thigh gyro (rad/s). Gate from ``config`` (default: the packaged ``tg.toml``)."""
     tg = TrajectoryGenerator.from_config(table, sampling_rate_hz, prosthetic_side, mode, config)
     n = portion.shape[0]
     out: dict[str, np.ndarray] = {
@@ -361,10 +385,12 @@ def generate_batch(table: CompiledTable, sampling_rate_hz: float, portion: np.nd
     pr = pressures.tolist() if pressures is not None else None
     ct = contact.tolist() if contact is not None else None
     ld = load_prosthetic.tolist() if load_prosthetic is not None else None
+    th = thigh_rate_rad_s.tolist() if thigh_rate_rad_s is not None else None
+    nan = math.nan
     for k in range(n):
         o = tg.step(por[k], hs[k], cad[k], None if pr is None else pr[k],
                     None if ct is None else (bool(ct[k][0]), bool(ct[k][1])),
-                    None if ld is None else float(ld[k]))
+                    None if ld is None else float(ld[k]), nan if th is None else float(th[k]))
         out["knee_angle_deg"][k] = o.knee_angle_deg
         out["knee_moment_nm_per_kg"][k] = o.knee_moment_nm_per_kg
         out["phase"][k] = o.phase
