@@ -211,6 +211,12 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "does the supervisor on a device without a pylon load cell: load on the toes in late "
         "stance then reads as an unloading foot. With a load cell (the simulated legs give an "
         "ideal one; the Open-Source Leg has one) the supervisor takes the larger of the two.",
+        "- **The thigh gyro decides when a swing may start**: with no gyro (NaN: the knee "
+        "rig, an insole-only replay) the rule is off and a shuffle step can again start a "
+        "swing that lands flexed; a gyro that reads 0 or backwards (dead, stuck, mounted "
+        "reversed) keeps every swing from starting - the knee stays at its late-stance angle "
+        "through the swing (safe under load, but the toe may catch: a trip). The supervisor "
+        "does not yet check the gyro's plausibility.",
         "- The thresholds were set on the 15 shared gaitpdb recordings (the only recordings "
         "with foot forces here) and the bundled sample; they are checked again on recordings "
         "kneectl has not seen.",
