@@ -918,17 +918,23 @@ def test_no_swing_without_the_thigh_swinging(table: CompiledTable) -> None:
     """A foot lifted while the thigh stands still or moves back (GaCo07_01 at 95 kg, 49.5 s:
     a 0.19 s "swing" after a 0.36 s stance, the thigh moving back at 0.9 rad/s; the swing
     started on it put the knee at 51 deg when the foot came down under the body) starts no
-    swing: the fraction waits at terminal stance. The swing starts in the first frame the
-    thigh swings forward at ``toe_off_thigh_rate_rad_s``; without a gyro (NaN) as before."""
+    swing: the fraction waits at terminal stance. The swing starts once the thigh swings
+    forward at ``toe_off_thigh_rate_rad_s`` in two samples in a row, within
+    ``toe_off_thigh_window_s`` of the contact's end; without a rate (NaN) as before."""
     from kneectl.trajectory.table import STANCE_HELD
 
     por = int(Portion.CTW)
-    for rate, starts in ((-0.9, False), (0.0, False), (0.29, False), (0.3, True),
-                         (2.0, True), (math.nan, True)):
+
+    def lifted(rate: float) -> TrajectoryGenerator:
         tg = _gate_tg(table)
         tg.step(por, True, 120.0, None, (True, False), 0.9, rate)
         for _ in range(40):
             tg.step(por, False, 120.0, None, (True, True), 0.9, rate)
+        return tg
+
+    for rate, starts in ((-0.9, False), (0.0, False), (0.29, False), (0.3, True),
+                         (2.0, True), (math.nan, True)):
+        tg = lifted(rate)
         fr = [tg.step(por, False, 120.0, None, (False, True), 0.0, rate) for _ in range(20)]
         if starts:
             assert fr[0].cycle_fraction == pytest.approx(0.6), rate
@@ -937,8 +943,44 @@ def test_no_swing_without_the_thigh_swinging(table: CompiledTable) -> None:
             assert all(o.cycle_fraction <= 0.45 for o in fr), rate
             assert all(o.cycle_fraction == pytest.approx(0.45, abs=1e-6)
                        and o.flags & STANCE_HELD for o in fr[5:]), rate
-            # the thigh starts to swing: the swing starts there
+            # beyond the window (0.1 s = 10 samples) the thigh's swing starts none: the foot
+            # is coming down again
+            tg.step(por, False, 120.0, None, (False, True), 0.0, 1.5)
+            o = tg.step(por, False, 120.0, None, (False, True), 0.0, 1.5)
+            assert o.cycle_fraction == pytest.approx(0.45, abs=1e-6), rate
+            # within it: one noisy sample above the threshold is no swing; two in a row are
+            tg = lifted(rate)
+            fr = [tg.step(por, False, 120.0, None, (False, True), 0.0, rate) for _ in range(5)]
+            o = tg.step(por, False, 120.0, None, (False, True), 0.0, 1.5)
+            assert o.cycle_fraction <= 0.45, rate
+            o = tg.step(por, False, 120.0, None, (False, True), 0.0, rate)
+            assert o.cycle_fraction <= 0.45, rate
+            tg.step(por, False, 120.0, None, (False, True), 0.0, 1.5)
             o = tg.step(por, False, 120.0, None, (False, True), 0.0, 1.5)
             assert o.cycle_fraction == pytest.approx(0.6), rate
+    # pre-swing had begun (the foot unloading in double support) when the foot left with the
+    # thigh moving back: the phase goes back to terminal stance (the set point's rate limit
+    # ramps the knee there) so that the foot comes down on a straight knee
+    tg = _gate_tg(table)
+    tg.step(por, True, 120.0, None, (True, False), 0.9, 2.0)
+    for _ in range(40):
+        tg.step(por, False, 120.0, None, (True, False), 0.9, 2.0)
+    pre = [tg.step(por, False, 120.0, None, (True, True), ld, -0.5)
+           for ld in np.linspace(0.9, 0.1, 10)]
+    assert pre[-1].cycle_fraction > 0.55
+    o = tg.step(por, False, 120.0, None, (False, True), 0.0, -0.5)
+    assert o.cycle_fraction == pytest.approx(0.45, abs=1e-6) and o.flags & STANCE_HELD
     with pytest.raises(ValueError, match="toe_off_thigh_rate_rad_s"):
         TrajectoryGenerator(table, 100.0, "right", toe_off_thigh_rate_rad_s=math.inf)
+    with pytest.raises(ValueError, match="toe_off_thigh_window_s"):
+        TrajectoryGenerator(table, 100.0, "right", toe_off_thigh_window_s=-1.0)
+
+
+def test_gyro_check_tolerance_is_below_the_swing_threshold() -> None:
+    """A gyro bias the plausibility check lets pass must leave a still thigh below the TG's
+    swing threshold (safety.toml [thigh_gyro] against tg.toml [gate])."""
+    from kneectl.runtime.safety import load_safety_config
+    from kneectl.trajectory.config import load_tg_config
+
+    assert (load_safety_config().thigh_gyro.agreement_tolerance_rad_s
+            < load_tg_config().gate.toe_off_thigh_rate_rad_s)

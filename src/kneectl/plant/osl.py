@@ -51,7 +51,9 @@ class OSLKnee(Device):
     joint_encoder : opensourceleg EncoderBase, optional
     loadcell : opensourceleg LoadcellBase, optional
     imu : opensourceleg IMUBase, optional
-        Its ``gyro_y`` is logged as the thigh's sagittal rate (rad/s).
+        On the socket: its ``gyro_y`` x ``thigh_gyro_sign`` is the thigh's sagittal rate
+        (rad/s, forward positive), which the TG's swing rule reads (``tg.toml``
+        ``toe_off_thigh_rate_rad_s``; without an IMU the rule is off).
     flexion_sign : {1, -1}
     current_gains : (kp, ki, kd, ff), optional
         The actuator's current loop (default: opensourceleg's ``DEFAULT_CURRENT_GAINS``).
@@ -61,10 +63,16 @@ class OSLKnee(Device):
 
     def __init__(self, actuator: Any, insoles: InsoleSource, joint_encoder: Any = None,
                  loadcell: Any = None, imu: Any = None, flexion_sign: int = 1,
-                 current_gains: tuple[float, float, float, float] | None = None) -> None:
+                 current_gains: tuple[float, float, float, float] | None = None,
+                 thigh_gyro_sign: int = 1) -> None:
         super().__init__()
         if flexion_sign not in (1, -1):
             raise ValueError("flexion_sign must be 1 or -1")
+        if thigh_gyro_sign not in (1, -1):
+            # an IMU mounted for the other side reads the thigh's swing backwards: the swing
+            # rule would then hold every real swing and start one on a shuffle's landing
+            raise ValueError("thigh_gyro_sign must be 1 or -1")
+        self.gyro_sign = float(thigh_gyro_sign)
         self.actuator = actuator
         self.insoles = insoles
         self.joint_encoder = joint_encoder
@@ -147,7 +155,7 @@ class OSLKnee(Device):
         gyro = NAN
         if self.imu is not None:
             self.imu.update()
-            gyro = float(self.imu.gyro_y)
+            gyro = self.gyro_sign * float(self.imu.gyro_y)
         p, seq = self.insoles.poll(t)
         torque = sg * float(a.motor_torque) * float(getattr(a, "gear_ratio", 1.0))
         return SensorFrame(t, p, seq, theta, dtheta, moment, torque,

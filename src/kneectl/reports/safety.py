@@ -211,12 +211,17 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "does the supervisor on a device without a pylon load cell: load on the toes in late "
         "stance then reads as an unloading foot. With a load cell (the simulated legs give an "
         "ideal one; the Open-Source Leg has one) the supervisor takes the larger of the two.",
-        "- **The thigh gyro decides when a swing may start**: with no gyro (NaN: the knee "
-        "rig, an insole-only replay) the rule is off and a shuffle step can again start a "
-        "swing that lands flexed; a gyro that reads 0 or backwards (dead, stuck, mounted "
-        "reversed) keeps every swing from starting - the knee stays at its late-stance angle "
-        "through the swing (safe under load, but the toe may catch: a trip). The supervisor "
-        "does not yet check the gyro's plausibility.",
+        "- **The thigh rate decides when a swing may start**: the gyro is used while "
+        "plausible (`[thigh_gyro]` in `safety.toml`: finite, in range, not stuck and, where "
+        "the thigh angle is known, agreeing with the angle's rate; otherwise the angle's rate "
+        "stands in, and an `implausible_event` on channel `gyro_thigh` says so while it "
+        "lasts; `summary.json` `thigh_rate_source` gives the shares). With neither (the knee "
+        "rig, an insole-only replay, the LSL device, the OSL adapter as shipped, which opens "
+        "no IMU) the rule is off and a shuffle step can again start a swing that lands "
+        "flexed. A gyro-only device cannot have its gyro checked against an angle: one that "
+        "reads 0 is caught as stuck, but one mounted reversed (`OSLKnee` `thigh_gyro_sign`) "
+        "or biased by more than the swing threshold holds real swings and starts swings on "
+        "shuffles; an IMU mirrored as a whole reverses its angle too and passes the check.",
         "- The thresholds were set on the 15 shared gaitpdb recordings (the only recordings "
         "with foot forces here) and the bundled sample; they are checked again on recordings "
         "kneectl has not seen.",

@@ -56,6 +56,7 @@ from kneectl.regulation.protocol import Regulator, build_regulator
 from kneectl.runtime.config import ControlConfig, StartupConfig
 from kneectl.runtime.safety import FaultRecord, SafetyConfig, SafetySupervisor
 from kneectl.sensing.calibration import Calibration, calibrate
+from kneectl.sensing.thigh import ThighRateMonitor
 from kneectl.trajectory.config import TGConfig
 from kneectl.trajectory.generator import TGOutput, TrajectoryGenerator
 from kneectl.trajectory.table import (
@@ -184,6 +185,8 @@ class Controller:
         PhaseRecognizer(prm_config, _PLACEHOLDER, fs, available)
         self._tg = TrajectoryGenerator.from_config(table, fs, prm_config.prosthetic_side,
                                                    tg_mode, tg_config)
+        # the thigh rate the TG's swing rule may use (the gyro while plausible)
+        self.thigh = ThighRateMonitor(safety.thigh_gyro)
         self._cal_n = max(2, int(round(self.startup.calibration_s * fs)))
         # the window, and the samples arriving while the PRM catches up (at most as many)
         self._cal_buf = np.empty((2 * self._cal_n + 2, 4))
@@ -230,6 +233,8 @@ class Controller:
         # the thigh gyro (rad/s) at the pending sample (NaN: none; the TG's swing rule is off,
         # also for the buffered samples of the calibration's catch-up)
         self._pending_thigh = math.nan
+        self.thigh.reset()
+        self._gyro_seen = False  # the gyro was plausible once (its loss is then an event)
         # the slice of the last sample's work due in the next period: 0 none, 1 the PRM's
         # second half (3 slices), 2 the TG and the set point
         self._stage = 0
@@ -467,7 +472,14 @@ class Controller:
         raw = frame.pressures
         t = frame.t
         sup = self.supervisor
-        self._pending_thigh = frame.gyro_thigh_rad_s
+        mon = self.thigh
+        self._pending_thigh = mon.step(t, frame.gyro_thigh_rad_s, frame.thigh_angle_rad)
+        if mon.plausible:
+            self._gyro_seen = True
+        elif self._gyro_seen and mon.reason:
+            # a gyro that worked and no longer does (lost, stuck, disagreeing with the angle):
+            # an event while it lasts; a device without one says so in its summary only
+            sup.event(t, f"thigh gyro not used: {mon.reason}", "gyro_thigh")
         valid = sup.frame(t, frame.pressure_t, raw)
         g_n = frame.grf_vertical_n
         if valid:

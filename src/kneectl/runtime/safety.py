@@ -58,6 +58,7 @@ from typing import Literal
 from pydantic import model_validator
 
 from kneectl._config import StrictModel, load_model, package_data_path
+from kneectl.sensing.thigh import ThighGyroConfig
 
 Action = Literal["lock", "torque_off", "reject", "stop"]
 
@@ -165,6 +166,7 @@ class SafetyConfig(StrictModel):
     limits: SafetyLimits = SafetyLimits()
     safe_state: SafeStateConfig = SafeStateConfig()
     thresholds: SafetyThresholds = SafetyThresholds()
+    thigh_gyro: ThighGyroConfig = ThighGyroConfig()
     hazards: dict[str, HazardSpec]
 
     @model_validator(mode="after")

@@ -96,6 +96,12 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
     return summary
 
 
+def _shares(counts: list[int]) -> dict[str, float]:
+    n = sum(counts)
+    names = ("gyro", "thigh_angle", "none")
+    return {k: (round(c / n, 4) if n else 0.0) for k, c in zip(names, counts, strict=True)}
+
+
 def summarize(controller: Controller, device: Device, stats: LoopStats,
               extra: dict[str, Any] | None = None) -> dict[str, Any]:
     cal = controller.calibration_
@@ -121,6 +127,9 @@ def summarize(controller: Controller, device: Device, stats: LoopStats,
             "done_at_s": _num(controller.calibrated_at_s),
             "engaged_at_s": _num(controller.engaged_at_s)},
         "calibration_error": controller.calibration_error_ or None,
+        # where the TG's swing rule got the thigh rate from (shares of the pressure samples):
+        # the gyro, the thigh angle's rate, none (the rule off)
+        "thigh_rate_source": _shares(controller.thigh.counts),
         "hazards_started": sum(1 for f in controller.faults if f.event == "start"),
         "hazard_codes": sorted({f.code for f in controller.faults if f.event == "start"}),
         "faults": [f.as_dict() for f in controller.faults],

@@ -23,6 +23,7 @@ class GateConfig(StrictModel):
     min_stance_s: float = Field(default=0.25, ge=0.0, le=1.0)
     landing_hold_s: float = Field(default=0.05, ge=0.0, le=0.5)
     toe_off_thigh_rate_rad_s: float = Field(default=0.3, ge=-10.0, le=5.0)
+    toe_off_thigh_window_s: float = Field(default=0.1, ge=0.0, le=1.0)
 
     @model_validator(mode="after")
     def _ordered(self) -> GateConfig:

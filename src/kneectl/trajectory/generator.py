@@ -44,12 +44,17 @@ or running on while the prosthetic foot carries the body:
   starts no second swing before the real landing; and no sooner than
   ``min_stance_s`` after the strike (a stance lasts 0.4 s or more up to 180 steps/min: a
   shorter one was found in noise, and a second swing started on it lands the foot on a
-  flexed knee); and, with a thigh gyro (``thigh_rate_rad_s``), only while the thigh swings
-  forward at ``toe_off_thigh_rate_rad_s`` or faster: hip flexion starts the swing (in pre-swing
-  the thigh already flexes at 1-3 rad/s), and a foot that leaves the ground while the thigh
-  stands still or moves back (a shuffle, a weight shift, a stop) comes down again within
-  0.1-0.3 s - a swing started there lands on a knee flexed 40-50 deg under the body (the
-  stance waits at its end instead; flag ``stance_held``).
+  flexed knee); and, with a thigh rate (``thigh_rate_rad_s``: the gyro, judged by
+  :class:`kneectl.sensing.thigh.ThighRateMonitor`), only while the thigh swings forward at
+  ``toe_off_thigh_rate_rad_s`` or faster in this sample and the one before (one noisy sample
+  is no swing), within ``toe_off_thigh_window_s`` of the contact's end (later, the foot is
+  coming down again: a gyro biased forward started a swing there, on the reloading foot):
+  hip flexion starts the swing (in pre-swing the thigh already flexes at 1-3
+  rad/s), and a foot that leaves the ground while the thigh stands still or moves back (a
+  shuffle, a weight shift, a stop) comes down again within 0.1-0.3 s - a swing started there
+  lands on a knee flexed 40-50 deg under the body. The phase waits at terminal stance instead
+  (flag ``stance_held``), back from pre-swing if it had got there (the set point's rate limit
+  makes that a ramp), so that the foot comes down on a straight knee.
 
 Without contacts (C3D trials, which have no contact signal) the clock alone places the frame.
 The clock's stride time is 120 / cadence s for cadences within ``cadence_range_steps_per_min``
@@ -137,14 +142,17 @@ class TrajectoryGenerator:
         since the strike.
     toe_off_thigh_rate_rad_s : float
         ... and, given the thigh's rate (``thigh_rate_rad_s``, rad/s, forward positive; NaN:
-        unknown, the rule is off), only while it is at least this.
+        unknown, the rule is off), only while it is at least this (in two samples in a row)
+    toe_off_thigh_window_s : float
+        ... and no later than this (s) after the contact ended.
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
                  "_frac", "_swing", "_loaded", "terminal", "cadence_range", "_cadence",
                  "_peak_load", "_prev_own", "landing", "max_cadence_change",
                  "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames",
-                 "hold_frames", "_load_run", "_took_load", "toe_off_thigh_rate")
+                 "hold_frames", "_load_run", "_took_load", "toe_off_thigh_rate", "_prev_thigh",
+                 "thigh_window_frames", "_off_frames")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -157,7 +165,7 @@ class TrajectoryGenerator:
                    (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min),
                    g.landing_fraction, g.max_cadence_change_per_step, g.landing_load,
                    g.toe_off_load, g.min_stance_s, g.landing_hold_s,
-                   g.toe_off_thigh_rate_rad_s)
+                   g.toe_off_thigh_rate_rad_s, g.toe_off_thigh_window_s)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
@@ -166,7 +174,8 @@ class TrajectoryGenerator:
                  landing_fraction: float = 0.9, max_cadence_change_per_step: float = 0.15,
                  landing_load: float = 0.25, toe_off_load: float = 0.2,
                  min_stance_s: float = 0.25, landing_hold_s: float = 0.05,
-                 toe_off_thigh_rate_rad_s: float = 0.3) -> None:
+                 toe_off_thigh_rate_rad_s: float = 0.3,
+                 toe_off_thigh_window_s: float = 0.1) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
@@ -196,6 +205,10 @@ class TrajectoryGenerator:
             raise ValueError(f"toe_off_thigh_rate_rad_s must be finite, got "
                              f"{toe_off_thigh_rate_rad_s}")
         self.toe_off_thigh_rate = float(toe_off_thigh_rate_rad_s)
+        if not 0.0 <= toe_off_thigh_window_s < math.inf:
+            raise ValueError(f"toe_off_thigh_window_s must be >= 0 and finite, got "
+                             f"{toe_off_thigh_window_s}")
+        self.thigh_window_frames = float(toe_off_thigh_window_s) * float(sampling_rate_hz)
         self.cadence_range = (float(cadence_range_steps_per_min[0]),
                               float(cadence_range_steps_per_min[1]))
         self.table = table
@@ -217,6 +230,8 @@ class TrajectoryGenerator:
         self._cadence_ref = math.nan  # the clock's cadence at the last accepted strike
         self._load_run = 0  # consecutive frames at or above landing_load
         self._took_load = False  # this stance carried weight (landing_hold_s)
+        self._prev_thigh = math.nan  # the previous sample's thigh rate (rad/s)
+        self._off_frames = 0  # frames since the prosthetic foot's contact ended
 
     def step(self, portion: Portion, heel_strike_prosthetic: bool,
              cadence_steps_per_min: float,
@@ -267,6 +282,19 @@ class TrajectoryGenerator:
             flags |= STRIKE_FROM_CONTACT
         if contact is not None:
             self._prev_own = contact[0]
+            self._off_frames = 0 if contact[0] else self._off_frames + 1
+        # the thigh swings forward in this sample and the one before (NaN: no rate, no rule),
+        # within toe_off_thigh_window_s of the contact's end: a swing not started by then
+        # is not started in this step (the foot is coming down again)
+        thr = thigh_rate_rad_s
+        if thr == thr:
+            pt = self._prev_thigh
+            lo = thr if pt != pt or pt > thr else pt
+            thigh_still = (lo < self.toe_off_thigh_rate
+                           or self._off_frames > self.thigh_window_frames)
+        else:
+            thigh_still = False
+        self._prev_thigh = thr
         if heel_strike_prosthetic:
             if cad == cad:
                 self._cadence_ref = cad
@@ -290,8 +318,6 @@ class TrajectoryGenerator:
                 # contact gate: the clock moves the fraction, the feet decide the sub-phase
                 frac = self._frac + (1.0 / stride_frames if self._since > 0 else 0.0)
                 own, other = contact
-                # the thigh stands still or moves back (False without a gyro: NaN)
-                thigh_still = thigh_rate_rad_s < self.toe_off_thigh_rate
                 if not self._swing and own:
                     self._loaded = True
                     hold = (self.stance if other else self.terminal) - 1e-9
