@@ -99,3 +99,32 @@ def test_report_prose_types_no_numbers() -> None:
                         found += [rest[max(0, m.start() - 25):m.end() + 25]
                                   for m in re.finditer(r"\d", rest)]
     assert not found, found
+
+
+def test_study_inputs_do_not_depend_on_the_last_bit(shared_data: Path) -> None:
+    """The study's inputs on INPUT_GRID: every input moved by one ulp either way (what another
+    CPU's vectorized arctan2 gives) rounds to the same grid value, so the chaotic saturated
+    runs - and docs/popovic1991.md - reproduce on any machine."""
+    import dataclasses
+
+    import numpy as np
+
+    from kneectl.datasets.gait_input import load_bmclab_cycle
+    from kneectl.evaluation.popovic import quantize_motion
+
+    d = shared_data / "bmclab-bmc-gait"
+    raw = load_bmclab_cycle(d / "walk2.trc", d / "walk2.forces", h_s=0.005, use_cop=True,
+                            lookahead_s=0.3)
+    rng = np.random.default_rng(0)
+    fields = ("phi_s", "phi_t", "dphi_s", "dphi_t", "ddphi_s", "ddphi_t", "inputs",
+              "cop_foot_fraction")
+
+    def ulp(a: np.ndarray) -> np.ndarray:
+        toward = np.where(rng.random(a.shape) < 0.5, -np.inf, np.inf)
+        return np.nextafter(a, toward)
+
+    moved = dataclasses.replace(raw, **{f: ulp(getattr(raw, f)) for f in fields})
+    a, b = quantize_motion(raw), quantize_motion(moved)
+    for f in fields:
+        assert not np.array_equal(getattr(raw, f), getattr(moved, f), equal_nan=True), f
+        assert np.array_equal(getattr(a, f), getattr(b, f), equal_nan=True), f

@@ -283,19 +283,42 @@ def plant_body(data_dir: Path, name: str) -> BodyParams:
     raise InputError(f"unknown plant body '{name}' (known: {', '.join(PLANT_BODIES)})")
 
 
+# The study's inputs on a grid of this step (rad, rad/s, rad/s², N, m: far below anything the
+# figures resolve). The paper's method saturating on a continuous plant is chaotic: a
+# last-bit difference in its inputs - the marker angles' arctan2 is vectorized differently on
+# CPUs with and without AVX-512 - changed its saturated share at 80 N·m from 68.9 % to 72.8 %,
+# and docs/popovic1991.md could not be reproduced on another machine. On the grid, such
+# differences round away (``tests/test_popovic_report.py`` moves every input by one ulp).
+INPUT_GRID = 1e-5
+
+
+def quantize_motion(motion: DesiredMotion, step: float = INPUT_GRID) -> DesiredMotion:
+    """``motion`` with every array but the sample times rounded to multiples of ``step``
+    (NaN stays NaN)."""
+    def q(a: Any) -> Any:
+        return np.round(np.asarray(a, dtype=np.float64) / step) * step if a is not None else a
+
+    return replace(motion, phi_s=q(motion.phi_s), phi_t=q(motion.phi_t),
+                   dphi_s=q(motion.dphi_s), dphi_t=q(motion.dphi_t),
+                   ddphi_s=q(motion.ddphi_s), ddphi_t=q(motion.ddphi_t),
+                   inputs=q(motion.inputs), cop_foot_fraction=q(motion.cop_foot_fraction))
+
+
 def load_trial(data_dir: Path, trial: str, h_s: float = 0.005,
                use_cop: bool = True) -> DesiredMotion:
-    """The desired motion and inputs of a named trial (see :func:`run_study`)."""
+    """The desired motion and inputs of a named trial (see :func:`run_study`), on the
+    :data:`INPUT_GRID` (:func:`quantize_motion`)."""
     from kneectl.errors import InputError
 
     if trial == "gait-pig":
-        return load_c3d_cycle(data_dir / "c3d-org-gait-samples" / "gait-pig.c3d", "right",
-                              h_s=h_s, use_cop=use_cop, lookahead_s=0.1)
+        return quantize_motion(load_c3d_cycle(
+            data_dir / "c3d-org-gait-samples" / "gait-pig.c3d", "right", h_s=h_s,
+            use_cop=use_cop, lookahead_s=0.1))
     if trial not in ("walk1", "walk2"):
         raise InputError(f"unknown trial '{trial}' (known: {', '.join(TRIALS)})")
     d = data_dir / "bmclab-bmc-gait"
-    return load_bmclab_cycle(d / f"{trial}.trc", d / f"{trial}.forces", h_s=h_s,
-                             use_cop=use_cop, lookahead_s=0.3)
+    return quantize_motion(load_bmclab_cycle(d / f"{trial}.trc", d / f"{trial}.forces",
+                                             h_s=h_s, use_cop=use_cop, lookahead_s=0.3))
 
 
 def run_study(data_dir: Path, limits: Sequence[float] = DEFAULT_LIMITS,
