@@ -10,10 +10,10 @@ of :mod:`kneectl.plant.leg` (walking leg or knee test rig) behind the
   quantization of :class:`~kneectl.runtime.config.SimSensorConfig` (``data/runtime.toml``
   ``[sim]``): the knee angle quantized like a 14-bit absolute joint encoder (2 pi / 2^14 =
   0.38 mrad), its rate with white noise (0.01 rad/s), the pylon load cell's moment and axial
-  force with white noise (0.2 N·m, 2 N), the thigh angle (IMU) exact, on the walking leg its
-  rate (the IMU's gyro; the knee rig's clamped thigh has none) with white noise (0.01 rad/s,
-  from its own generator, so that the other sensors' noise does not depend on it); noise from
-  ``random.Random(seed)`` (reproducible);
+  force with white noise (0.2 N·m, 2 N), on the walking leg the thigh IMU's angle exact and
+  its rate (gyro) with white noise (0.01 rad/s, from its own generator, so that the other
+  sensors' noise does not depend on it; the knee rig's clamped thigh has no IMU: NaN); noise
+  from ``random.Random(seed)`` (reproducible);
 * the **knee** applies the command's torque for one control period (ideal motor; the
   regulator's output limit is the motor's).
 
@@ -186,15 +186,16 @@ class SimulatedLeg(Device):
         if self._sf and fz > 0.0:
             fz += g(0.0, self._sf)
         # the walking leg's thigh IMU; the knee rig's thigh is clamped to the bench and has
-        # none (NaN: the TG's swing does not wait for a thigh that cannot swing)
-        gyro = NAN
+        # none (NaN angle and rate: the TG's swing does not wait for a thigh that cannot swing)
+        gyro = thigh = NAN
         if self._walking:
+            thigh = self.leg.thigh_angle_rad
             gyro = self.leg.thigh_rate_rad_s
             if self._sg:
                 gyro += self._rng_gyro.gauss(0.0, self._sg)
         return SensorFrame(self._i / self.rate, p, k, theta, dtheta, moment,
-                           self.leg.measured_torque_nm, NAN, fz, self.leg.thigh_angle_rad,
-                           gyro, NAN, k / self.fs)
+                           self.leg.measured_torque_nm, NAN, fz, thigh, gyro, NAN,
+                           k / self.fs)
 
     @property
     def true_knee_angle_rad(self) -> float:
