@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -121,3 +122,22 @@ def test_a_reversed_gyro_on_the_walking_leg_is_logged_and_not_used(
     assert s["thigh_rate_source"]["thigh_angle"] > 0.5
     assert not s["buckled"]
     assert s["knee_swing_peak_flexion_median_deg"] > 40.0
+
+
+def test_run_says_when_the_swing_rule_had_no_thigh_rate(tmp_path: Path) -> None:
+    """`kneectl run --device replay` (no thigh IMU) says on stderr that the swing did not wait
+    for the thigh; the default simulated walking leg (a thigh gyro) does not."""
+    import subprocess
+    import sys
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "kneectl.cli.app", "run", *args,
+                               "--duration", "12"], capture_output=True, text=True,
+                              timeout=300)
+
+    r = run("--device", "replay", "--out", str(tmp_path / "replay"))
+    assert r.returncode == 0, r.stderr
+    assert "no thigh rate for 100 % of the samples" in r.stderr
+    r = run("--out", str(tmp_path / "sim"))
+    assert r.returncode == 0, r.stderr
+    assert "no thigh rate" not in r.stderr

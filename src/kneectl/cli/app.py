@@ -11,7 +11,7 @@ import math
 import sys
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -245,6 +245,7 @@ def run(
         typer.echo(f"{summary['device']}: {summary['frames']} control periods at "
                    f"{summary['rate_hz']:g} Hz, {summary['deadline_misses']} deadline misses, "
                    f"{summary['hazards_started']} hazard(s); wrote {out}")
+        _thigh_note(summary)
         _stopped(summary, out)
         return
     from kneectl.apps.run import write_run
@@ -273,6 +274,7 @@ def run(
                f"{summary['frames']} periods at {summary['rate_hz']:g} Hz, "
                f"{summary['deadline_misses']} deadline misses, "
                f"compute p50 {summary['compute_us_p50']} us")
+    _thigh_note(summary)
     _stopped(summary, out)
     if summary["stop_reason"] == "plant_diverged":
         typer.echo(f"kneectl run: stopped: {summary['stop_detail']}", err=True)
@@ -281,6 +283,18 @@ def run(
         typer.echo(f"kneectl run: the knee buckled ({summary['buckle_criterion']}; "
                    f"{summary['knee_max_flexion_while_flexing_under_load_deg']} deg)", err=True)
         raise typer.Exit(3)
+
+
+def _thigh_note(summary: dict[str, Any]) -> None:
+    """Say on stderr when the TG's swing rule had no thigh rate for most of the run (a device
+    without a thigh IMU, or one whose gyro was lost or implausible; docs/safety.md)."""
+    src = summary.get("thigh_rate_source") or {}
+    none = float(src.get("none", 0.0))
+    if summary["device"] == "sim-knee-test-rig" or none <= 0.5:
+        return  # the rig's thigh is clamped: no swing to wait for
+    typer.echo(f"kneectl run: note: no thigh rate for {100 * none:.0f} % of the samples: the "
+               "TG's swing did not wait for the thigh's (a shuffle step can start a swing "
+               "that lands flexed; docs/safety.md)", err=True)
 
 
 @app.command()
