@@ -141,3 +141,23 @@ def test_run_says_when_the_swing_rule_had_no_thigh_rate(tmp_path: Path) -> None:
     r = run("--out", str(tmp_path / "sim"))
     assert r.returncode == 0, r.stderr
     assert "no thigh rate" not in r.stderr
+
+
+def test_an_absurd_thigh_angle_is_no_reference_for_the_next_rate() -> None:
+    mon = ThighRateMonitor()
+    for t, a in ((0.0, 0.0), (0.01, math.inf), (0.02, 0.001)):
+        out = mon.step(t, math.nan, a)
+    assert math.isnan(out)  # not (0.001 - inf) / dt
+    assert mon.step(0.03, math.nan, 0.002) == pytest.approx(0.1)
+
+
+def test_a_report_run_stopped_by_a_signal_is_not_taken_for_a_whole_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C during `make validate`: the session stops the current run cleanly; the report's
+    loop must stop too rather than tabulate a truncated run."""
+    from kneectl.evaluation import closed_loop as cl
+
+    monkeypatch.setattr(cl, "run_closed_loop",
+                        lambda *a, **k: (None, {"stop_reason": "SIGINT"}))
+    with pytest.raises(KeyboardInterrupt, match="stopped by SIGINT"):
+        cl._record(Path("GaCo01_01.txt"), 70.0, "right", True)

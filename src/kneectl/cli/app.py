@@ -290,7 +290,9 @@ def _thigh_note(summary: dict[str, Any]) -> None:
     without a thigh IMU, or one whose gyro was lost or implausible; docs/safety.md)."""
     src = summary.get("thigh_rate_source") or {}
     none = float(src.get("none", 0.0))
-    if summary["device"] == "sim-knee-test-rig" or none <= 0.5:
+    from kneectl.plant.leg import KneeTestRig
+
+    if summary["device"] == f"sim-{KneeTestRig.tag}" or none <= 0.5:
         return  # the rig's thigh is clamped: no swing to wait for
     typer.echo(f"kneectl run: note: no thigh rate for {100 * none:.0f} % of the samples: the "
                "TG's swing did not wait for the thigh's (a shuffle step can start a swing "

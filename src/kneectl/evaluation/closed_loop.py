@@ -20,7 +20,7 @@ import numpy as np
 
 from kneectl.errors import InputError
 from kneectl.plant.device import Command, SensorFrame
-from kneectl.recognition.config import PRMConfig
+from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.regulation.pid import load_regulator_config
 from kneectl.runtime.compose import DEFAULT_MASS_KG, SAMPLE_MASS_KG, plan_run
 from kneectl.runtime.config import RuntimeConfig
@@ -39,6 +39,12 @@ __all__ = ["DEFAULT_MASS_KG", "SAMPLE_MASS_KG", "ClosedLoopRecord", "LoopResult"
 # simulated leg's contact floor (20 N) for at least a quarter of a second
 SWING_FORCE_N = 20.0
 MIN_SWING_S = 0.25
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The runs of True in ``mask``: their first indices and one past their last."""
+    d = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
 
 @dataclass
 class LoopResult:
@@ -118,9 +124,7 @@ class LoopResult:
         straight would never buckle, and would trip its user - swing flexion must stay."""
         if self.grf_vertical_n is None or self.t.size == 0:
             return np.empty(0)
-        m = np.nan_to_num(self.grf_vertical_n) < max_force_n
-        d = np.diff(np.concatenate(([0], m.astype(np.int8), [0])))
-        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        starts, ends = _runs(np.nan_to_num(self.grf_vertical_n) < max_force_n)
         n = min_swing_s * self.rate_hz
         return np.array([float(np.max(self.knee_deg[a:b]))
                          for a, b in zip(starts, ends, strict=True) if b - a >= n])
@@ -136,9 +140,7 @@ class LoopResult:
             self.knee_deg >= flexion_deg)
         if not m.any():
             return 0.0
-        # run lengths of True
-        d = np.diff(np.concatenate(([0], m.astype(np.int8), [0])))
-        starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+        starts, ends = _runs(m)
         return float(np.max(ends - starts)) / self.rate_hz
 
 
@@ -326,12 +328,17 @@ def gaitpdb_body_masses_kg(gaitpdb: Path) -> dict[str, float]:
 
 
 def _record(f: Path, mass_kg: float, side: str, baseline: bool) -> ClosedLoopRecord:
-    from kneectl.recognition.config import load_prm_config
-
     prm = load_prm_config().model_copy(update={"prosthetic_side": side})
-    _, s = run_closed_loop(f, mass_kg, None, prm=prm)
-    b = (run_closed_loop(f, mass_kg, None, stance_envelope=False, prm=prm)[1]
-         if baseline else None)
+
+    def run(**kw: Any) -> dict[str, Any]:
+        s = run_closed_loop(f, mass_kg, None, prm=prm, **kw)[1]
+        if s["stop_reason"] in ("SIGINT", "SIGTERM"):
+            # the session stopped the run cleanly; a report must not take it for a whole one
+            raise KeyboardInterrupt(f"{f.name}: stopped by {s['stop_reason']}")
+        return s
+
+    s = run()
+    b = run(stance_envelope=False) if baseline else None
     starts = [x for x in s["faults"] if x["event"] == "start"
               and x["code"] != "implausible_event"]
     nan = float("nan")
@@ -361,7 +368,15 @@ def _map_records(jobs: list[tuple[Path, float, str, bool]]) -> list[ClosedLoopRe
     if workers <= 1:
         return [_record_args(j) for j in jobs]
     with ProcessPoolExecutor(workers) as ex:
-        return list(ex.map(_record_args, jobs))
+        futures = [ex.submit(_record_args, j) for j in jobs]
+        try:
+            return [fu.result() for fu in futures]
+        except BaseException:
+            # Ctrl-C, SIGTERM, a failed run: the queued runs are not started (the pool's exit
+            # waits only for the running ones, which stop on the same signal)
+            for fu in futures:
+                fu.cancel()
+            raise
 
 
 def closed_loop_results(gaitpdb: Path) -> list[ClosedLoopRecord]:

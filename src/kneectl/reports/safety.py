@@ -138,8 +138,10 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "or more up to 180 steps/min) would otherwise start a second swing just before the "
         "real landing, which then finds the knee flexed |",
         "| with a thigh gyro, the swing starts only while the thigh swings forward at "
-        f"{gate.toe_off_thigh_rate_rad_s:g} rad/s or more; a foot lifted without it waits "
-        "at terminal stance | TG | `tg.toml` `toe_off_thigh_rate_rad_s` | hip flexion starts "
+        f"{gate.toe_off_thigh_rate_rad_s:g} rad/s or more in two samples in a row, within "
+        f"{gate.toe_off_thigh_window_s:g} s of the contact's end; a foot lifted without it "
+        "waits at terminal stance | TG | `tg.toml` `toe_off_thigh_rate_rad_s`, "
+        "`toe_off_thigh_window_s` | hip flexion starts "
         "a swing (the thigh flexes at 1-3 rad/s at toe-off); a foot lifted with the thigh "
         "still or moving back (a shuffle, a weight shift, a stop) is down again within "
         "0.1-0.3 s, and a swing started there lands the body on a knee flexed 40-50 deg "

@@ -235,6 +235,8 @@ class Controller:
         self._pending_thigh = math.nan
         self.thigh.reset()
         self._gyro_seen = False  # the gyro was plausible once (its loss is then an event)
+        self._gyro_reason = ""  # the monitor's reason behind _gyro_detail (formatted once)
+        self._gyro_detail = ""
         # the slice of the last sample's work due in the next period: 0 none, 1 the PRM's
         # second half (3 slices), 2 the TG and the set point
         self._stage = 0
@@ -479,7 +481,10 @@ class Controller:
         elif self._gyro_seen and mon.reason:
             # a gyro that worked and no longer does (lost, stuck, disagreeing with the angle):
             # an event while it lasts; a device without one says so in its summary only
-            sup.event(t, f"thigh gyro not used: {mon.reason}", "gyro_thigh")
+            if mon.reason is not self._gyro_reason:
+                self._gyro_reason = mon.reason
+                self._gyro_detail = f"thigh gyro not used: {mon.reason}"
+            sup.event(t, self._gyro_detail, "gyro_thigh")
         valid = sup.frame(t, frame.pressure_t, raw)
         g_n = frame.grf_vertical_n
         if valid:

@@ -27,6 +27,7 @@ from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import RunLog
 from kneectl.runtime.loop import LoopStats, StopRequest, run_loop
+from kneectl.sensing.thigh import SOURCE_NAMES
 
 OUTPUTS = ("loop.parquet", "loop.arrows", "faults.jsonl", "summary.json", "run.json",
            "loop.png", "replay.json")
@@ -98,8 +99,8 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
 
 def _shares(counts: list[int]) -> dict[str, float]:
     n = sum(counts)
-    names = ("gyro", "thigh_angle", "none")
-    return {k: (round(c / n, 4) if n else 0.0) for k, c in zip(names, counts, strict=True)}
+    return {k: (round(c / n, 4) if n else 0.0)
+            for k, c in zip(SOURCE_NAMES, counts, strict=True)}
 
 
 def summarize(controller: Controller, device: Device, stats: LoopStats,

@@ -22,7 +22,8 @@ rule is off):
   IMU reverses both alike and is not caught here: ``docs/safety.md``, residual risks);
 * else NaN (the TG's rule is off).
 
-O(1) per sample, no allocation. Configuration: ``[thigh_gyro]`` in ``data/safety.toml``.
+O(1) per sample; a reason's text is formatted when it changes, not per sample.
+Configuration: ``[thigh_gyro]`` in ``data/safety.toml``.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ class ThighGyroConfig(StrictModel):
 
 # what the monitor gave the TG (counted per sample; ``summary.json`` reports the shares)
 SOURCE_GYRO, SOURCE_ANGLE, SOURCE_NONE = 0, 1, 2
+SOURCE_NAMES = ("gyro", "thigh_angle", "none")
 
 
 class ThighRateMonitor:
@@ -98,22 +100,26 @@ class ThighRateMonitor:
         :attr:`reason`."""
         c = self.cfg
         dt = t - self._t
+        if not abs(angle_rad) < math.inf:
+            angle_rad = NAN  # an absurd angle is no angle (nor the next sample's reference)
         rate = NAN
-        if angle_rad == angle_rad and abs(angle_rad) < math.inf and \
-                self._angle == self._angle and dt > 0.0:
+        if angle_rad == angle_rad and self._angle == self._angle and dt > 0.0:
             rate = (angle_rad - self._angle) / dt
         ok = gyro_rad_s == gyro_rad_s and abs(gyro_rad_s) <= c.max_rate_rad_s
         why = ""
         if not ok:
-            why = f"gyro reads {gyro_rad_s}"
+            # (the reason's text is formatted only when it changes: no string per sample)
+            why = self.reason if self.reason.startswith("gyro reads") else \
+                f"gyro reads {gyro_rad_s}"
             self._stuck = self._dis = 0.0
             self._ok_since = NAN
         else:
             step = dt if dt > 0.0 else 0.0
             self._stuck = self._stuck + step if gyro_rad_s == self._gyro else 0.0
             if self._stuck >= c.stuck_s:
+                why = (self.reason if self._bad and self.reason.startswith("gyro stuck") else
+                       f"gyro stuck at {gyro_rad_s:.3f} rad/s for {self._stuck:.2f} s")
                 self._bad = True
-                why = f"gyro stuck at {gyro_rad_s:.3f} rad/s for {self._stuck:.2f} s"
             pg = self._gyro
             if rate == rate and pg == pg and abs(pg) <= c.max_rate_rad_s:
                 # the angle's rate over the interval against the gyro's mean over it (the
@@ -122,10 +128,11 @@ class ThighRateMonitor:
                 mean = 0.5 * (gyro_rad_s + pg)
                 if abs(mean - rate) > c.agreement_tolerance_rad_s:
                     self._dis += step
-                    if self._dis >= c.disagreement_s:
-                        self._bad = True
-                        why = (f"gyro {gyro_rad_s:+.2f} rad/s against the thigh angle's "
+                    if self._dis >= c.disagreement_s and not why:
+                        why = (self.reason if self._bad and "against" in self.reason else
+                               f"gyro {gyro_rad_s:+.2f} rad/s against the thigh angle's "
                                f"{rate:+.2f} rad/s for {self._dis:.2f} s")
+                        self._bad = True
                 else:
                     # leaky: agreeing samples undo disagreement at half its rate, so that a
                     # gyro that disagrees every other sample does not pass

@@ -142,7 +142,7 @@ class TrajectoryGenerator:
         since the strike.
     toe_off_thigh_rate_rad_s : float
         ... and, given the thigh's rate (``thigh_rate_rad_s``, rad/s, forward positive; NaN:
-        unknown, the rule is off), only while it is at least this (in two samples in a row)
+        unknown, the rule is off), only while it is at least this (in two samples in a row).
     toe_off_thigh_window_s : float
         ... and no later than this (s) after the contact ended.
     """
@@ -290,10 +290,10 @@ class TrajectoryGenerator:
         if thr == thr:
             pt = self._prev_thigh
             lo = thr if pt != pt or pt > thr else pt
-            thigh_still = (lo < self.toe_off_thigh_rate
+            no_thigh_swing = (lo < self.toe_off_thigh_rate
                            or self._off_frames > self.thigh_window_frames)
         else:
-            thigh_still = False
+            no_thigh_swing = False
         self._prev_thigh = thr
         if heel_strike_prosthetic:
             if cad == cad:
@@ -348,7 +348,7 @@ class TrajectoryGenerator:
                         and (load_prosthetic is None
                              or (load_prosthetic <= self.toe_off_load
                                  and self._took_load)) \
-                        and not thigh_still:
+                        and not no_thigh_swing:
                     # toe-off: the contact ends after it began (the PRM's contact may start a
                     # few frames after its heel strike) and the foot has unloaded (a contact
                     # that flickers under a loaded foot - noise in quiet standing - is not a
@@ -368,7 +368,7 @@ class TrajectoryGenerator:
                     # A stance that carried weight waits at its end; one that never did, or a
                     # foot lifted without the thigh's swing (it comes down again), at terminal
                     # stance (the knee near extension for the landing)
-                    hold = (self.stance if self._took_load and not thigh_still
+                    hold = (self.stance if self._took_load and not no_thigh_swing
                             else self.terminal) - 1e-9
                     if frac > hold:
                         frac = hold
