@@ -13,7 +13,12 @@
   it exists;
 * ``hour_500hz_fast_s`` and the resident memory before/after: one hour of the simulated walking
   leg at 500 Hz, ``--fast`` (the recording repeated), log written;
-* ``realtime_1khz_late_p99_us``: lateness p99 of a 20 s ``--realtime`` run at 1 kHz.
+* ``realtime_1khz_late_p99_us``: lateness p99 of a 20 s ``--realtime`` run at 1 kHz;
+* ``machine_stall_*``: the machine's own stalls (a tight loop reading the clock: every gap
+  longer than ``STALL_US`` is time the process did not run - a virtual machine's timer tick,
+  another job), and ``constant_work_us_p50`` / ``_p99``: a constant pure-Python workload of the
+  controller step's mean cost timed the same way - the p99 this machine gives any step of that
+  cost, the floor under ``controller_step_us_p99``.
 
 The machine is shared (2 cores, several jobs): timings are noisy; the load average is recorded.
 """
@@ -169,7 +174,8 @@ def controller_step(split: bool = True, slices: int | None = None,
             us = _step_times(dev, frames, Path(d) / f"log{r}", control)
             np.minimum(fastest, us, out=fastest)
             loads.append(os.getloadavg()[0])
-            passes.append({"controller_step_us_p50": float(np.percentile(us, 50)),
+            passes.append({"controller_step_us_mean": float(np.mean(us)),
+                           "controller_step_us_p50": float(np.percentile(us, 50)),
                            "controller_step_us_p99": float(np.percentile(us, 99)),
                            "controller_step_sample_us_p50": float(np.percentile(us[new], 50)),
                            "controller_step_sample_us_p99": float(np.percentile(us[new], 99)),
@@ -186,6 +192,84 @@ def controller_step(split: bool = True, slices: int | None = None,
                                                 for p in passes]
     out["controller_step_load_average_1min"] = [round(v, 2) for v in loads]
     return out
+
+
+STALL_US = 8.0  # a gap between two clock reads longer than this is a stall (a read: ~0.3 us)
+
+
+def machine_stalls(seconds: float = 2.0) -> dict[str, float]:
+    """The machine's stalls: ``seconds`` of a tight loop reading ``perf_counter_ns``; every gap
+    between two reads longer than :data:`STALL_US` is time this process did not run (on a
+    virtual machine the host's timer tick; other jobs). Returns their rate (1/s), median and
+    p99 duration (us), median interval between two (us) and the share of the time lost."""
+    ns = time.perf_counter_ns
+    thr = int(STALL_US * 1e3)
+    starts: list[int] = []
+    lengths: list[int] = []
+    last = t0 = ns()
+    end = t0 + int(seconds * 1e9)
+    while last < end:
+        now = ns()
+        if now - last > thr:
+            starts.append(last)
+            lengths.append(now - last)
+        last = now
+    span = (last - t0) / 1e9
+    d = np.asarray(lengths, dtype=np.float64) / 1e3
+    gaps = np.diff(np.asarray(starts, dtype=np.float64)) / 1e3
+    return {"machine_stall_threshold_us": STALL_US,
+            "machine_stalls_per_s": round(len(d) / span, 1),
+            "machine_stall_us_p50": round(float(np.median(d)), 1) if len(d) else 0.0,
+            "machine_stall_us_p99": round(float(np.percentile(d, 99)), 1) if len(d) else 0.0,
+            "machine_stall_interval_us_p50":
+                round(float(np.median(gaps)), 1) if len(gaps) else float("inf"),
+            "machine_stolen_share": round(float(d.sum() / 1e6 / span), 4)}
+
+
+def _work(k: int) -> float:
+    s = 0.0
+    for i in range(k):
+        s = s * 0.5 + i
+    return s
+
+
+def constant_work(mean_us: float, n: int = 40000) -> dict[str, float]:
+    """A constant pure-Python workload of ``mean_us`` (its loop count calibrated on the
+    fastest of repeated calls), timed ``n`` times as :func:`_step_times` times the controller:
+    what the machine's stalls alone make of a step of that cost."""
+    import gc
+
+    ns = time.perf_counter_ns
+
+    def fastest(k: int) -> float:
+        best = float("inf")
+        for _ in range(200):
+            t0 = ns()
+            _work(k)
+            best = min(best, (ns() - t0) / 1e3)
+        return best
+
+    k = 8
+    while fastest(k) < mean_us:
+        k *= 2
+    lo, hi = k // 2, k
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if fastest(mid) < mean_us else (lo, mid)
+    dt = np.empty(n)
+    gc.collect()
+    gc.freeze()
+    try:
+        for i in range(n):
+            t0 = ns()
+            _work(hi)
+            dt[i] = ns() - t0
+    finally:
+        gc.unfreeze()
+    dt /= 1e3
+    return {"constant_work_us_mean": round(float(np.mean(dt)), 2),
+            "constant_work_us_p50": round(float(np.percentile(dt, 50)), 2),
+            "constant_work_us_p99": round(float(np.percentile(dt, 99)), 2)}
 
 
 def osl_fsm() -> float | None:
@@ -320,6 +404,16 @@ def render(b: dict[str, Any]) -> str:
         f" load average after each: "
         f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_load_average_1min', []))}) | "
         f"{b['controller_step_us_p99']:.1f} us | <= 30 us |",
+        *([f"| ... the machine's floor: a constant pure-Python workload of the step's mean cost"
+           f" ({b['controller_step_us_mean']:.1f} us) timed the same way, p50 / p99 | "
+           f"{b['constant_work_us_p50']:.1f} / {b['constant_work_us_p99']:.1f} us | - |",
+           f"| ... the machine's stalls (gaps over {b.get('machine_stall_threshold_us', 8.0):g}"
+           f" us between two clock reads in a tight loop): rate, duration p50 / p99, interval "
+           f"p50, time lost | {b['machine_stalls_per_s']:.0f} per s, "
+           f"{b['machine_stall_us_p50']:.1f} / {b['machine_stall_us_p99']:.1f} us, every "
+           f"{b['machine_stall_interval_us_p50']:.0f} us, "
+           f"{100 * b['machine_stolen_share']:.1f} % | - |"]
+          if "constant_work_us_p99" in b else []),
         f"| ... periods with a new pressure sample (its first slice; 1 in 10) p50 / p99 | "
         f"{b['controller_step_sample_us_p50']:.1f} / {b['controller_step_sample_us_p99']:.1f} us "
         "| - |",
@@ -399,9 +493,15 @@ def write_doc(b: dict[str, Any]) -> None:
 def main() -> int:
     b: dict[str, Any] = {"machine": machine(),
                          "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+    st = machine_stalls()
+    b.update(st)
+    print(f"machine stalls: {st}")
     cs = controller_step()
     b.update(cs)
     print(f"controller step: {cs} (target p50 10 us, p99 30 us)")
+    cw = constant_work(cs["controller_step_us_mean"])
+    b.update(cw)
+    print(f"a constant workload of the step's mean cost: {cw}")
     two = controller_step(slices=2)
     b.update({f"{k}_2slices": v for k, v in two.items()})
     print(f"controller step, a sample's work in two slices: {two}")
