@@ -22,3 +22,39 @@ def test_runtime_doc_block_is_generated_from_the_benchmark_json() -> None:
                 "hour_500hz_fast_s", "hour_500hz_rss_growth_mb", "realtime_1khz_late_p99_us"):
         assert key in b
     assert b["machine"]["cpu"] and b["machine"]["cores"]
+
+
+def test_machine_floor_benchmarks_measure_what_they_say() -> None:
+    """The stall probe finds the stalls it is shown (a sleep is a stall of at least its length)
+    and the constant workload costs about the mean cost it was calibrated to."""
+    import threading
+    import time
+
+    spec = importlib.util.spec_from_file_location("bench_runtime",
+                                                  ROOT / "bench" / "bench_runtime.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    # another thread holding the GIL for 2 ms every 20 ms stalls the probing loop
+    stop = threading.Event()
+
+    def hog() -> None:
+        while not stop.is_set():
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < 0.002:
+                pass
+            time.sleep(0.018)
+
+    th = threading.Thread(target=hog, daemon=True)
+    th.start()
+    try:
+        st = mod.machine_stalls(0.3)
+    finally:
+        stop.set()
+        th.join()
+    assert st["machine_stalls_per_s"] >= 10.0
+    assert st["machine_stall_us_p99"] >= st["machine_stall_us_p50"] > mod.STALL_US
+    assert 0.0 < st["machine_stolen_share"] < 1.0
+    cw = mod.constant_work(20.0, n=300)
+    assert 10.0 <= cw["constant_work_us_p50"] <= 60.0
+    assert cw["constant_work_us_p99"] >= cw["constant_work_us_p50"]
