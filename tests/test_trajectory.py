@@ -984,3 +984,40 @@ def test_gyro_check_tolerance_is_below_the_swing_threshold() -> None:
 
     assert (load_safety_config().thigh_gyro.agreement_tolerance_rad_s
             < load_tg_config().gate.toe_off_thigh_rate_rad_s)
+
+
+def test_sign_flip_test_is_the_exact_paired_permutation_test() -> None:
+    from kneectl.evaluation.tg import sign_flip_p
+
+    # hand-countable: four positive differences, one pattern in eight is as extreme each way
+    assert sign_flip_p(np.array([1.0, 1.0, 1.0, 1.0])) == 0.125
+    assert sign_flip_p(np.array([1.0, -1.0, 1.0, -1.0])) == 1.0
+    assert sign_flip_p(np.zeros(5)) == 1.0
+    assert np.isnan(sign_flip_p(np.array([np.nan])))
+    x = np.random.default_rng(7).normal(0.4, 1.0, 13)
+    # above one chunk of patterns (2**16) too: 18 differences
+    y = np.random.default_rng(8).normal(0.3, 1.0, 18)
+    stats = pytest.importorskip("scipy.stats")
+    for v in (x, y):
+        ref = stats.permutation_test((v,), np.mean, permutation_type="samples",
+                                     n_resamples=np.inf, alternative="two-sided").pvalue
+        assert sign_flip_p(v) == pytest.approx(ref, rel=1e-12)
+
+
+def test_paired_comparison_counts_ties_as_ties() -> None:
+    from kneectl.evaluation.tg import Fold, paired_comparison
+
+    def fold(tg: float, mean: float, near: float) -> Fold:
+        nan = float("nan")
+        return Fold("p", "c", "s", "CTW", 100.0, {"TG": tg, "mean curve": mean,
+                                                  "nearest curve": near},
+                    dict.fromkeys(("TG", "mean curve", "nearest curve"), nan), 0.0, 0)
+
+    folds = [fold(1.0, 2.0, 1.0 + 1e-12 * (-1) ** i) for i in range(6)]
+    got = {(p.quantity, p.baseline): p for p in paired_comparison(folds)}
+    near = got[("angle", "nearest curve")]
+    assert near.tg_better == 0 and near.p_value == 1.0 and near.verdict == "no difference shown"
+    mean = got[("angle", "mean curve")]
+    assert mean.tg_better == 6 and mean.p_value == pytest.approx(2 / 64)
+    assert mean.verdict == "TG better"
+    assert ("moment", "mean curve") not in got  # no moment anywhere: not compared

@@ -69,6 +69,8 @@ UNSEEN_ANGLE_TARGET_DEG = 6.0   # unseen gait-lab trial, shipped table, with the
 UNSEEN_ANGLE_AIM_DEG = 3.0
 
 METHODS = ("TG", "mean curve", "nearest curve")
+PAIRED_ALPHA = 0.05  # the paired comparison's two-sided level (fixed before it was first run)
+PAIRED_TIE = 1e-9    # |RMSE difference| below this is a tie (deg or N·m/kg)
 
 
 def predict_cycle(table: CompiledTable, portion: str, cadence: float, cycle: np.ndarray,
@@ -413,6 +415,78 @@ def protocol_summary(folds: list[Fold]) -> dict[str, dict[str, tuple[float, floa
         fs = [f for f in folds if f.protocol == proto]
         for q in ("angle", "angle_first_stride", "angle_shape", "moment"):
             out[f"{proto}|{q}"] = {m: _stats([getattr(f, q)[m] for f in fs]) for m in METHODS}
+    return out
+
+
+def sign_flip_p(d: np.ndarray) -> float:
+    """Two-sided p-value of the exact sign-flip (paired permutation) test that the paired
+    differences ``d`` have mean 0: the share of the ``2**n`` sign patterns whose |mean| is at
+    least the observed one (NaN without a finite difference; at most 24 differences).
+
+    Under the null hypothesis each difference is as likely positive as negative, so every
+    pattern of signs is equally likely; with n differences the smallest p-value is
+    ``2 / 2**n`` (n = 4: 0.125, so no four-curve comparison can reach 0.05).
+    """
+    v = np.asarray(d, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    n = v.size
+    if n == 0:
+        return float("nan")
+    if n > 24:
+        raise ValueError(f"sign_flip_p: {n} differences (exact test for at most 24)")
+    obs = abs(float(v.sum())) * (1 - 1e-12)
+    bits = np.arange(n, dtype=np.int64)
+    hits = 0
+    chunk = 1 << min(n, 16)
+    for start in range(0, 1 << n, chunk):
+        codes = np.arange(start, start + chunk, dtype=np.int64)[:, None]
+        signs = 1.0 - 2.0 * ((codes >> bits) & 1)
+        hits += int(np.count_nonzero(np.abs(signs @ v) >= obs))
+    return hits / float(1 << n)
+
+
+@dataclass(frozen=True)
+class Paired:
+    """The TG against one baseline over the held-out curves of a protocol and quantity."""
+
+    protocol: str
+    quantity: str
+    baseline: str
+    n: int
+    mean_difference: float
+    """Mean over the curves of TG RMSE minus the baseline's (negative: the TG is better)."""
+    tg_better: int
+    """Curves on which the TG's RMSE is the lower."""
+    p_value: float
+
+    @property
+    def verdict(self) -> str:
+        if not np.isfinite(self.p_value) or self.p_value >= PAIRED_ALPHA:
+            return "no difference shown"
+        return "TG better" if self.mean_difference < 0 else "TG worse"
+
+
+def paired_comparison(folds: list[Fold]) -> list[Paired]:
+    """Per protocol, quantity and baseline: the per-curve RMSE differences TG minus baseline,
+    their mean and the exact sign-flip test (:func:`sign_flip_p`). The curves are taken as
+    independent pairs; curves of one subject or one fold are not, so the p-values are if
+    anything too small."""
+    out = []
+    for proto in dict.fromkeys(f.protocol for f in folds):
+        fs = [f for f in folds if f.protocol == proto]
+        for q in ("angle", "angle_first_stride", "angle_shape", "moment"):
+            for base in METHODS[1:]:
+                nan = float("nan")
+                d = np.array([getattr(f, q).get("TG", nan) - getattr(f, q).get(base, nan)
+                              for f in fs])
+                d = d[np.isfinite(d)]
+                # the same prediction by two routes (stairs: one training curve) differs in
+                # the last bits only: a tie, not a win
+                d[np.abs(d) < PAIRED_TIE] = 0.0
+                if not d.size:
+                    continue
+                out.append(Paired(proto, q, base, int(d.size), float(d.mean()),
+                                  int(np.count_nonzero(d < 0)), sign_flip_p(d)))
     return out
 
 

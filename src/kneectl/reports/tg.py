@@ -13,9 +13,11 @@ from kneectl.evaluation.tg import (
     METHODS,
     MODELLED_METHODS,
     MOMENT_TARGET,
+    PAIRED_ALPHA,
     UNSEEN_ANGLE_AIM_DEG,
     UNSEEN_ANGLE_TARGET_DEG,
     TGResults,
+    paired_comparison,
     protocol_summary,
     tg_results,
 )
@@ -74,6 +76,35 @@ def render_tg(res: TGResults) -> list[str]:
         lines.append(f"| {proto} | {qn} | {n} | " + " | ".join(cells)
                      + f" | {_beats(per, tol)} | "
                      + ("yes" if per["TG"][0] <= target else "**no**") + " |")
+    pairs = paired_comparison(res.folds)
+    qnames = {"angle_shape": "angle, own offset removed",
+              "angle_first_stride": "angle, first-stride offset"}
+    lines += ["", "Is the difference more than the curves' scatter? Per protocol and quantity, "
+              "the per-curve RMSE differences TG minus baseline (negative: the TG is better), "
+              "the curves on which the TG is better, and the two-sided p-value of the exact "
+              "sign-flip test of their mean (`evaluation.tg.sign_flip_p`; level "
+              f"{PAIRED_ALPHA:g}, fixed before the test was first run). The curves are taken as "
+              "independent pairs, which curves of one subject or fold are not: the p-values "
+              "are if anything too small. With n curves the smallest possible p-value is "
+              "2 / 2^n.", "",
+              "| protocol | quantity | curves | vs mean curve: mean difference, TG better on, p "
+              "| vs nearest curve: mean difference, TG better on, p | verdict vs mean / "
+              "nearest |", "|---|---|---|---|---|---|"]
+    verdicts: dict[str, int] = {}
+    for pkey in dict.frompkeys((pr.protocol, pr.quantity) for pr in pairs):
+        two = {pr.baseline: pr for pr in pairs if (pr.protocol, pr.quantity) == pkey}
+        if set(two) != set(METHODS[1:]):
+            continue
+        spec = ".4f" if pkey[1] == "moment" else ".2f"
+        cells = [f"{two[b].mean_difference:+{spec}}, {two[b].tg_better} of {two[b].n}, "
+                 f"{two[b].p_value:.3f}" for b in METHODS[1:]]
+        for b in METHODS[1:]:
+            verdicts[two[b].verdict] = verdicts.get(two[b].verdict, 0) + 1
+        lines.append(f"| {pkey[0]} | {qnames.get(pkey[1], pkey[1])} | {two[METHODS[1]].n} | "
+                     + " | ".join(cells) + " | "
+                     + " / ".join(two[b].verdict for b in METHODS[1:]) + " |")
+    lines += ["", "- over the " + str(sum(verdicts.values())) + " comparisons: "
+              + ", ".join(f"{k} {v}" for k, v in sorted(verdicts.items()))]
     if res.speed_fits:
         lines += ["", "Cadence model chosen by each outer-fold table's inner cross-validation "
                   "(level walking; one portion with a single training curve keeps it: "
