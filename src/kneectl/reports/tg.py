@@ -91,7 +91,7 @@ def render_tg(res: TGResults) -> list[str]:
               "| vs nearest curve: mean difference, TG better on, p | verdict vs mean / "
               "nearest |", "|---|---|---|---|---|---|"]
     verdicts: dict[str, int] = {}
-    for pkey in dict.frompkeys((pr.protocol, pr.quantity) for pr in pairs):
+    for pkey in dict.fromkeys((pr.protocol, pr.quantity) for pr in pairs):
         two = {pr.baseline: pr for pr in pairs if (pr.protocol, pr.quantity) == pkey}
         if set(two) != set(METHODS[1:]):
             continue
