@@ -389,7 +389,7 @@ def test_live_status_renders_a_period() -> None:
     assert "STA" in text and "17.2 deg" in text and "12.5 N·m" in text and "2" in text
 
 
-@pytest.mark.parametrize("slices", [2, 3])
+@pytest.mark.parametrize("slices", [2, 3, 4, 5])
 def test_split_sample_work_delays_every_decision_by_exactly_slices_minus_one_periods(
         slices: int) -> None:
     """``[control] split_sample_work``: a sample's last slice (TG and set point) runs
@@ -431,7 +431,7 @@ def test_split_sample_work_delays_every_decision_by_exactly_slices_minus_one_per
     assert not np.array_equal(a[:-(d + 1), 0], b[d + 1:, 0])  # ... of exactly d periods
 
 
-@pytest.mark.parametrize("slices", [1, 2, 3])
+@pytest.mark.parametrize("slices", [1, 2, 3, 4, 5])
 def test_no_period_runs_more_than_one_slice_of_a_sample(slices: int,
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     """The cyclic executive: with the work split, no control period - live or during the
@@ -468,7 +468,7 @@ def test_no_period_runs_more_than_one_slice_of_a_sample(slices: int,
     assert c.engaged_at_s == c.engaged_at_s  # the catch-up ended, the controller took over
     # calls per period: 3 slices one call; 2 slices the PRM's (begin + finish) or the TG's;
     # unsplit the whole sample (begin + finish + TG)
-    assert worst == {1: 3, 2: 2, 3: 1}[slices]
+    assert worst == {1: 3, 2: 2, 3: 1, 4: 1, 5: 1}[slices]
     assert calls["begin"] == calls["finish"] and abs(calls["tg"] - calls["begin"]) <= 1
 
 

@@ -101,11 +101,25 @@ class PIDRegulator:
     def step(self, setpoint: float, measured: float, feedforward: float = 0.0) -> float:
         """Torque (N·m) for this sample; ``feedforward`` (e.g. the TG's moment) is added."""
         e = setpoint - measured
-        mu = self.mu + self.b0 * self.e2 + self.b1 * self.e1 + self.b2 * e
+        e1 = self.e1
+        mu = self.mu + self.b0 * self.e2 + self.b1 * e1 + self.b2 * e
         total = mu + feedforward
-        out = _clip(total, self.lo, self.hi)
-        self.mu = self._unwind(mu, out, total, e)
-        self.e2, self.e1 = self.e1, e
+        # _clip and _unwind written out (the per-period call: two frames less)
+        lo = self.lo
+        hi = self.hi
+        if total < lo:
+            out = lo
+            if e < 0:
+                mu = mu - (self.b0 + self.b1 + self.b2) * e
+        elif total > hi:
+            out = hi
+            if e > 0:
+                mu = mu - (self.b0 + self.b1 + self.b2) * e
+        else:
+            out = total
+        self.mu = mu
+        self.e2 = e1
+        self.e1 = e
         return out
 
 

@@ -38,7 +38,7 @@ class ControlConfig(StrictModel):
     than two."""
 
     split_sample_work: bool = True
-    sample_slices: int = Field(default=3, ge=2, le=3)
+    sample_slices: int = Field(default=3, ge=2, le=5)
 
 
 class SimSensorConfig(StrictModel):

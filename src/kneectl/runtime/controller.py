@@ -81,6 +81,20 @@ _WALKING = frozenset(int(p) for p in (Portion.BTW, Portion.CTW, Portion.ETW, Por
 # hand-over, driving the knee
 _STANDBY, _CATCHUP, _ARMED, _LIVE = 0, 1, 2, 3
 _PLACEHOLDER = Calibration((0.0, 0.0, 0.0, 0.0), 1.0, "given", (0.0, 0.0))
+# a sample's work after the supervisor's checks of its arrival, in pieces: the PRM's first half
+# (PhaseRecognizer.begin: normalization, filters, derivatives), its second half (.finish:
+# state machines, events, portion, cadence), the TG, the set point (the TG's output applied,
+# the rate limit, the stance envelope)
+_BEGIN, _FINISH, _TG, _SET = 1, 2, 3, 4
+SLICE_PLANS: dict[int, tuple[tuple[int, ...], tuple[tuple[int, ...], ...]]] = {
+    2: ((_BEGIN, _FINISH), ((_TG, _SET),)),
+    3: ((_BEGIN,), ((_FINISH,), (_TG, _SET))),
+    4: ((_BEGIN,), ((_FINISH,), (_TG,), (_SET,))),
+    5: ((), ((_BEGIN,), (_FINISH,), (_TG,), (_SET,))),
+}
+"""``[control] sample_slices`` -> (the pieces done in the period a sample arrives, after the
+supervisor's checks of it and the load cell; the pieces of each later period, one group per
+period)."""
 
 
 class Controller:
@@ -179,6 +193,7 @@ class Controller:
         self._slices = (min(self.control.sample_slices, self._n_ramp)
                         if self.control.split_sample_work and self._n_ramp >= 2 else 1)
         self._split = self._slices >= 2
+        self._now, self._later = SLICE_PLANS.get(self._slices, ((), ()))
         self._side = 1 if prm_config.prosthetic_side == "right" else 0
         self._hc, self._mc = (2, 3) if self._side == 1 else (0, 1)
         # the first PhaseRecognizer pays one-off costs (imports, caches): pay them here
@@ -237,10 +252,12 @@ class Controller:
         self._gyro_seen = False  # the gyro was plausible once (its loss is then an event)
         self._gyro_reason = ""  # the monitor's reason behind _gyro_detail (formatted once)
         self._gyro_detail = ""
-        # the slice of the last sample's work due in the next period: 0 none, 1 the PRM's
-        # second half (3 slices), 2 the TG and the set point
+        # the slice of the last sample's work due in the next period: 0 none, k the k-th
+        # group of SLICE_PLANS's later pieces
         self._stage = 0
+        self._raw: tuple[float, float, float, float] | None = None  # a valid sample, not begun
         self._begun = False  # the pending sample went through PhaseRecognizer.begin
+        self._tg_out: TGOutput | None = None  # its TG output, not applied yet
         self._cu_stage = 0  # the catch-up's slice of its current buffered sample
         self._cu_rec: Recognition | None = None
         self._gait = GaitState(engaged=self._prm is not None)
@@ -273,12 +290,9 @@ class Controller:
             # the next slice of the last sample's work (split_sample_work); before a new
             # sample's first slice, so that the order of the work never changes (a sample
             # that comes early gets the remaining slices now)
-            if stage == 1:
-                self._slice_prm()
-                if new:
-                    self._slice_set()
-            else:
-                self._slice_set()
+            self._slice(stage)
+            while new and self._stage:
+                self._slice(self._stage)
         if new:
             self._seq = frame.pressure_seq
             self._gait_t = frame.t
@@ -424,7 +438,7 @@ class Controller:
                 elif slices == 2:
                     self._cu_rec = prm.step(raw)
                     self._cu_stage = 2
-                else:
+                else:  # 3 or more: the PRM's halves and the TG, one per period
                     prm.begin(raw)
                     self._cu_stage = 1
             elif st == 1:
@@ -491,22 +505,16 @@ class Controller:
             prm = self._prm
             if prm is None:
                 raise RuntimeError("the PRM runs only once calibrated")
-            if self._slices == 3:
-                prm.begin(raw)
-                self._begun = True
+            if self._split:
+                self._raw = raw
+                self._pending_t = t
+                for piece in self._now:
+                    self._piece(piece)
                 if g_n == g_n:
                     sup.axial_load(t, g_n / self._bw)  # the pylon load cell's axial force
                 self._stage = 1
-                self._pending_t = t
                 return
             rec = prm.step(raw)
-            if self._split:
-                if g_n == g_n:
-                    sup.axial_load(t, g_n / self._bw)  # the pylon load cell's axial force
-                self._pending = rec
-                self._stage = 2
-                self._pending_t = t
-                return
             self._sample_tg(t, rec)
             if g_n == g_n:
                 sup.axial_load(t, g_n / self._bw)
@@ -520,41 +528,74 @@ class Controller:
         if self._split:
             # its set point in the same later period too, so that every sample's takes effect
             # at the same point of its periods
+            self._raw = None
             self._pending = None
             self._begun = False
-            self._stage = 1 if self._slices == 3 else 2
+            self._tg_out = None
             self._pending_t = t
+            for piece in self._now:
+                self._piece(piece)
+            self._stage = 1
             return
         self._update_target(t)
 
-    def _slice_prm(self) -> None:
-        """The second slice of a sample's work (3 slices): the PRM's second half."""
-        prm = self._prm
-        if self._begun and prm is not None:
-            self._pending = prm.finish()
-        self._begun = False
-        self._stage = 2
+    def _slice(self, k: int) -> None:
+        """The ``k``-th later slice of the pending sample's work (``SLICE_PLANS``)."""
+        later = self._later
+        self._stage = k + 1 if k < len(later) else 0
+        for piece in later[k - 1]:
+            self._piece(piece)
 
-    def _slice_set(self) -> None:
-        """The last slice of a sample's work: the TG and the set point."""
-        self._stage = 0
-        if self._pending is not None:
-            self._sample_tg(self._pending_t, self._pending)
-        self._update_target(self._pending_t)
+    def _piece(self, piece: int) -> None:
+        """One piece of the pending sample's work; a piece with nothing to work on (a sample
+        the supervisor rejected) does nothing, except the set point's, which always runs."""
+        if piece == _BEGIN:
+            raw = self._raw
+            prm = self._prm
+            if raw is not None and prm is not None:
+                prm.begin(raw)
+                self._begun = True
+            self._raw = None
+        elif piece == _FINISH:
+            prm = self._prm
+            if self._begun and prm is not None:
+                self._pending = prm.finish()
+            self._begun = False
+        elif piece == _TG:
+            rec = self._pending
+            if rec is not None:
+                self._tg_out = self._tg_piece(rec)
+        else:
+            rec = self._pending
+            out = self._tg_out
+            if rec is not None and out is not None:
+                self._apply_tg(self._pending_t, rec, out)
+            self._tg_out = None
+            self._update_target(self._pending_t)
+
+    def _tg_piece(self, rec: Recognition) -> TGOutput:
+        """The TG on a recognized sample (the call of :meth:`_tg_step` written out: the
+        recognition unpacked once, on the control path)."""
+        f, _, _, rec_portion, strikes, _, contacts, rec_cad, _ = rec
+        side = self._side
+        return self._tg.step(rec_portion, strikes[side], rec_cad, f if self._use_p else None,
+                             (contacts[side], contacts[1 - side]), f[self._hc] + f[self._mc],
+                             self._pending_thigh)
 
     def _sample_tg(self, t: float, rec: Recognition) -> None:
-        """The TG and the set point for a recognized sample received at ``t`` (s) (the TG's
-        call of :meth:`_tg_step` written out: the recognition and the TG output unpacked once,
-        on the control path)."""
+        """The TG and its output applied, for a recognized sample received at ``t`` (s)."""
+        self._apply_tg(t, rec, self._tg_piece(rec))
+
+    def _apply_tg(self, t: float, rec: Recognition, out: TGOutput) -> None:
+        """The TG's output ``out`` for the recognized sample ``rec`` received at ``t`` (s):
+        the TG angle and the feed-forward, the gait state, the TG's rejected events logged."""
         self._pending = None
         self._tg_fresh = True  # the hand-over compares the knee with this TG angle
-        f, _, rec_phase, rec_portion, strikes, _, contacts, rec_cad, _ = rec
+        _, _, rec_phase, rec_portion, _, _, contacts, _, _ = rec
         side = self._side
         contact = contacts[side]
         other = contacts[1 - side]
-        angle_deg, moment, tg_phase, frac, flags, cad = self._tg.step(
-            rec_portion, strikes[side], rec_cad, f if self._use_p else None, (contact, other),
-            f[self._hc] + f[self._mc], self._pending_thigh)
+        angle_deg, moment, tg_phase, frac, flags, cad = out
         if flags & _EVENT_FLAGS:
             self.supervisor.event(t, flag_names(flags & _EVENT_FLAGS), "tg")
         portion = _PORTIONS[rec_portion]
