@@ -33,8 +33,11 @@ class ControlConfig(StrictModel):
     second half (state machines, gait events, portion) in the next; the TG and the set-point
     update in the one after - two control periods of added set-point latency (2 ms at 1 kHz
     against the 10 ms between 100 Hz samples). With 2: the PRM in the first, the TG and the
-    set point in the second (one period). The start-up catch-up then runs one slice per
-    period too. At most as many slices as control periods per sample; none with fewer
+    set point in the second (one period). With 4: as 3, the TG and the set point in periods
+    of their own; with 5: as 4, the PRM's first half in the period after the arrival's checks
+    (``runtime.controller.SLICE_PLANS``; each slice more is one period more of set-point
+    latency). The start-up catch-up then runs one slice
+    per period too. At most as many slices as control periods per sample; none with fewer
     than two."""
 
     split_sample_work: bool = True
