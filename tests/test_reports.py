@@ -136,3 +136,41 @@ def test_recognize_report_uses_the_summary(tmp_path: Path) -> None:
     doc = recognize_report(run, summary(run), (5.0, 12.0)).decode()
     _self_contained(doc)
     _sections(doc)
+
+
+def test_an_interrupted_closed_loop_report_stops_its_runs_at_once(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C or SIGTERM in the parent of the closed-loop report's pool: no run continues (a
+    worker whose run gets no signal used to finish it, and the next one it had been handed:
+    a minute or more before the command exited)."""
+    import multiprocessing
+    import signal
+    import time
+
+    from kneectl.evaluation import closed_loop as cl
+
+    if multiprocessing.get_start_method() != "fork":
+        pytest.skip("the stand-in runs reach the workers by fork only")
+
+    def endless(*a: object) -> object:
+        time.sleep(300)  # a run that never ends on its own, and gets no signal
+        raise AssertionError("not stopped")
+
+    def alarm(*a: object) -> None:
+        raise KeyboardInterrupt("test")
+
+    monkeypatch.setattr(cl, "_record", endless)
+    old = signal.signal(signal.SIGALRM, alarm)
+    t0 = time.monotonic()
+    signal.setitimer(signal.ITIMER_REAL, 1.5)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            cl._map_records([(Path("x.txt"), 70.0, "right", False)] * 6)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, old)
+    assert time.monotonic() - t0 < 30.0
+    deadline = time.monotonic() + 10.0
+    while multiprocessing.active_children() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in multiprocessing.active_children() if p.is_alive()]

@@ -367,16 +367,22 @@ def _map_records(jobs: list[tuple[Path, float, str, bool]]) -> list[ClosedLoopRe
     workers = min(2, os.cpu_count() or 1, len(jobs))
     if workers <= 1:
         return [_record_args(j) for j in jobs]
-    with ProcessPoolExecutor(workers) as ex:
+    ex = ProcessPoolExecutor(workers)
+    try:
         futures = [ex.submit(_record_args, j) for j in jobs]
-        try:
-            return [fu.result() for fu in futures]
-        except BaseException:
-            # Ctrl-C, SIGTERM, a failed run: the queued runs are not started (the pool's exit
-            # waits only for the running ones, which stop on the same signal)
-            for fu in futures:
-                fu.cancel()
-            raise
+        out = [fu.result() for fu in futures]
+    except BaseException:
+        # Ctrl-C, SIGTERM (which the CLI turns into an exception in this process only), a
+        # failed run: no run more. The pool has already handed a worker its next run (its
+        # queue runs one ahead), and a run that gets no signal takes a minute, so the
+        # workers are killed (their runs write only to temporary folders)
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        ex.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.kill()
+        raise
+    ex.shutdown()
+    return out
 
 
 def closed_loop_results(gaitpdb: Path) -> list[ClosedLoopRecord]:
