@@ -193,7 +193,9 @@ def _csv_file(path: Path, sep: str = ",", scale: float = 1.0, bad: str | None = 
     t = np.arange(0.0, 5.0, 0.01)
     rows = [sep.join(["t", "fr1", "fr2", "fr3", "fr4"])]
     for k, x in enumerate(t):
-        v = [f"{x * scale:.6f}", f"{1 + np.sin(6 * x):.4f}", "1", f"{1 + np.cos(6 * x):.4f}", "1"]
+        # every sensor changes (a constant one is refused as dead by the calibration)
+        v = [f"{x * scale:.6f}", f"{1 + np.sin(6 * x):.4f}", f"{1 + 0.5 * np.sin(6 * x + 1):.4f}",
+             f"{1 + np.cos(6 * x):.4f}", f"{1 + 0.5 * np.cos(6 * x + 1):.4f}"]
         if bad is not None and k == 10:
             v[2] = bad
         rows.append(sep.join(v))

@@ -19,7 +19,9 @@ Recordings here rarely contain a calibration trial, so :func:`calibrate` looks f
 
 The zero value is taken as the 1st percentile of each sensor over the recording (each sensor is
 unloaded during its foot's swing); a separate zero-calibration recording can be given instead.
-``method = "quiet_standing"`` without a quiet span is an error, never a silent guess.
+``method = "quiet_standing"`` without a quiet span is an error, never a silent guess, and so are
+a recording in which a foot never unloads (standing only: its least values are the standing
+load, not the zero; :func:`unloaded_share`) and a sensor that never changes (dead or stuck).
 """
 
 from __future__ import annotations
@@ -43,6 +45,13 @@ class CalibrationConfig(StrictModel):
     quiet_max_relative_range: float = Field(default=0.10, gt=0.0)
     quiet_min_foot_share: float = Field(default=0.15, ge=0.0, le=0.5)
     zero_percentile: float = Field(default=1.0, ge=0.0, le=100.0)
+    # the zero values need each foot in the air for a while (FIG. 16): a foot is taken to
+    # unload when, in some window of unloaded_window_s, it spends min_unloaded_share of the
+    # time within unloaded_band of that window's range above its least value (a swing); quiet
+    # standing, even with sway, never does (its least values are noise)
+    unloaded_window_s: float = Field(default=5.0, gt=0.0)
+    unloaded_band: float = Field(default=0.10, gt=0.0, lt=1.0)
+    min_unloaded_share: float = Field(default=0.15, ge=0.0, lt=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,6 +191,58 @@ def check_feet_loaded(raw: FloatArray, available: tuple[bool, bool, bool, bool],
                     f"{other:.3g} on the other foot): a dead or disconnected sensor?")
 
 
+DEAD_SENSOR_SHARE = 0.01
+"""A sensor whose range (99th minus 1st percentile) is at most this share of the largest other
+sensor's is dead or stuck (the least over the shared recordings' 5 s windows is 0.058)."""
+
+
+def unloaded_share(x: FloatArray, sampling_rate_hz: float, cfg: CalibrationConfig) -> float:
+    """The largest share, over consecutive windows of ``cfg.unloaded_window_s`` (the whole of a
+    shorter ``x``), of a foot's samples within ``cfg.unloaded_band`` of the window's range
+    (99th minus 1st percentile) above its least value (1st percentile): about the swing's
+    share of the gait cycle (0.24-0.43 over the shared gaitpdb recordings' windows) where the
+    foot walks, a few per cent where it stands (the least values then are noise). 0 for a
+    foot that never changes."""
+    w = max(2, int(round(cfg.unloaded_window_s * sampling_rate_hz)))
+    n = x.shape[0]
+    best = 0.0
+    for a in range(0, max(1, n - w + 1), w):
+        seg = x[a:a + w] if n >= w else x
+        lo, hi = np.percentile(seg, (1.0, 99.0))
+        if hi > lo:
+            best = max(best, float(np.mean(seg - lo <= cfg.unloaded_band * (hi - lo))))
+    return best
+
+
+def _check_sensors(x: FloatArray, available: tuple[bool, bool, bool, bool],
+                   sampling_rate_hz: float, cfg: CalibrationConfig, zero_given: bool,
+                   source: str) -> None:
+    """Refuse what cannot be calibrated: a sensor that never changes while another does, and
+    (without given zero values) a foot that never unloads."""
+    rng = {j: float(np.percentile(x[:, j], 99) - np.percentile(x[:, j], 1))
+           for j in range(4) if available[j]}
+    for j, r in rng.items():
+        others = [v for k, v in rng.items() if k != j]
+        if others and max(others) > 0 and r <= DEAD_SENSOR_SHARE * max(others):
+            k = max((k for k in rng if k != j), key=lambda k: rng[k])
+            raise CalibrationError(
+                f"{source}: sensor fr{j + 1} does not change (range {r:.3g} against "
+                f"{rng[k]:.3g} on fr{k + 1}): a dead or stuck sensor? (calibration refused)")
+    if zero_given:
+        return
+    for name, cols in (("left", (0, 1)), ("right", (2, 3))):
+        av = [c for c in cols if available[c]]
+        if not av:
+            continue
+        share = unloaded_share(x[:, av].sum(axis=1), sampling_rate_hz, cfg)
+        if share < cfg.min_unloaded_share:
+            raise CalibrationError(
+                f"{source}: the {name} foot never unloads (at most {100 * share:.0f} % of a "
+                f"{cfg.unloaded_window_s:g} s window near its least value, "
+                f"{100 * cfg.min_unloaded_share:.0f} % needed): standing only gives no zero "
+                "values (FIG. 16: each foot in the air) - calibrate on a stretch with walking")
+
+
 def calibrate(raw: FloatArray, available: tuple[bool, bool, bool, bool], sampling_rate_hz: float,
               t0: float = 0.0, cfg: CalibrationConfig | None = None,
               zero: tuple[float, float, float, float] | None = None,
@@ -209,6 +270,7 @@ def calibrate(raw: FloatArray, available: tuple[bool, bool, bool, bool], samplin
     good = plausible_frames(raw, available, source)
     rejected = int((~good).sum())
     x = np.nan_to_num(raw[good], nan=0.0)
+    _check_sensors(x, available, sampling_rate_hz, cfg, zero is not None, source)
     if zero is None:
         zero_est = tuple(float(np.percentile(x[:, j], cfg.zero_percentile)) if available[j]
                          else 0.0 for j in range(4))
