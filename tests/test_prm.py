@@ -228,3 +228,25 @@ def test_streaming_survives_nonfinite_frame0() -> None:
     hs = np.array([o.heel_strike for o in out])
     # after the start-up the strikes are those of the clean recording
     assert np.array_equal(hs[500:], ref.heel_strike[500:])
+
+
+def test_one_absurd_sample_does_not_blind_the_recognition(tmp_path: Path) -> None:
+    """A single 1e9 N glitch on a heel sensor used to set the contact detector's loading range
+    for the rest of the recording (no strike of that foot after it); it is held, counted and
+    warned about, and the strikes are those of the clean recording."""
+    from kneectl.apps.recognize import summary
+    from kneectl.resources import sample_path
+    from kneectl.runtime.recognition import run_recognition
+
+    rows = np.loadtxt(sample_path())
+    clean = run_recognition(sample_path())
+    rows[2000, 1] = 1e9  # the left foot's first sensor at 20 s
+    f = tmp_path / "spike.txt"
+    np.savetxt(f, rows, fmt="%.6g", delimiter="\t")
+    run = run_recognition(f)
+    assert run.implausible_held == 1 and "frame 2000" in run.implausible_first
+    for a, b in zip(run.heel_strike_times, clean.heel_strike_times, strict=True):
+        assert np.array_equal(a, b)
+    s = summary(run)
+    assert s["implausible_samples"]["held"] == 1
+    assert any("implausible" in w for w in s["warnings"])

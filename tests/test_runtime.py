@@ -614,3 +614,62 @@ def test_gaitpdb_body_masses_from_demographics(tmp_path: Path) -> None:
         gaitpdb_body_masses_kg(tmp_path)
     with pytest.raises(InputError, match="cannot read"):
         gaitpdb_body_masses_kg(tmp_path / "missing")
+
+
+def _standing_then_sample(path: Path, standing_s: float) -> Path:
+    """The bundled recording (gaitpdb, 100 Hz) after ``standing_s`` of quiet standing: every
+    sensor at its mean over the recording (each foot about half the body) with 1 N of noise -
+    a user who stands still when the device starts."""
+    from kneectl.resources import sample_path
+
+    rows = np.loadtxt(sample_path())
+    n = int(round(standing_s * 100))
+    rng = np.random.default_rng(3)
+    stand = np.tile(rows[:, 1:].mean(axis=0), (n, 1))
+    stand[:, :16] += rng.uniform(-1.0, 1.0, (n, 16))
+    stand[:, 16] = stand[:, :8].sum(axis=1)
+    stand[:, 17] = stand[:, 8:16].sum(axis=1)
+    body = rows[:, 1:]
+    t = np.arange(n + body.shape[0]) / 100.0
+    np.savetxt(path, np.column_stack([t, np.vstack([stand, body])]), fmt="%.3f",
+               delimiter="\t")
+    return path
+
+
+def test_calibration_refuses_standing_only_and_a_dead_sensor(tmp_path: Path) -> None:
+    """The zero values need each foot in the air (FIG. 16): a window of standing only, whose
+    least values are the standing load, is refused, and so is a sensor that never changes;
+    the bundled recording's first window (walking) is accepted."""
+    from kneectl.errors import CalibrationError
+    from kneectl.sensing.calibration import calibrate
+
+    ins = Insoles(_standing_then_sample(tmp_path / "s.txt", 8.0))
+    first = ins.raw[:500]
+    with pytest.raises(CalibrationError, match="left foot never unloads"):
+        calibrate(first, ins.available, 100.0, source="window")
+    # with given zero values (a separate zero calibration) standing is the weight calibration
+    assert calibrate(first, ins.available, 100.0, zero=(0.0, 0.0, 0.0, 0.0)).weight > 0
+    walk = Insoles(None).raw[:500]
+    cal = calibrate(walk, (True, True, True, True), 100.0)
+    assert cal.weight > 0
+    dead = walk.copy()
+    dead[:, 2] = 0.0  # the prosthetic heel's sensor dead
+    with pytest.raises(CalibrationError, match="sensor fr3 does not change"):
+        calibrate(dead, (True, True, True, True), 100.0, source="window")
+    stuck = walk.copy()
+    stuck[:, 3] = 150.0
+    with pytest.raises(CalibrationError, match="sensor fr4 does not change"):
+        calibrate(stuck, (True, True, True, True), 100.0, source="window")
+
+
+def test_a_user_standing_still_at_start_up_is_calibrated_once_walking(tmp_path: Path) -> None:
+    """8 s of standing before the walk: the start-up calibration refuses the windows without
+    a swing and calibrates on the first with one, the controller takes the knee over after
+    it, and the walk is a walk (the standing load taken for the zero had held the knee in the
+    safe state for 52 of 60 s, swinging 4 deg)."""
+    f = _standing_then_sample(tmp_path / "s.txt", 8.0)
+    _, s = run_closed_loop(f, 83.0, None, leg="walking")
+    cal = s["calibration"]
+    assert cal["online"] and cal["span_s"][0] >= 5.0  # not the first (standing) window
+    assert s["safe_state_s"] < 1.0 and not s["buckled"]
+    assert s["knee_swing_peak_flexion_median_deg"] > 40.0

@@ -16,6 +16,7 @@ from kneectl.recognition.gait_events import cadence_steps_per_min
 from kneectl.recognition.phase import load_phase_tables
 from kneectl.recognition.portion import Portion
 from kneectl.runtime.recognition import RecognitionRun
+from kneectl.sensing.calibration import SPIKE_FACTOR
 from kneectl.sensing.layouts import SENSOR_NAMES
 from kneectl.sensing.recording import Recording
 
@@ -91,7 +92,14 @@ def summary(run: RecognitionRun) -> dict[str, Any]:
         "disabled_rules": run.report.disabled_rules,
         "skipped_corroborating_events": run.report.skipped_corroborating,
         "not_computed": not_computed,
-        "warnings": input_warnings(rec),
+        "implausible_samples": {"held": run.implausible_held,
+                                "first": run.implausible_first or None,
+                                "rule": f"beyond {SPIKE_FACTOR:g} x the channel's 99th "
+                                        "percentile of |value|: held at the previous sample"},
+        "warnings": input_warnings(rec) + ([
+            f"{run.implausible_held} implausible sample(s) held (first: "
+            f"{run.implausible_first}; more than {SPIKE_FACTOR:g} x the channel's 99th "
+            "percentile)"] if run.implausible_held else []),
     }
 
 

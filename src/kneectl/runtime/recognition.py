@@ -21,7 +21,12 @@ from kneectl.errors import InputError
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.recognition.portion import AvailabilityReport
 from kneectl.recognition.prm import BatchRecognition, recognize_batch
-from kneectl.sensing.calibration import Calibration, body_weight_calibration, calibrate
+from kneectl.sensing.calibration import (
+    Calibration,
+    body_weight_calibration,
+    calibrate,
+    hold_implausible,
+)
 from kneectl.sensing.layouts import LocalizedPressures, SensorLayout, resolve_layout
 from kneectl.sensing.recording import Recording
 from kneectl.sensing.sources import read_recording
@@ -40,6 +45,10 @@ class RecognitionRun:
     config: PRMConfig
     result: BatchRecognition
     report: AvailabilityReport
+    implausible_held: int = 0
+    """Samples beyond :data:`~kneectl.sensing.calibration.SPIKE_FACTOR` x their channel's 99th
+    percentile, held (:func:`~kneectl.sensing.calibration.hold_implausible`)."""
+    implausible_first: str = ""
 
     @property
     def heel_strike_times(self) -> tuple[np.ndarray, np.ndarray]:
@@ -70,11 +79,13 @@ def run_recognition(path: str | Path, fmt: str | None = None, layout: str | None
     rec = read_recording(path, fmt, nan_policy=nan_policy, time_unit=time_unit)
     name, lay = resolve_layout(rec, layout)
     lp = LocalizedPressures(rec, lay)
+    lp.raw, held, first, chan = hold_implausible(lp.raw, lp.available)
+    where = (f"fr{chan + 1} frame {first} (t = {rec.t[first]:.4f} s)" if held else "")
     say("calibrating")
     config, cal = layout_calibration(rec, lay, lp, config)
     say("recognizing")
     res, rep = recognize_batch(config, cal, rec.sampling_rate_hz, lp.raw, lp.available, lp.aux)
-    return RecognitionRun(rec, name, lp, cal, config, res, rep)
+    return RecognitionRun(rec, name, lp, cal, config, res, rep, held, where)
 
 
 def layout_calibration(rec: Recording, lay: SensorLayout, lp: LocalizedPressures,

@@ -34,7 +34,7 @@ from pydantic import Field
 
 from kneectl._config import StrictModel
 from kneectl.errors import CalibrationError
-from kneectl.sensing.recording import FloatArray
+from kneectl.sensing.recording import FloatArray, hold_nonfinite
 
 
 class CalibrationConfig(StrictModel):
@@ -168,6 +168,45 @@ def plausible_frames(raw: FloatArray, available: tuple[bool, bool, bool, bool],
     if not ok.any():
         raise CalibrationError(f"{source}: no frame with plausible values on every sensor")
     return ok
+
+
+SPIKE_FACTOR = 10.0
+"""A sample more than this many times its channel's 99th percentile (of |value|) is beyond any
+load a foot carries (running: about 3 body weights; a foot's p99 is about one): batch
+recognition holds it (:func:`hold_implausible`), as the supervisor rejects it at run time."""
+
+
+def hold_implausible(raw: FloatArray, available: tuple[bool, bool, bool, bool],
+                     factor: float = SPIKE_FACTOR) -> tuple[FloatArray, int, int, int]:
+    """Samples beyond ``factor`` x their channel's 99th percentile of |value| replaced by the
+    previous plausible sample of the channel (the first plausible one at the start), so that one
+    absurd sample (a 1e9 N glitch) cannot set a detector's loading range for the rest of the
+    recording. Returns (the pressures, a copy when anything was held; how many were held; the
+    first one's frame and channel index, -1 when none)."""
+    out = raw
+    held = 0
+    first, chan = -1, -1
+    for j in range(4):
+        if not available[j]:
+            continue
+        x = raw[:, j]
+        fin = np.isfinite(x)
+        if not fin.any():
+            continue
+        p99 = float(np.percentile(np.abs(x[fin]), 99))
+        bad = fin & (np.abs(np.where(fin, x, 0.0)) > factor * max(p99, 1e-12))
+        if not bad.any():
+            continue
+        if out is raw:
+            out = raw.copy()
+        y = out[:, j]
+        y[bad] = np.nan
+        hold_nonfinite(y)
+        idx = np.flatnonzero(bad)
+        held += int(idx.size)
+        if first < 0 or idx[0] < first:
+            first, chan = int(idx[0]), j
+    return out, held, first, chan
 
 
 def check_feet_loaded(raw: FloatArray, available: tuple[bool, bool, bool, bool],
