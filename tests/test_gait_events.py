@@ -169,3 +169,16 @@ def test_step_cadence_docstring_example() -> None:
     det = AdaptiveContactDetection().detect(steps, 100.0)
     assert det.rises_.tolist() == [60, 180, 300, 420, 540]
     assert det.falls_.tolist()[:2] == [120, 240]
+
+
+def test_cadence_ignores_strikes_closer_than_a_step() -> None:
+    """Two strikes 0.04 s apart (one contact seen twice: a held NaN burst on a force plate)
+    are no step: the recording's cadence was 1500 steps/min; real steps still count."""
+    from kneectl.recognition.gait_events import MIN_STEP_S, cadence_steps_per_min
+
+    cad, n = cadence_steps_per_min(np.array([0.96]), np.array([1.00]))
+    assert n == 0 and np.isnan(cad)
+    cad, n = cadence_steps_per_min(np.array([0.0, 1.2]), np.array([0.6, 1.8]))
+    assert n == 3 and cad == pytest.approx(100.0)
+    edge = MIN_STEP_S + 1e-9  # a step of exactly the shortest still counts
+    assert cadence_steps_per_min(np.array([0.0]), np.array([edge]))[1] == 1

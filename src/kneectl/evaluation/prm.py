@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from kneectl.evaluation.events import EventMatch, match_events, pool
-from kneectl.recognition.gait_events import cadence_steps_per_min
+from kneectl.recognition.gait_events import MIN_STEP_S, cadence_steps_per_min
 from kneectl.recognition.portion import WALKING_PORTIONS, Portion
 from kneectl.runtime.recognition import RecognitionRun, run_recognition
 
@@ -377,7 +377,8 @@ def prm_cadence_section(data: Path) -> Section | None:
     lines = [
         "## PRM cadence on gaitpdb (100 Hz insoles)", "",
         "Cadence of steady walking (`recognition.gait_events.cadence_steps_per_min`): 60 x "
-        "(step intervals between alternating left/right heel strikes, each <= 2 s and within "
+        "(step intervals between alternating left/right heel strikes, each at least "
+        f"{MIN_STEP_S:g} s and <= 2 s and within "
         "0.5-1.5 x the record's median step interval, so that turns and stops do not count) / "
         "their total duration. PRM strikes come from the heel sensors (sensor 1) through "
         "calibration and the detector tuned on gaitndd; the reference strikes from the "

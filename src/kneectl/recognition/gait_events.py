@@ -293,16 +293,23 @@ def contact_from_events(n: int, initial: bool, rises: np.ndarray, falls: np.ndar
     return np.asarray((np.cumsum(step[:n]) + int(initial)) > 0, dtype=bool)
 
 
+MIN_STEP_S = 0.2
+"""The shortest step interval that is a step (300 steps/min; a sprint's are about 0.25 s): two
+strikes closer than this are one contact seen twice (a glitch, a gap in a force plate)."""
+
+
 def cadence_steps_per_min(t_left: FloatArray, t_right: FloatArray,
                           max_interval_s: float = 2.0,
-                          steady_band: tuple[float, float] = (0.5, 1.5)) -> tuple[float, int]:
+                          steady_band: tuple[float, float] = (0.5, 1.5),
+                          min_interval_s: float = MIN_STEP_S) -> tuple[float, int]:
     """Cadence of steady walking, as defined for kneectl summaries and reports.
 
     60 x (number of step intervals kept) / (their total duration). A step interval is the time
-    between successive heel strikes of alternating feet; kept are those at most
-    ``max_interval_s`` long and within ``steady_band`` x the median of all such intervals of the
-    record, so that the short steps and pivots of a turn and the long intervals of a stop do not
-    count (each would add or remove a step without walking).
+    between successive heel strikes of alternating feet; kept are those at least
+    ``min_interval_s`` and at most ``max_interval_s`` long and within ``steady_band`` x the
+    median of all such intervals of the record, so that the short steps and pivots of a turn
+    and the long intervals of a stop do not count (each would add or remove a step without
+    walking).
 
     Returns
     -------
@@ -317,7 +324,7 @@ def cadence_steps_per_min(t_left: FloatArray, t_right: FloatArray,
     if times.size < 2:
         return float("nan"), 0
     dt = np.diff(times)
-    ok = (feet[1:] != feet[:-1]) & (dt <= max_interval_s) & (dt > 0)
+    ok = (feet[1:] != feet[:-1]) & (dt <= max_interval_s) & (dt >= min_interval_s)
     if not ok.any():
         return float("nan"), 0
     med = float(np.median(dt[ok]))
