@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pyarrow.parquet as pq
+import pytest
 
 from kneectl.resources import sample_path
 
@@ -94,3 +95,18 @@ def test_bad_config_names_file_and_field(tmp_path: Path) -> None:
     cfg.write_text('prosthetic_side = "middle"\n')
     _assert_one_line_error(kneectl("recognize", "--config", str(cfg), "--out", str(tmp_path)),
                            "prm.toml: field")
+
+
+def test_run_says_when_the_controller_never_took_the_knee_over(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A run shorter than the start-up calibration (a gait-lab trial of 2-3 s) holds the knee
+    throughout: `run` says so on stderr, instead of a bare 'knee tracking n/a'; a run that
+    engages says nothing of it."""
+    from kneectl.cli._guard import run_app
+    from kneectl.cli.app import app
+
+    assert run_app(app, ["run", "--duration", "3", "--out", str(tmp_path / "a")]) == 0
+    err = capsys.readouterr().err
+    assert "never took the knee over (the start-up calibration had not finished)" in err
+    assert run_app(app, ["run", "--duration", "10", "--out", str(tmp_path / "b")]) == 0
+    assert "never took the knee over" not in capsys.readouterr().err

@@ -245,6 +245,7 @@ def run(
         typer.echo(f"{summary['device']}: {summary['frames']} control periods at "
                    f"{summary['rate_hz']:g} Hz, {summary['deadline_misses']} deadline misses, "
                    f"{summary['hazards_started']} hazard(s); wrote {out}")
+        _engage_note(summary)
         _thigh_note(summary)
         _stopped(summary, out)
         return
@@ -274,6 +275,7 @@ def run(
                f"{summary['frames']} periods at {summary['rate_hz']:g} Hz, "
                f"{summary['deadline_misses']} deadline misses, "
                f"compute p50 {summary['compute_us_p50']} us")
+    _engage_note(summary)
     _thigh_note(summary)
     _stopped(summary, out)
     if summary["stop_reason"] == "plant_diverged":
@@ -283,6 +285,21 @@ def run(
         typer.echo(f"kneectl run: the knee buckled ({summary['buckle_criterion']}; "
                    f"{summary['knee_max_flexion_while_flexing_under_load_deg']} deg)", err=True)
         raise typer.Exit(3)
+
+
+def _engage_note(summary: dict[str, Any]) -> None:
+    """Say on stderr when the controller never took the knee over (the start-up calibration
+    did not finish or failed in the run: a trial shorter than its window, standing only, a
+    dead sensor): the knee was held at its start angle throughout."""
+    cal = summary.get("calibration")
+    if cal is not None and cal.get("engaged_at_s") is not None:
+        return
+    why = summary.get("calibration_error") or (
+        "the start-up calibration had not finished" if cal is None else
+        "no TG angle came close enough to the knee's for the hand-over")
+    typer.echo(f"kneectl run: note: the controller never took the knee over ({why}): the "
+               "knee was held at its start angle throughout; a calibration file "
+               "(`kneectl calibrate`, --calibration) skips the start-up", err=True)
 
 
 def _thigh_note(summary: dict[str, Any]) -> None:
