@@ -112,3 +112,16 @@ def test_phase_table_reached_on_real_walk(shared_data: Path) -> None:
     assert labels_btw == set()
     assert labels_ctw == {"BTW_12", "BTW_13", "BTW_22", "BTW_25"}
     assert 0.05 <= share_ctw <= 0.15
+
+
+def test_the_validated_mass_range_is_the_own_mass_runs(shared_data: Path) -> None:
+    """`kneectl run`'s note on body masses outside the validated range names the masses the
+    closed loop's own-mass runs used (gaitpdb's demographics, 70 kg where it has none)."""
+    from kneectl.cli.app import VALIDATED_BODY_MASS_KG
+    from kneectl.evaluation.closed_loop import DEFAULT_MASS_KG, gaitpdb_body_masses_kg
+
+    pdb = shared_data / "physionet-gaitpdb"
+    masses = gaitpdb_body_masses_kg(pdb)
+    used = [masses.get(f.name.split("_")[0], DEFAULT_MASS_KG)
+            for f in sorted(pdb.glob("Ga*_01.txt"))]
+    assert (min(used), max(used)) == VALIDATED_BODY_MASS_KG

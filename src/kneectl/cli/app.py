@@ -246,6 +246,7 @@ def run(
                    f"{summary['rate_hz']:g} Hz, {summary['deadline_misses']} deadline misses, "
                    f"{summary['hazards_started']} hazard(s); wrote {out}")
         _engage_note(summary)
+        _mass_note(mass)
         _thigh_note(summary)
         _stopped(summary, out)
         return
@@ -276,6 +277,7 @@ def run(
                f"{summary['deadline_misses']} deadline misses, "
                f"compute p50 {summary['compute_us_p50']} us")
     _engage_note(summary)
+    _mass_note(mass)
     _thigh_note(summary)
     _stopped(summary, out)
     if summary["stop_reason"] == "plant_diverged":
@@ -285,6 +287,23 @@ def run(
         typer.echo(f"kneectl run: the knee buckled ({summary['buckle_criterion']}; "
                    f"{summary['knee_max_flexion_while_flexing_under_load_deg']} deg)", err=True)
         raise typer.Exit(3)
+
+
+VALIDATED_BODY_MASS_KG = (51.0, 105.0)
+"""The body masses of the closed loop's own-mass runs (docs/validation.md; gaitpdb's
+demographics: tests/test_validation_shared.py checks them against the file)."""
+
+
+def _mass_note(mass_kg: float | None) -> None:
+    """Say on stderr when the body mass is outside the validated range: a heavier body loads
+    the same knee (its torque limit) more; above the range walks buckled in the red-team's
+    runs, below it the knee's ranges were never tried."""
+    lo, hi = VALIDATED_BODY_MASS_KG
+    if mass_kg is None or lo <= mass_kg <= hi:
+        return
+    typer.echo(f"kneectl run: note: body mass {mass_kg:g} kg is outside the {lo:g}-{hi:g} kg "
+               "the closed loop was validated at (docs/validation.md): the knee's torque "
+               "limit and the safety envelope were not tried at it", err=True)
 
 
 def _engage_note(summary: dict[str, Any]) -> None:
