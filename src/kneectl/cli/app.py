@@ -311,8 +311,9 @@ def _engage_note(summary: dict[str, Any]) -> None:
     did not finish or failed in the run: a trial shorter than its window, standing only, a
     dead sensor): the knee was held at its start angle throughout."""
     cal = summary.get("calibration")
-    if cal is not None and cal.get("engaged_at_s") is not None:
-        return
+    if (cal is not None and cal.get("engaged_at_s") is not None) or \
+            summary.get("stop_reason") in ("SIGINT", "SIGTERM"):
+        return  # engaged, or stopped by its user (who is told so)
     why = summary.get("calibration_error") or (
         "the start-up calibration had not finished" if cal is None else
         "no TG angle came close enough to the knee's for the hand-over")
