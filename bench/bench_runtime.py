@@ -234,35 +234,27 @@ def _work(k: int) -> float:
 
 
 def constant_work(mean_us: float, n: int = 40000) -> dict[str, float]:
-    """A constant pure-Python workload of ``mean_us`` (its loop count calibrated on the
-    fastest of repeated calls), timed ``n`` times as :func:`_step_times` times the controller:
-    what the machine's stalls alone make of a step of that cost."""
+    """A constant pure-Python workload of ``mean_us`` (its loop count scaled until 500 calls
+    take ``mean_us`` each on average; the machine's speed drifts, so the mean it then had is
+    reported too), timed ``n`` times as :func:`_step_times` times the controller: what the
+    machine's stalls alone make of a step of that cost."""
     import gc
 
     ns = time.perf_counter_ns
-
-    def fastest(k: int) -> float:
-        best = float("inf")
-        for _ in range(200):
-            t0 = ns()
+    k = 64
+    for _ in range(8):
+        t0 = ns()
+        for _ in range(500):
             _work(k)
-            best = min(best, (ns() - t0) / 1e3)
-        return best
-
-    k = 8
-    while fastest(k) < mean_us:
-        k *= 2
-    lo, hi = k // 2, k
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        lo, hi = (mid, hi) if fastest(mid) < mean_us else (lo, mid)
+        per_us = (ns() - t0) / 500 / 1e3
+        k = max(1, int(round(k * mean_us / per_us)))
     dt = np.empty(n)
     gc.collect()
     gc.freeze()
     try:
         for i in range(n):
             t0 = ns()
-            _work(hi)
+            _work(k)
             dt[i] = ns() - t0
     finally:
         gc.unfreeze()
@@ -405,7 +397,8 @@ def render(b: dict[str, Any]) -> str:
         f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_load_average_1min', []))}) | "
         f"{b['controller_step_us_p99']:.1f} us | <= 30 us |",
         *([f"| ... the machine's floor: a constant pure-Python workload of the step's mean cost"
-           f" ({b['controller_step_us_mean']:.1f} us) timed the same way, p50 / p99 | "
+           f" ({b['controller_step_us_mean']:.1f} us; the workload's mean when timed "
+           f"{b['constant_work_us_mean']:.1f} us) timed the same way, p50 / p99 | "
            f"{b['constant_work_us_p50']:.1f} / {b['constant_work_us_p99']:.1f} us | - |",
            f"| ... the machine's stalls (gaps over {b.get('machine_stall_threshold_us', 8.0):g}"
            f" us between two clock reads in a tight loop): rate, duration p50 / p99, interval "
