@@ -146,6 +146,15 @@ DEAD_FOOT_SHARE = 0.05
 """A foot whose load range is below this share of the other foot's is a dead insole."""
 
 
+def _beyond(x: FloatArray, factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """(finite, finite and beyond ``factor`` x the 99th percentile of the finite |x|)."""
+    fin = np.isfinite(x)
+    if not fin.any():
+        return fin, fin
+    p99 = float(np.percentile(np.abs(x[fin]), 99))
+    return fin, fin & (np.abs(np.where(fin, x, 0.0)) > factor * max(p99, 1e-12))
+
+
 def plausible_frames(raw: FloatArray, available: tuple[bool, bool, bool, bool],
                      source: str = "recording") -> np.ndarray:
     """Which frames may enter the calibration (bool, shape (n,)): plausibility before
@@ -159,12 +168,10 @@ def plausible_frames(raw: FloatArray, available: tuple[bool, bool, bool, bool],
     for j in range(4):
         if not available[j]:
             continue
-        x = raw[:, j]
-        fin = np.isfinite(x)
+        fin, beyond = _beyond(raw[:, j], OUTLIER_FACTOR)
         if not fin.any():
             raise CalibrationError(f"{source}: sensor fr{j + 1} has no finite sample")
-        p99 = float(np.percentile(np.abs(x[fin]), 99))
-        ok &= fin & (np.abs(np.where(fin, x, 0.0)) <= OUTLIER_FACTOR * max(p99, 1e-12))
+        ok &= fin & ~beyond
     if not ok.any():
         raise CalibrationError(f"{source}: no frame with plausible values on every sensor")
     return ok
@@ -189,12 +196,7 @@ def hold_implausible(raw: FloatArray, available: tuple[bool, bool, bool, bool],
     for j in range(4):
         if not available[j]:
             continue
-        x = raw[:, j]
-        fin = np.isfinite(x)
-        if not fin.any():
-            continue
-        p99 = float(np.percentile(np.abs(x[fin]), 99))
-        bad = fin & (np.abs(np.where(fin, x, 0.0)) > factor * max(p99, 1e-12))
+        _, bad = _beyond(raw[:, j], factor)
         if not bad.any():
             continue
         if out is raw:
