@@ -339,8 +339,9 @@ def _thigh_note(summary: dict[str, Any]) -> None:
 @app.command()
 def calibrate(
     input: Annotated[Path | None, typer.Argument(
-        help="Recording with standing (or walking) on both feet; omitted: the bundled "
-             "sample.", show_default=False)] = None,
+        help="Recording with walking (each foot must unload for the zero values; a "
+             "standing span gives the weight value); omitted: the bundled sample.",
+        show_default=False)] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Calibration file (TOML).")] = Path(
         "out/calib.toml"),
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
