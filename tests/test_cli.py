@@ -110,3 +110,27 @@ def test_run_says_when_the_controller_never_took_the_knee_over(
     assert "never took the knee over (the start-up calibration had not finished)" in err
     assert run_app(app, ["run", "--duration", "10", "--out", str(tmp_path / "b")]) == 0
     assert "never took the knee over" not in capsys.readouterr().err
+
+
+def test_run_holds_a_recordings_non_finite_samples_by_default(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A NaN at frame 0 (issue 10: it must not stop the controller by default): held at the
+    next finite value, said on stderr and in summary.json; --nan error refuses the file."""
+    import numpy as np
+
+    from kneectl.cli._guard import run_app
+    from kneectl.cli.app import app
+
+    rows = np.loadtxt(sample_path())
+    rows[0, 1] = np.nan
+    rows[1500:1510, 9] = np.inf
+    f = tmp_path / "nan.txt"
+    np.savetxt(f, rows, fmt="%.6g", delimiter="\t")
+    out = tmp_path / "o"
+    assert run_app(app, ["run", str(f), "--duration", "20", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: 11 non-finite sample(s) held (first: channel 'L1' frame 0" in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["input_nonfinite_samples"]["held"] == 11 and not s["buckled"]
+    assert run_app(app, ["run", str(f), "--nan", "error", "--out", str(tmp_path / "e")]) == 2
+    assert "non-finite sample at frame 0" in capsys.readouterr().err

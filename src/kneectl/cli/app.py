@@ -186,6 +186,10 @@ def run(
                          "(default: the first 8 s; clipped to the run).", show_default=False)
     ] = None,
     time_unit: TimeUnitOption = TimeUnit.s,
+    nan: Annotated[NanPolicy, typer.Option(
+        "--nan", help="The recording's non-finite samples (sim, replay): 'hold' (default) "
+        "repeats the previous value, flags it on stderr and in summary.json; 'error' stops "
+        "(strict).")] = NanPolicy.hold,
 ) -> None:
     """The main job: the controller (PRM -> TG -> REG -> safety supervisor) on a device.
 
@@ -259,7 +263,8 @@ def run(
                                        device=device.value,
                                        calibration=calibration, rate_hz=rate,
                                        duration_s=duration, realtime=bool(realtime),
-                                       status=cb, prm=prm, time_unit=time_unit.value)
+                                       status=cb, prm=prm, time_unit=time_unit.value,
+                                       nan_policy=nan.value)
     if win is not None and res.t.size:
         win = check_window(win, res.t)
     for p in write_run(res, summary, out, win):
@@ -276,6 +281,10 @@ def run(
                f"{summary['frames']} periods at {summary['rate_hz']:g} Hz, "
                f"{summary['deadline_misses']} deadline misses, "
                f"compute p50 {summary['compute_us_p50']} us")
+    held = summary.get("input_nonfinite_samples") or {}
+    if held.get("held"):
+        typer.echo(f"{summary['input']}: warning: {held['held']} non-finite sample(s) held "
+                   f"(first: {held['first']}); --nan error to stop instead", err=True)
     _engage_note(summary)
     _mass_note(mass)
     _thigh_note(summary)

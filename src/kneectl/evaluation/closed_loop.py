@@ -14,7 +14,7 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -199,6 +199,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                     status: Callable[[SensorFrame, Command, LoopStats], None] | None = None,
                     runtime: RuntimeConfig | None = None, stance_envelope: bool = True,
                     prm: PRMConfig | None = None, time_unit: str = "s",
+                    nan_policy: Literal["error", "hold"] = "hold",
                     ) -> tuple[LoopResult, dict[str, Any]]:
     """Run the controller on a recording and judge it: the run composed by
     :func:`kneectl.runtime.compose.plan_run` (every argument but ``out``, ``realtime`` and
@@ -210,7 +211,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                     tg_mode, injections, max_duration_s, device=device,
                     calibration=calibration, rate_hz=rate_hz, duration_s=duration_s,
                     runtime=runtime, stance_envelope=stance_envelope, prm=prm,
-                    time_unit=time_unit)
+                    time_unit=time_unit, nan_policy=nan_policy)
     tmp = None
     if out is None:
         tmp = out = Path(tempfile.mkdtemp(prefix="kneectl-run-"))

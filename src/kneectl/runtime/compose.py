@@ -17,7 +17,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -75,9 +75,14 @@ class Insoles:
     """A recording's four localized pressures, its rate and its foot forces."""
 
     def __init__(self, path: Path | None, fmt: str | None = None,
-                 layout: str | None = None, time_unit: str = "s") -> None:
+                 layout: str | None = None, time_unit: str = "s",
+                 nan_policy: Literal["error", "hold"] = "hold") -> None:
         self.path = p = path or sample_path()
-        rec = read_recording(p, fmt, time_unit=time_unit)
+        # non-finite samples held at the previous value and counted (``nan_policy="error"``:
+        # refused), as ``kneectl recognize`` does
+        rec = read_recording(p, fmt, nan_policy=nan_policy, time_unit=time_unit)
+        self.nonfinite_held = int(rec.meta.get("repaired_samples", 0))
+        self.nonfinite_first = rec.meta.get("repaired_first", "")
         self.layout_name, lay = resolve_layout(rec, layout)
         self.layout_kind = lay.kind
         lp = LocalizedPressures(rec, lay)
@@ -371,7 +376,8 @@ def plan_run(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | 
              *, device: str = "sim", calibration: Path | None = None,
              rate_hz: float | None = None, duration_s: float | None = None,
              runtime: RuntimeConfig | None = None, stance_envelope: bool = True,
-             prm: PRMConfig | None = None, time_unit: str = "s") -> RunPlan:
+             prm: PRMConfig | None = None, time_unit: str = "s",
+             nan_policy: Literal["error", "hold"] = "hold") -> RunPlan:
     """Compose a run of the controller on a recording (default: the bundled sample): the
     simulated leg (``device="sim"``: ``leg`` walking or rig) or open loop
     (``device="replay"``), the controller from the configuration, faults injected.
@@ -383,7 +389,8 @@ def plan_run(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | 
     ``max_duration_s`` cuts the recording; ``duration_s`` longer than it repeats it.
     ``prm``: the PRM configuration (``--config``, ``--side``: its ``prosthetic_side`` is the
     simulated leg's prosthetic side too); ``None``: the packaged prm.toml. ``time_unit``: the
-    unit of a CSV/Parquet frame table's ``t`` column (``"s"`` or ``"ms"``).
+    unit of a CSV/Parquet frame table's ``t`` column (``"s"`` or ``"ms"``). ``nan_policy``: the
+    recording's non-finite samples held and counted (``"hold"``) or refused (``"error"``).
     """
     if leg not in ("walking", "rig"):
         raise InputError(f"unknown leg '{leg}' (known: walking, rig)")
@@ -397,7 +404,7 @@ def plan_run(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | 
     prm = prm or load_prm_config()
     rt = runtime or load_runtime_config()
     rate = float(rate_hz or rt.loop.rate_hz)
-    ins = Insoles(path, fmt, layout, time_unit)
+    ins = Insoles(path, fmt, layout, time_unit, nan_policy)
     rec = ins.recording
     # --mass wins, then the file's own (a C3D's PROCESSING:Bodymass), then the defaults
     mass_source = "--mass"
@@ -448,5 +455,7 @@ def plan_run(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | 
             " + the TG moment as feed-forward" if ctrl.regulator.uses_feedforward
             and (leg == "walking" or device == "replay") else ""),
         "injections": [f"{i.kind}@{i.t_s:g}+{i.duration_s:g}:{i.channel}" for i in inj],
+        "input_nonfinite_samples": {"policy": nan_policy, "held": ins.nonfinite_held,
+                                    "first": ins.nonfinite_first or None},
     }
     return RunPlan(ctrl, dev_w, manifest, extra, n, rt.loop, ins, mass, float(rec.t[0]))
