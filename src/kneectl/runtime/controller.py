@@ -473,13 +473,15 @@ class Controller:
         rec = prm.step(raw)
         return rec, self._tg_step(rec)
 
-    def _tg_step(self, rec: Recognition) -> TGOutput:
+    def _tg_step(self, rec: Recognition, thigh_rate_rad_s: float = math.nan) -> TGOutput:
+        """The TG on a recognized sample (the recognition unpacked once, on the control path);
+        ``thigh_rate_rad_s``: for the TG's swing rule (NaN, the rule off: the calibration's
+        catch-up on buffered samples)."""
+        f, _, _, rec_portion, strikes, _, contacts, rec_cad, _ = rec
         side = self._side
-        f = rec.f
-        return self._tg.step(rec.portion, rec.heel_strike[side], rec.cadence_steps_per_min,
-                             f if self._use_p else None,
-                             (rec.contact[side], rec.contact[1 - side]),
-                             f[self._hc] + f[self._mc], math.nan)
+        return self._tg.step(rec_portion, strikes[side], rec_cad, f if self._use_p else None,
+                             (contacts[side], contacts[1 - side]), f[self._hc] + f[self._mc],
+                             thigh_rate_rad_s)
 
     def _new_sample(self, frame: SensorFrame) -> None:
         """A new pressure sample while armed or live: the supervisor's checks, the PRM, the
@@ -564,7 +566,7 @@ class Controller:
         elif piece == _TG:
             rec = self._pending
             if rec is not None:
-                self._tg_out = self._tg_piece(rec)
+                self._tg_out = self._tg_step(rec, self._pending_thigh)
         else:
             rec = self._pending
             out = self._tg_out
@@ -573,18 +575,9 @@ class Controller:
             self._tg_out = None
             self._update_target(self._pending_t)
 
-    def _tg_piece(self, rec: Recognition) -> TGOutput:
-        """The TG on a recognized sample (the call of :meth:`_tg_step` written out: the
-        recognition unpacked once, on the control path)."""
-        f, _, _, rec_portion, strikes, _, contacts, rec_cad, _ = rec
-        side = self._side
-        return self._tg.step(rec_portion, strikes[side], rec_cad, f if self._use_p else None,
-                             (contacts[side], contacts[1 - side]), f[self._hc] + f[self._mc],
-                             self._pending_thigh)
-
     def _sample_tg(self, t: float, rec: Recognition) -> None:
         """The TG and its output applied, for a recognized sample received at ``t`` (s)."""
-        self._apply_tg(t, rec, self._tg_piece(rec))
+        self._apply_tg(t, rec, self._tg_step(rec, self._pending_thigh))
 
     def _apply_tg(self, t: float, rec: Recognition, out: TGOutput) -> None:
         """The TG's output ``out`` for the recognized sample ``rec`` received at ``t`` (s):

@@ -248,7 +248,7 @@ def unloaded_share(x: FloatArray, sampling_rate_hz: float, cfg: CalibrationConfi
     n = x.shape[0]
     best = 0.0
     for a in range(0, max(1, n - w + 1), w):
-        seg = x[a:a + w] if n >= w else x
+        seg = x[a:a + w]
         lo, hi = np.percentile(seg, (1.0, 99.0))
         if hi > lo:
             best = max(best, float(np.mean(seg - lo <= cfg.unloaded_band * (hi - lo))))
