@@ -34,7 +34,7 @@ from pydantic import Field
 
 from kneectl._config import StrictModel
 from kneectl.errors import CalibrationError
-from kneectl.sensing.recording import FloatArray, hold_nonfinite
+from kneectl.sensing.recording import FloatArray, hold_where
 
 
 class CalibrationConfig(StrictModel):
@@ -201,9 +201,7 @@ def hold_implausible(raw: FloatArray, available: tuple[bool, bool, bool, bool],
             continue
         if out is raw:
             out = raw.copy()
-        y = out[:, j]
-        y[bad] = np.nan
-        hold_nonfinite(y)
+        hold_where(out[:, j], bad)
         idx = np.flatnonzero(bad)
         held += int(idx.size)
         if first < 0 or idx[0] < first:

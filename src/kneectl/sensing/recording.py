@@ -152,7 +152,13 @@ class Recording:
 
 def hold_nonfinite(x: FloatArray) -> None:
     """In place: replace non-finite samples by the previous finite one (first finite at start)."""
-    ok = np.isfinite(x)
+    hold_where(x, ~np.isfinite(x))
+
+
+def hold_where(x: FloatArray, bad: np.ndarray) -> None:
+    """In place: replace the samples where ``bad`` (bool, x's shape) by the previous good one
+    (the first good one at the start); the others are left as they are."""
+    ok = ~bad
     idx = np.where(ok, np.arange(x.size), 0)
     np.maximum.accumulate(idx, out=idx)
     first = int(np.argmax(ok))
