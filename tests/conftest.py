@@ -1,11 +1,16 @@
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
+# Where the shared data is: $KNEECTL_SHARED (the folder holding data/), else ../shared beside the
+# checkout. .ci/run points it nowhere for a second pass, so that a test which needs the data
+# without asking for it fails in CI rather than on a newcomer's fresh clone (issue 25).
+SHARED = Path(os.environ.get("KNEECTL_SHARED") or REPO.parent / "shared")
+SHARED_DATA = SHARED / "data"
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 
 

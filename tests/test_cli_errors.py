@@ -76,6 +76,10 @@ def _cases(tmp: Path) -> Iterator[tuple[str, list[str], str]]:
     a_file.write_text("x\n")
     a_dir = tmp / "a_dir"
     a_dir.mkdir(exist_ok=True)
+    # a data folder that exists, for the commands that read one: the case under test must fail on
+    # its own option, not on a default ../shared/data that a fresh clone does not have (issue 25)
+    empty_data = tmp / "empty_data"
+    empty_data.mkdir(exist_ok=True)
     for cmd, fn in _commands(app):
         hints = typing.get_type_hints(fn, include_extras=True)
         for pname in inspect.signature(fn).parameters:
@@ -118,6 +122,9 @@ def _cases(tmp: Path) -> Iterator[tuple[str, list[str], str]]:
                                                inspect.signature(fn).parameters) and \
                         pname != "out":
                     args += ["--out", str(tmp / "out" / label.replace(" ", "_"))]
+                if pname != "data" and any(p == "data" for p in
+                                           inspect.signature(fn).parameters):
+                    args += ["--data", str(empty_data)]
                 yield label, args, v
 
 

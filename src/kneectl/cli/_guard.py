@@ -49,6 +49,7 @@ import math
 import os
 import signal
 import sys
+import tempfile
 import threading
 import traceback
 from collections.abc import Callable
@@ -128,10 +129,24 @@ def check_output(param: Any, p: Path, as_dir: bool) -> None:
     if anc != p.absolute() or not as_dir:
         if not anc.is_dir():
             raise _bad(param, f"{p}: {anc} is a file, not a folder")
-        if not os.access(anc, os.W_OK | os.X_OK):
+        if not _can_write_in(anc):
             raise _bad(param, f"{p}: folder {anc} is not writable")
-    elif not os.access(p, os.W_OK | os.X_OK):
+    elif not _can_write_in(p):
         raise _bad(param, f"folder {p} is not writable")
+
+
+def _can_write_in(folder: Path) -> bool:
+    """Whether a file can be created in ``folder``: the permission bits, then a real try (an
+    unnamed temporary file, gone when closed), because root passes ``os.access`` on folders it
+    cannot write (/sys, a read-only mount) - without the try such an --out failed only after
+    the work, or after reading the data."""
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return False
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
 
 def check_input(param: Any, p: Path, as_dir: bool = False) -> None:
