@@ -219,7 +219,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         summary = run_session(plan.controller, plan.device, out, plan.manifest, plan.n_periods,
                               realtime, plan.loop, status, extra=plan.extra)
         res = result_from_log(out, summary["faults"], summary["stop_reason"],
-                              summary["stop_detail"], plan.insoles.rate_hz)
+                              summary["stop_detail"], plan.device.pressure_rate_hz)
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

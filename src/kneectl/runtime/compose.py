@@ -210,7 +210,8 @@ def inject_faults(device: Device, controller: Controller, injections: list[Injec
     controller.command_hook = inj.command
     controller.extra_compute = inj.extra_compute_s
     inner = device.inner if isinstance(device, DeviceWrapper) else device
-    if isinstance(inner, SimulatedLeg):
+    if hasattr(inner, "load_factor") and hasattr(inner, "actuator_gain"):
+        # a simulated plant (walking leg, knee rig, MuJoCo): its load and actuator faults
         inner.load_factor = inj.load_factor
         inner.actuator_gain = inj.actuator
     return DeviceWrapper(device, on_read=on_read)
@@ -353,7 +354,7 @@ class RunPlan:
     extra: dict[str, Any]
     n_periods: int | None       # None: until the recording ends
     loop: LoopConfig
-    insoles: Insoles
+    insoles: Insoles | None     # None: the device makes its own pressures (MuJoCo)
     mass_kg: float
     t0_s: float                 # the recording's first time stamp (s)
 
@@ -459,3 +460,55 @@ def plan_run(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | 
                                     "first": ins.nonfinite_first or None},
     }
     return RunPlan(ctrl, dev_w, manifest, extra, n, rt.loop, ins, mass, float(rec.t[0]))
+
+
+# -- a run on the MuJoCo OSL ----------------------------------------------------------------
+MUJOCO_DURATION_S = 30.0
+
+
+def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
+                    regulator: str = "pid", tg_mode: str = "time",
+                    injections: list[Injection] | None = None, *,
+                    calibration: Path | None = None, rate_hz: float | None = None,
+                    runtime: RuntimeConfig | None = None, stance_envelope: bool = True,
+                    prm: PRMConfig | None = None, model_path: Path | None = None,
+                    seed: int | None = None) -> RunPlan:
+    """Compose a run of the controller on the Open-Source Leg in MuJoCo
+    (:class:`~kneectl.plant.osl_mujoco.OSLMuJoCo`, ``kneectl run --device mujoco``): the
+    body mass is the model's (73.7 kg), the prosthetic side its right, the pressures the
+    simulated insoles' (N); online calibration at start-up unless ``calibration`` is given.
+    The device is started here (the model loaded), so that a missing package or a bad model
+    file fails before any output is written."""
+    from kneectl.plant.osl_mujoco import OSLMuJoCo
+
+    prm = prm or load_prm_config()
+    if prm.prosthetic_side != "right":
+        raise InputError("--side left: the MuJoCo model's prosthesis is on the right")
+    rt = runtime or load_runtime_config()
+    rate = float(rate_hz or rt.loop.rate_hz)
+    dur = MUJOCO_DURATION_S if duration_s is None else float(duration_s)
+    dev = OSLMuJoCo(rate, model_path=model_path, seed=seed)
+    dev.start()
+    mass = dev.mass_kg
+    inj = list(injections or [])
+    check_injections(inj, dur)
+    cal = load_calibration(calibration) if calibration is not None else None
+    ctrl, manifest = build_controller(dev, rate, regulator, tg_mode, mass, feedforward=True,
+                                      calibration=cal, table=table, runtime=rt, prm=prm)
+    ctrl.stance_envelope = stance_envelope
+    manifest["device"] = {"kind": "mujoco", "model": dev.source, "seed": dev.seed,
+                          "config": dev.cfg.model_dump(mode="json")}
+    # pressure faults are sized in body weights: the simulated insoles measure newtons
+    size = cal or Calibration((0.0, 0.0, 0.0, 0.0), mass * 9.81, "given", (0.0, 0.0))
+    dev_w = inject_faults(dev, ctrl, inj, size) if inj else dev
+    extra: dict[str, Any] = {
+        "body_mass_kg": round(mass, 3), "body_mass_source": "the MuJoCo model's",
+        "tg_mode": tg_mode, "prosthetic_side": "right",
+        "simulated_leg": "MuJoCo: myo-sim's myolegs_osl (the Open-Source Leg knee and ankle), "
+                         "human side guided (kneectl.plant.osl_mujoco)",
+        "regulator_text": DESCRIPTIONS[regulator] + f" at {rate:g} Hz" + (
+            " + the TG moment as feed-forward" if ctrl.regulator.uses_feedforward else ""),
+        "injections": [f"{i.kind}@{i.t_s:g}+{i.duration_s:g}:{i.channel}" for i in inj],
+    }
+    return RunPlan(ctrl, dev_w, manifest, extra, int(round(dur * rate)), rt.loop, None, mass,
+                   0.0)

@@ -1,0 +1,810 @@
+"""The Open-Source Leg in MuJoCo: myo-sim's ``myolegs_osl`` model as a kneectl :class:`Device`.
+
+Work in progress (issue 19): not yet behind ``kneectl run --device``; composed by
+:func:`kneectl.runtime.compose.plan_mujoco_run`. Extra ``kneectl[mujoco]`` (``mujoco`` and
+``myo-sim``, both Apache-2.0; imported when the device starts). The model is a transfemoral
+body (73.7 kg) with the OSL knee and ankle on the right and a sound left leg; the
+configuration is ``kneectl/data/mujoco.toml`` (:class:`MuJoCoConfig`).
+
+**What is under test** is the prosthetic knee: its motor (``osl_knee_torque_actuator``, gear
+49.4, peak 142 N·m) applies the controller's ``Command.torque_nm`` for the control period.
+
+**The human side** is driven simply, and is not under test:
+
+* the 54 muscles are switched off (gain and passive force 0);
+* the sound leg's hip, knee and ankle and the prosthetic hip follow a walking pattern made for
+  this model at start (:class:`WalkPattern`: inverse kinematics of a heel-strike / foot-flat /
+  heel-rise / swing foot path, ``[gait]``) by stiff, critically damped position servos
+  (``[servo]``), after ``stand_s`` of standing and a ``ramp_s`` ramp of the cycle's rate; the
+  other human joints and the socket's piston and rotations are held at 0;
+* the pelvis is guided forward (world -y) by ``[gait] stride_m`` a cycle and held sideways and
+  in orientation by Cartesian position actuators (``[guide]``); its height is pulled towards
+  the pattern's with at most 20 % of the body weight and damped: the legs carry the rest.
+  Measured limit: the stiff sound leg then carries the body when the prosthetic knee does
+  not, so a knee that gives way hardly drops the pelvis (tests/test_mujoco.py);
+* the OSL ankle follows an impedance about the pattern's ankle angle, switched by the load
+  cell (``[ankle]``).
+
+**The sensor frame** carries what the real OSL with insoles gives (``[insoles]``, ``[sensors]``,
+noise from ``random.Random(seed)``): heel and MP pressures of both feet at 100 Hz (each foot
+contact's normal force split between the heel and MP sites by where it acts along the foot,
+lever rule; N, 2 N noise, 1 N quantum), knee angle (14-bit encoder) and rate (0.01 rad/s
+noise), the motor torque, the load cell's axial force and knee moment (the ground reaction's
+moment about the knee axis as the flexion torque that cancels it), a thigh IMU (angle from the
+downward vertical, knee forward positive; gyro with 0.01 rad/s noise) and the sound shank's
+sagittal rate.
+
+**The simulator's truth** is kept per control period beside the sensors (:meth:`truth`): each
+foot's total ground force and contact, the knee angle as it is, the pelvis height - so the
+PRM's heel strikes can be scored against the simulator's contacts, and a fall is seen.
+
+A NaN or exploding state (MuJoCo's bad-acceleration warning, a non-finite ``qpos``) ends the
+run with :class:`~kneectl.errors.PlantDivergedError` (``stop_reason`` ``plant_diverged``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from kneectl._config import StrictModel, load_model, package_data_path
+from kneectl.errors import InputError, PlantDivergedError
+from kneectl.plant.device import NAN, Command, Device, SensorFrame
+
+KNEE_JOINT = "osl_knee_angle_r"
+ANKLE_JOINT = "osl_ankle_angle_r"
+KNEE_MOTOR = "osl_knee_torque_actuator"
+ANKLE_MOTOR = "osl_ankle_torque_actuator"
+# the human joints the servos drive, with the [servo] gain each uses and its column of the
+# walking pattern (WalkPattern.at: 0 the pelvis height, 1.. PATTERN_JOINTS; None: held at 0)
+SERVOS: tuple[tuple[str, str, int | None], ...] = (
+    ("hip_flexion_l", "hip_flexion", 1),
+    ("hip_adduction_l", "hip_adduction", None),
+    ("hip_rotation_l", "hip_rotation", None),
+    ("hip_flexion_r", "hip_flexion", 4),
+    ("hip_adduction_r", "hip_adduction", None),
+    ("hip_rotation_r", "hip_rotation", None),
+    ("knee_angle_l", "knee", 2),
+    ("ankle_angle_l", "ankle", 3),
+    ("subtalar_angle_l", "subtalar", None),
+    ("mtp_angle_l", "mtp", None),
+    ("socket_piston", "socket_piston", None),
+    ("socket_rotation_1", "socket_rotation", None),
+    ("socket_rotation_2", "socket_rotation", None),
+    ("socket_rotation_3", "socket_rotation", None),
+)
+FEET = (("calcn_l", "toes_l"), ("osl_foot_assembly",))   # left (sound), right (prosthetic)
+FOOT_SITES = (("l_heel_btm", "l_toe_btm"), ("r_heel_btm", "r_toe_btm"))
+TRUTH_COLUMNS = ("t", "pelvis_height_m", "knee_true_rad", "grf_left_n", "grf_right_n",
+                 "knee_torque_applied_nm", "gait_cycles")
+
+
+# -- configuration ---------------------------------------------------------------------------
+class ModelSection(StrictModel):
+    path: str = "models/legacy/osl/myolegs_osl.xml"
+    timestep_s: float = Field(default=0.001, gt=0, le=0.01)
+    integrator: str = "implicitfast"
+
+
+class GaitSection(StrictModel):
+    cycle_s: float = Field(default=1.1, gt=0.5, le=3.0)
+    stride_m: float = Field(default=0.9, ge=0.3, le=1.6)
+    ramp_s: float = Field(default=2.0, ge=0)
+    stand_s: float = Field(default=0.5, ge=0)
+    stance_share: float = Field(default=0.62, gt=0.5, lt=0.8)
+    mid_stance: float = Field(default=0.28, gt=0.0, lt=0.5)
+    ankle_ahead_of_heel_m: float = Field(default=0.05, ge=0, le=0.2)
+    heel_strike_pitch_rad: float = Field(default=0.25, ge=0, le=0.6)
+    foot_flat_at: float = Field(default=0.10, gt=0, lt=0.3)
+    heel_rise_at: float = Field(default=0.45, gt=0.2, lt=0.6)
+    toe_off_pitch_rad: float = Field(default=-0.2, ge=-1.0, le=0)
+    clearance_m: float = Field(default=0.04, ge=0.0, le=0.2)
+    swing_height_m: float = Field(default=0.90, gt=0.5, lt=1.2)
+    swing_ankle_rad: float = Field(default=0.1, ge=-0.5, le=0.5)
+    knee_knots: list[tuple[float, float]] = Field(
+        default=[(0.0, 3.0), (0.12, 17.0), (0.40, 6.0), (0.55, 25.0), (0.62, 38.0),
+                 (0.73, 60.0), (0.85, 40.0), (0.97, 2.0)], min_length=2)
+
+
+class ServoSection(StrictModel):
+    hip_flexion: float = Field(default=2400.0, gt=0)
+    hip_adduction: float = Field(default=2400.0, gt=0)
+    hip_rotation: float = Field(default=800.0, gt=0)
+    knee: float = Field(default=2400.0, gt=0)
+    ankle: float = Field(default=1600.0, gt=0)
+    subtalar: float = Field(default=800.0, gt=0)
+    mtp: float = Field(default=200.0, gt=0)
+    socket_piston: float = Field(default=80000.0, gt=0)
+    socket_rotation: float = Field(default=2000.0, gt=0)
+
+
+class GuideSection(StrictModel):
+    position_stiffness_n_per_m: float = Field(default=5000.0, gt=0)
+    rotation_stiffness_nm_per_rad: float = Field(default=20000.0, gt=0)
+    height_stiffness_n_per_m: float = Field(default=20000.0, gt=0)
+    support_share: float = Field(default=0.2, ge=0, lt=1)
+    height_damping_ns_per_m: float = Field(default=3000.0, ge=0)
+    damping_share: float = Field(default=1.0, ge=0)
+
+
+class AnkleSection(StrictModel):
+    stance_load_share: float = Field(default=0.1, gt=0, lt=1)
+    stance_stiffness_nm_per_rad: float = Field(default=200.0, ge=0)
+    stance_damping_nms_per_rad: float = Field(default=3.0, ge=0)
+    swing_stiffness_nm_per_rad: float = Field(default=20.0, ge=0)
+    swing_damping_nms_per_rad: float = Field(default=0.5, ge=0)
+
+
+class InsoleSection(StrictModel):
+    rate_hz: float = Field(default=100.0, gt=0, le=1000)
+    heel_site: float = Field(default=0.14, ge=0, lt=1)
+    mp_site: float = Field(default=0.76, gt=0, le=1)
+    noise_n: float = Field(default=2.0, ge=0)
+    quantum_n: float = Field(default=1.0, ge=0)
+
+
+class SensorSection(StrictModel):
+    encoder_bits: int = Field(default=14, ge=0, le=32)
+    velocity_noise_rad_s: float = Field(default=0.01, ge=0)
+    force_noise_n: float = Field(default=2.0, ge=0)
+    moment_noise_nm: float = Field(default=0.2, ge=0)
+    gyro_noise_rad_s: float = Field(default=0.01, ge=0)
+    seed: int = 0
+
+
+class OutcomeSection(StrictModel):
+    fall_height_m: float = Field(default=0.65, gt=0)
+    contact_force_n: float = Field(default=20.0, gt=0)
+
+
+class MuJoCoConfig(StrictModel):
+    """``kneectl/data/mujoco.toml`` (see the file's comments for every field)."""
+
+    model: ModelSection = ModelSection()
+    gait: GaitSection = GaitSection()
+    servo: ServoSection = ServoSection()
+    guide: GuideSection = GuideSection()
+    ankle: AnkleSection = AnkleSection()
+    insoles: InsoleSection = InsoleSection()
+    sensors: SensorSection = SensorSection()
+    outcome: OutcomeSection = OutcomeSection()
+
+
+def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
+    """The MuJoCo device's configuration (default: the packaged ``mujoco.toml``)."""
+    cfg = load_model(MuJoCoConfig, path or package_data_path("mujoco.toml"))
+    if not cfg.insoles.heel_site < cfg.insoles.mp_site:
+        raise InputError(f"{path or 'mujoco.toml'}: insoles.heel_site must be below mp_site")
+    return cfg
+
+
+# -- the human's walking pattern -----------------------------------------------------------------
+def _min_jerk(w: float) -> float:
+    return w * w * w * (10.0 - 15.0 * w + 6.0 * w * w)
+
+
+def knee_nominal_rad(knots: list[tuple[float, float]], u: float) -> float:
+    """The prosthetic knee's nominal angle (rad) at its own cycle phase ``u`` (0 = heel
+    strike): a cosine blend between the ``(phase, deg)`` knots, periodic."""
+    u %= 1.0
+    ks = [*knots, (1.0, knots[0][1])]
+    for (a, va), (b, vb) in itertools.pairwise(ks):
+        if a <= u < b:
+            w = (u - a) / (b - a)
+            return math.radians(va + (vb - va) * (0.5 - 0.5 * math.cos(math.pi * w)))
+    return math.radians(ks[0][1])
+
+
+def foot_targets(g: GaitSection, u: float, foot_m: float, heel_strike_s: float
+                 ) -> tuple[tuple[float, float], tuple[float, float], bool]:
+    """Where a foot's heel and toe sites are (forward, up; m, relative to the pelvis origin,
+    floor at 0) at its own phase ``u`` (0 = heel strike), and whether it is in stance.
+
+    Stance (``u < stance_share``): the foot stays where it landed while the pelvis goes on at
+    ``stride_m / cycle_s``: landing on the heel pitched up by ``heel_strike_pitch_rad``, rolling
+    down about the heel to flat by ``foot_flat_at``, the heel rising about the toe from
+    ``heel_rise_at`` to ``toe_off_pitch_rad``. Swing: heel and pitch from the toe-off pose to
+    the next landing by minimum-jerk blends, lifted so that the lower of heel and toe clears
+    the floor by ``clearance_m * sin(pi w)``.
+    """
+    b = g.stance_share
+    vt = g.stride_m  # forward travel of the pelvis per cycle
+    if u < b:
+        sh = heel_strike_s - vt * u
+        if u < g.foot_flat_at:
+            p = g.heel_strike_pitch_rad * (1.0 - _min_jerk(u / g.foot_flat_at))
+            return (sh, 0.0), (sh + foot_m * math.cos(p), foot_m * math.sin(p)), True
+        if u < g.heel_rise_at:
+            return (sh, 0.0), (sh + foot_m, 0.0), True
+        st = sh + foot_m
+        p = g.toe_off_pitch_rad * _min_jerk((u - g.heel_rise_at) / (b - g.heel_rise_at))
+        return (st - foot_m * math.cos(p), -foot_m * math.sin(p)), (st, 0.0), True
+    w = (u - b) / (1.0 - b)
+    p0 = g.toe_off_pitch_rad
+    toe0 = heel_strike_s - vt * b + foot_m
+    h0 = (toe0 - foot_m * math.cos(p0), -foot_m * math.sin(p0))
+    mw = _min_jerk(w)
+    p = p0 + (g.heel_strike_pitch_rad - p0) * mw
+    hs = h0[0] + (heel_strike_s - h0[0]) * mw
+    hz = h0[1] * (1.0 - mw)
+    low = min(hz, hz + foot_m * math.sin(p))
+    need = g.clearance_m * math.sin(math.pi * w)
+    if low < need:
+        hz += need - low
+    return (hs, hz), (hs + foot_m * math.cos(p), hz + foot_m * math.sin(p)), False
+
+
+PATTERN_JOINTS = ("hip_flexion_l", "knee_angle_l", "ankle_angle_l", "hip_flexion_r",
+                  ANKLE_JOINT)
+
+
+class WalkPattern:
+    """The guided human's walking pattern, made for this model by inverse kinematics.
+
+    Per phase of the cycle (``n`` samples; the prosthetic heel strike at 0, the sound one at
+    0.5) it solves for the pelvis height and the joint angles that put both feet's heel and
+    toe sites where :func:`foot_targets` wants them, the prosthetic knee at its nominal
+    curve (``knee_knots``; the controller under test decides the real one). Unknowns: the
+    pelvis height, the sound hip, knee and ankle flexion, the prosthetic hip flexion and ankle
+    (the ankle only to make the targets reachable; the OSL ankle has its own impedance).
+    Damped Gauss-Newton on finite-difference Jacobians of MuJoCo's forward kinematics, the
+    sound knee's coupled joints set from the model's polynomial couplings. While the
+    prosthetic foot swings, only its heel's forward position is a target and the pelvis is
+    pulled softly to ``swing_height_m``.
+
+    The result is kept as tables; :meth:`at` interpolates them linearly (O(1)).
+    """
+
+    def __init__(self, model: Any, qpos: np.ndarray, g: GaitSection, n: int = 100) -> None:
+        mj = _mujoco()
+        self.g, self.n, self.m = g, n, model
+        d = self.d = mj.MjData(model)
+        d.qpos[:] = qpos
+        mj.mj_kinematics(model, d)
+        self._mj = mj
+        self.sites = [(int(model.site(h).id), int(model.site(t).id)) for h, t in FOOT_SITES]
+        self.foot_m = [float(np.linalg.norm(d.site_xpos[t] - d.site_xpos[h]))
+                       for h, t in self.sites]
+        hip_s = -float(d.xpos[model.body("femur_r").id][1] - d.xpos[model.body("pelvis").id][1])
+        self.heel_strike_s = hip_s + g.mid_stance * g.stride_m - g.ankle_ahead_of_heel_m
+        self.jq = [int(model.joint(nm).qposadr[0]) for nm in PATTERN_JOINTS]
+        self.knee_q = int(model.joint(KNEE_JOINT).qposadr[0])
+        self.couplings = [
+            (int(model.joint(model.eq_obj1id[i]).qposadr[0]),
+             int(model.joint(model.eq_obj2id[i]).qposadr[0]), model.eq_data[i][:5].copy())
+            for i in range(model.neq) if model.eq_type[i] == mj.mjtEq.mjEQ_JOINT]
+        self.qpos0 = model.qpos0.copy()
+        rng = [model.jnt_range[model.joint(nm).id] for nm in PATTERN_JOINTS]
+        self.lo = np.array([0.5] + [float(r[0]) for r in rng])
+        self.hi = np.array([1.2] + [float(r[1]) for r in rng])
+        self.table = np.empty((n, 1 + len(PATTERN_JOINTS)))
+        self.residual_m = np.empty(n)
+        x = np.array([g.swing_height_m, 0.0, 0.2, 0.0, 0.2, 0.0])
+        for rep in range(2):  # the second lap starts from a converged cycle
+            for k in range(n):
+                x, r = self._solve(k / n, x)
+                if rep:
+                    self.table[k] = x
+                    self.residual_m[k] = float(np.max(np.abs(r)))
+
+    def _couple(self) -> None:
+        self._couple_into(self.d)
+
+    def _couple_into(self, d: Any) -> None:
+        """Set the sound knee's coupled joints of ``d`` from its flexion (the model's
+        joint-equality polynomials, which forward kinematics alone does not apply)."""
+        q0 = self.qpos0
+        for a, b, c in self.couplings:
+            x = d.qpos[b] - q0[b]
+            d.qpos[a] = q0[a] + c[0] + x * (c[1] + x * (c[2] + x * (c[3] + x * c[4])))
+
+    def _residual(self, x: np.ndarray, ph: float) -> np.ndarray:
+        d, g = self.d, self.g
+        d.qpos[2] = x[0]
+        for j, q in enumerate(self.jq):
+            d.qpos[q] = x[1 + j]
+        d.qpos[self.knee_q] = knee_nominal_rad(g.knee_knots, ph)
+        self._couple()
+        self._mj.mj_kinematics(self.m, d)
+        r = []
+        swing_r = False
+        for f, u in ((0, (ph - 0.5) % 1.0), (1, ph % 1.0)):
+            heel, toe, stance = foot_targets(g, u, self.foot_m[f], self.heel_strike_s)
+            soft = f == 1 and not stance
+            swing_r = swing_r or soft
+            for k, (site, tgt) in enumerate(zip(self.sites[f], (heel, toe), strict=True)):
+                # the swinging prosthetic foot (2 joints here: the hip, the ankle): its heights
+                # (the clearance) first, its heel's forward position loosely
+                r.append((0.0 if k else 0.05) * (-float(d.site_xpos[site][1]) - tgt[0]) if soft
+                         else -float(d.site_xpos[site][1]) - tgt[0])
+                r.append(float(d.site_xpos[site][2]) - tgt[1])
+        r.append(0.3 * (x[0] - g.swing_height_m) if swing_r else 0.0)
+        r.append(0.05 * (x[5] - g.swing_ankle_rad) if swing_r else 0.0)
+        return np.array(r)
+
+    def _solve(self, ph: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h = 1e-5
+        r = self._residual(x, ph)
+        for _ in range(30):
+            jac = np.empty((len(r), len(x)))
+            for j in range(len(x)):
+                xp = x.copy()
+                xp[j] += h
+                jac[:, j] = (self._residual(xp, ph) - r) / h
+            dx = np.linalg.solve(jac.T @ jac + 1e-3 * np.eye(len(x)), -jac.T @ r)
+            x = np.clip(x + np.clip(dx, -0.1, 0.1), self.lo, self.hi)
+            r = self._residual(x, ph)
+            if float(np.max(np.abs(dx))) < 1e-7:
+                break
+        return x, r
+
+    def at(self, phase: float) -> np.ndarray:
+        """Pelvis height (m) and :data:`PATTERN_JOINTS` angles (rad) at ``phase`` (cycles)."""
+        xk = (phase % 1.0) * self.n
+        i = int(xk)
+        f = xk - i
+        t = self.table
+        return t[i % self.n] * (1.0 - f) + t[(i + 1) % self.n] * f
+
+
+def _model_file(cfg: MuJoCoConfig, override: Path | None) -> Path:
+    if override is not None:
+        return override
+    try:
+        import myo_sim
+    except ImportError:
+        raise InputError("--device mujoco needs the myo-sim models: pip install "
+                         "'kneectl[mujoco]'") from None
+    return Path(myo_sim.__file__).resolve().parent / cfg.model.path
+
+
+def _mujoco() -> Any:
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise InputError("--device mujoco needs MuJoCo: pip install 'kneectl[mujoco]' "
+                         f"({exc})") from None
+    return mujoco
+
+
+def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
+    """The compiled ``MjModel``: myo-sim's OSL model with a plane floor, the human joints'
+    servos and the pelvis guide added, the muscles switched off."""
+    mj = _mujoco()
+    path = _model_file(cfg, model_path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such model file")
+    try:
+        spec = mj.MjSpec.from_file(str(path))
+    except Exception as exc:  # mujoco raises ValueError with the parser's message
+        raise InputError(f"{path}: MuJoCo cannot load it: {str(exc).splitlines()[0]}") from None
+    for g in spec.geoms:
+        if g.name == "terrain":
+            g.type = mj.mjtGeom.mjGEOM_PLANE
+            g.size = [0.0, 0.0, 1.0]
+            g.pos = [0.0, 0.0, 0.0]
+            g.hfieldname = ""
+    integrators = {"implicitfast": mj.mjtIntegrator.mjINT_IMPLICITFAST,
+                   "implicit": mj.mjtIntegrator.mjINT_IMPLICIT,
+                   "euler": mj.mjtIntegrator.mjINT_EULER}
+    if cfg.model.integrator not in integrators:
+        raise InputError(f"mujoco.toml: model.integrator '{cfg.model.integrator}' "
+                         f"(known: {', '.join(integrators)})")
+    spec.option.integrator = integrators[cfg.model.integrator]
+    spec.option.timestep = cfg.model.timestep_s
+    gains = cfg.servo.model_dump()
+    try:
+        for joint, gain, _col in SERVOS:
+            a = spec.add_actuator(name="servo_" + joint, target=joint,
+                                  trntype=mj.mjtTrn.mjTRN_JOINT)
+            a.set_to_position(kp=float(gains[gain]), dampratio=1.0)
+            a.ctrllimited = False
+            a.forcelimited = False
+        spec.worldbody.add_site(name="kneectl_guide_ref", pos=[0.0, 0.0, 0.0])
+        kp_x = cfg.guide.position_stiffness_n_per_m
+        kp_r = cfg.guide.rotation_stiffness_nm_per_rad
+        for ax, kp in (("x", kp_x), ("y", kp_x), ("rx", kp_r), ("ry", kp_r), ("rz", kp_r)):
+            a = spec.add_actuator(name="guide_" + ax, target="pelvis",
+                                  trntype=mj.mjtTrn.mjTRN_SITE, refsite="kneectl_guide_ref")
+            gear = [0.0] * 6
+            gear[("x", "y", "", "rx", "ry", "rz").index(ax)] = 1.0
+            a.gear = gear
+            a.set_to_position(kp=float(kp), dampratio=1.0)
+            a.ctrllimited = False
+            a.forcelimited = False
+        # the harness: the pelvis height pulled towards the height at which the gait's
+        # lowest foot point touches the floor, with at most support_share of the body weight
+        # (up or down) - the legs carry the rest, and a knee that gives way drops the pelvis
+        a = spec.add_actuator(name="guide_z", target="pelvis",
+                              trntype=mj.mjtTrn.mjTRN_SITE, refsite="kneectl_guide_ref")
+        a.gear = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        a.set_to_position(kp=float(cfg.guide.height_stiffness_n_per_m), dampratio=1.0)
+        a.ctrllimited = False
+        a.forcelimited = True
+        a.forcerange = [-1.0, 1.0]  # set from the body weight once compiled
+        # a vertical damper (no force at rest: it carries no weight) that takes the bounce
+        # out of the stiff servos' foot impacts
+        a = spec.add_actuator(name="guide_vz", target="pelvis",
+                              trntype=mj.mjtTrn.mjTRN_SITE, refsite="kneectl_guide_ref")
+        a.gear = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        a.set_to_velocity(kv=float(cfg.guide.height_damping_ns_per_m))
+        a.ctrllimited = False
+        a.forcelimited = True
+        a.forcerange = [-1.0, 1.0]
+        model = spec.compile()
+    except Exception as exc:
+        raise InputError(f"{path}: not the myolegs_osl model kneectl expects "
+                         f"({str(exc).splitlines()[0]})") from None
+    z = model.actuator("guide_z").id
+    cap = cfg.guide.support_share * float(model.body_subtreemass[0]) * 9.81
+    model.actuator_forcerange[z] = (-cap, cap)
+    model.actuator_forcelimited[z] = cap > 0
+    vz = model.actuator("guide_vz").id
+    dcap = cfg.guide.damping_share * float(model.body_subtreemass[0]) * 9.81
+    model.actuator_forcerange[vz] = (-dcap, dcap)
+    if cap == 0:
+        model.actuator_gainprm[z, 0] = 0.0
+        model.actuator_biasprm[z, :] = 0.0
+    muscle = model.actuator_dyntype == mj.mjtDyn.mjDYN_MUSCLE
+    model.actuator_gainprm[muscle, :] = 0.0
+    model.actuator_biasprm[muscle, :] = 0.0
+    model.actuator_gaintype[muscle] = mj.mjtGain.mjGAIN_FIXED
+    model.actuator_biastype[muscle] = mj.mjtBias.mjBIAS_NONE
+    return model
+
+
+class _Truth:
+    """The simulator's own state per control period, in fixed blocks (no per-row
+    allocation; a block of 10 000 rows more every 10 s at 1 kHz)."""
+
+    BLOCK = 10000
+
+    def __init__(self) -> None:
+        self.blocks: list[np.ndarray] = []
+        self.n = 0
+
+    def add(self, *values: float) -> None:
+        k = self.n % self.BLOCK
+        if k == 0:
+            self.blocks.append(np.empty((self.BLOCK, len(TRUTH_COLUMNS))))
+        self.blocks[-1][k] = values
+        self.n += 1
+
+    def table(self) -> dict[str, np.ndarray]:
+        if not self.blocks:
+            arr = np.empty((0, len(TRUTH_COLUMNS)))
+        else:
+            arr = np.concatenate(self.blocks)[:self.n]
+        return {c: arr[:, j].copy() for j, c in enumerate(TRUTH_COLUMNS)}
+
+
+class OSLMuJoCo(Device):
+    """The OSL of myo-sim's ``myolegs_osl`` in MuJoCo (see the module docstring).
+
+    Parameters
+    ----------
+    control_rate_hz : float
+        The controller's rate; a whole multiple of the insoles' rate and a whole fraction
+        of the simulation's (1 kHz at the 1 ms time step: one ``mj_step`` per period).
+    cfg : MuJoCoConfig, optional
+        Default: the packaged ``mujoco.toml``.
+    model_path : Path, optional
+        Another copy of the model file (default: the myo-sim wheel's).
+    seed : int, optional
+        Sensor noise seed (default ``[sensors] seed``).
+    """
+
+    tag = "mujoco-osl"
+
+    def __init__(self, control_rate_hz: float = 1000.0, cfg: MuJoCoConfig | None = None,
+                 model_path: Path | None = None, seed: int | None = None) -> None:
+        super().__init__()
+        self.cfg = c = cfg or load_mujoco_config()
+        self.rate = float(control_rate_hz)
+        sub = 1.0 / (self.rate * c.model.timestep_s)
+        per = self.rate / c.insoles.rate_hz
+        if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+            raise InputError(f"--rate {self.rate:g} Hz: the MuJoCo device needs a whole "
+                             f"number of {c.model.timestep_s * 1e3:g} ms steps per period")
+        if abs(per - round(per)) > 1e-9 or round(per) < 1:
+            raise InputError(f"--rate {self.rate:g} Hz: the MuJoCo device needs a whole "
+                             f"number of periods per {c.insoles.rate_hz:g} Hz insole sample")
+        self.substeps = int(round(sub))
+        self.periods_per_sample = int(round(per))
+        self.model_path = model_path
+        self.seed = c.sensors.seed if seed is None else int(seed)
+        self.pattern: WalkPattern | None = None
+        self.model: Any = None
+        self.data: Any = None
+        self.mass_kg = float("nan")
+        self.ankle_torque_override_nm: float | None = None  # a peer controller's ankle torque
+        self.load_factor: Any = None     # fault hooks (runtime.faults): unused by the physics
+        self.actuator_gain: Any = None   # delivered / commanded knee torque at time t
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> None:
+        if self.is_started:
+            return
+        mj = _mujoco()
+        self._mj = mj
+        m = self.model = build_model(self.cfg, self.model_path)
+        self.data = mj.MjData(m)
+        self.mass_kg = float(m.body_subtreemass[0])
+        self._rng = random.Random(self.seed)
+        self._rng_gyro = random.Random(self.seed + 1)
+        self._jq = {n: int(m.joint(n).qposadr[0]) for n, _g, _c in SERVOS}
+        self._servo = [(int(m.actuator("servo_" + n).id), col) for n, _g, col in SERVOS]
+        self._guide = [int(m.actuator("guide_" + a).id)
+                       for a in ("x", "y", "rx", "ry", "rz", "z")]
+        self._knee_q = int(m.joint(KNEE_JOINT).qposadr[0])
+        self._knee_v = int(m.joint(KNEE_JOINT).dofadr[0])
+        self._knee_j = int(m.joint(KNEE_JOINT).id)
+        self._ankle_q = int(m.joint(ANKLE_JOINT).qposadr[0])
+        self._ankle_v = int(m.joint(ANKLE_JOINT).dofadr[0])
+        self._knee_a = int(m.actuator(KNEE_MOTOR).id)
+        self._ankle_a = int(m.actuator(ANKLE_MOTOR).id)
+        self._knee_gear = float(m.actuator_gear[self._knee_a][0])
+        self._ankle_gear = float(m.actuator_gear[self._ankle_a][0])
+        self._knee_peak = self._knee_gear * float(m.actuator_ctrlrange[self._knee_a][1])
+        self._ankle_peak = self._ankle_gear * float(m.actuator_ctrlrange[self._ankle_a][1])
+        self._pelvis = int(m.body("pelvis").id)
+        self._femur = int(m.body("femur_r").id)
+        self._tibia_l = int(m.body("tibia_l").id)
+        self._hip_site = int(m.site("hip_r").id)
+        self._foot_of_body = np.full(m.nbody, -1, dtype=np.int64)
+        for f, names in enumerate(FEET):
+            for b in names:
+                self._foot_of_body[int(m.body(b).id)] = f
+        self._geom_foot = [int(self._foot_of_body[int(b)]) for b in m.geom_bodyid]
+        self._sites = [(int(m.site(h).id), int(m.site(t).id)) for h, t in FOOT_SITES]
+        self._force6 = np.zeros(6)
+        self._vel6 = np.zeros(6)
+        self._q = (2.0 * math.pi / (1 << self.cfg.sensors.encoder_bits)
+                   if self.cfg.sensors.encoder_bits > 0 else 0.0)
+        self._reset_pose()
+        self._i = 0
+        self._seq = -1
+        self._phase_cycles = 0.0
+        self._pressures: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._contacts()
+        self.truth_log = _Truth()
+        self.applied_knee_nm = 0.0
+        super().start()
+
+    def _reset_pose(self) -> None:
+        mj, m, d = self._mj, self.model, self.data
+        mj.mj_resetDataKeyframe(m, d, 0)  # 'stand': upright, facing -y
+        mj.mj_forward(m, d)
+        self._guide_zero = [float(d.actuator_length[a]) for a in self._guide]
+        self._z_offset = float(d.qpos[2]) - self._guide_zero[5]  # root z - guide length
+        self.pattern = WalkPattern(m, d.qpos, self.cfg.gait)
+        p = self.pattern.at(0.0)
+        for n, _g, col in SERVOS:
+            if col is not None:
+                d.qpos[self._jq[n]] = p[col]
+        d.qpos[self._knee_q] = knee_nominal_rad(self.cfg.gait.knee_knots, 0.0)
+        d.qpos[self._ankle_q] = p[5]
+        d.qpos[2] = p[0]
+        self.pattern._couple_into(d)
+        mj.mj_forward(m, d)
+        lowest = min(float(d.site_xpos[s][2]) for pair in self._sites for s in pair)
+        d.qpos[2] -= lowest  # feet on the floor
+        mj.mj_forward(m, d)
+        for a, col in self._servo:
+            d.ctrl[a] = p[col] if col is not None else 0.0
+        for a, v in zip(self._guide, self._guide_zero, strict=True):
+            d.ctrl[a] = v
+        d.ctrl[self._guide[5]] = p[0] - self._z_offset
+        self._ankle_ref = float(p[5])
+
+    def stop(self) -> None:
+        super().stop()
+
+    # -- what the controller needs to know once -----------------------------------------------
+    @property
+    def pressure_rate_hz(self) -> float:
+        return self.cfg.insoles.rate_hz
+
+    @property
+    def available(self) -> tuple[bool, bool, bool, bool]:
+        return (True, True, True, True)
+
+    @property
+    def source(self) -> str:
+        return f"mujoco:{self.cfg.model.path}"
+
+    @property
+    def true_knee_angle_rad(self) -> float:
+        return float(self.data.qpos[self._knee_q]) if self.data is not None else NAN
+
+    @property
+    def ankle_angle_rad(self) -> float:
+        return float(self.data.qpos[self._ankle_q])
+
+    @property
+    def ankle_velocity_rad_s(self) -> float:
+        return float(self.data.qvel[self._ankle_v])
+
+    @property
+    def body_weight_n(self) -> float:
+        return self.mass_kg * 9.81
+
+    # -- the world ----------------------------------------------------------------------------
+    def _contacts(self) -> None:
+        """Each foot's total normal force (N), its heel and MP shares, the prosthetic foot's
+        ground-reaction moment about the knee (N·m, as the flexion torque cancelling it)."""
+        mj, m, d = self._mj, self.model, self.data
+        f6 = self._force6
+        tot = [0.0, 0.0]
+        mp = [0.0, 0.0]
+        moment = 0.0
+        hs, ms = self.cfg.insoles.heel_site, self.cfg.insoles.mp_site
+        axes = []
+        for h, t in self._sites:
+            a = d.site_xpos[h]
+            u = d.site_xpos[t] - a
+            ln = float(u @ u)
+            axes.append((a, u, ln))
+        knee_pos = d.xanchor[self._knee_j]
+        knee_axis = d.xaxis[self._knee_j]
+        gf = self._geom_foot
+        for c in range(d.ncon):
+            con = d.contact[c]
+            f = gf[con.geom1]
+            if f < 0:
+                f = gf[con.geom2]
+                if f < 0:
+                    continue
+            mj.mj_contactForce(m, d, c, f6)
+            fn = float(f6[0])
+            if fn <= 0.0:
+                continue
+            a, u, ln = axes[f]
+            s = float((con.pos - a) @ u) / ln if ln > 0 else 0.5
+            w = min(1.0, max(0.0, (s - hs) / (ms - hs)))
+            tot[f] += fn
+            mp[f] += fn * w
+            if f == 1:
+                # the contact force in world coordinates (the frame's rows are its axes)
+                fw = con.frame.reshape(3, 3).T @ f6[:3]
+                r = con.pos - knee_pos
+                moment -= float(np.cross(r, fw) @ knee_axis)
+        self._grf = (tot[0], tot[1])
+        self._mp = (mp[0], mp[1])
+        self._knee_moment = moment
+
+    def _sample_pressures(self) -> tuple[float, float, float, float]:
+        ins = self.cfg.insoles
+        g = self._rng.gauss
+        out = []
+        for f in (0, 1):
+            mp = self._mp[f]
+            heel = self._grf[f] - mp
+            for v in (heel, mp):
+                if ins.noise_n:
+                    v += g(0.0, ins.noise_n)
+                if ins.quantum_n:
+                    v = ins.quantum_n * round(v / ins.quantum_n)
+                out.append(max(0.0, v))
+        return (out[0], out[1], out[2], out[3])
+
+    def _thigh(self) -> tuple[float, float]:
+        d = self.data
+        hip = d.site_xpos[self._hip_site]
+        knee = d.xanchor[self._knee_j]
+        v = knee - hip
+        # forward is world -y, the sagittal plane's normal world x (rotation about -x swings
+        # the thigh forward)
+        angle = math.atan2(-float(v[1]), -float(v[2]))
+        self._mj.mj_objectVelocity(self.model, d, self._mj.mjtObj.mjOBJ_BODY, self._femur,
+                                   self._vel6, 0)
+        return angle, -float(self._vel6[0])
+
+    def _shank_rate_sound(self) -> float:
+        self._mj.mj_objectVelocity(self.model, self.data, self._mj.mjtObj.mjOBJ_BODY,
+                                   self._tibia_l, self._vel6, 0)
+        return -float(self._vel6[0])
+
+    # -- per control period -------------------------------------------------------------------
+    def read(self) -> SensorFrame:
+        d = self.data
+        s = self.cfg.sensors
+        k = self._i // self.periods_per_sample
+        if k != self._seq:
+            self._seq = k
+            self._pressures = self._sample_pressures()
+        g = self._rng.gauss
+        theta = float(d.qpos[self._knee_q])
+        if self._q:
+            theta = self._q * round(theta / self._q)
+        dtheta = float(d.qvel[self._knee_v]) + (g(0.0, s.velocity_noise_rad_s)
+                                                 if s.velocity_noise_rad_s else 0.0)
+        moment = self._knee_moment + (g(0.0, s.moment_noise_nm) if s.moment_noise_nm else 0.0)
+        fz = self._grf[1]
+        if s.force_noise_n and fz > 0.0:
+            fz = max(0.0, fz + g(0.0, s.force_noise_n))
+        thigh, gyro = self._thigh()
+        if s.gyro_noise_rad_s:
+            gyro += self._rng_gyro.gauss(0.0, s.gyro_noise_rad_s)
+        return SensorFrame(self._i / self.rate, self._pressures, k, theta, dtheta, moment,
+                           self.applied_knee_nm, NAN, fz, thigh, gyro,
+                           self._shank_rate_sound(), k / self.cfg.insoles.rate_hz)
+
+    def _human(self, t: float) -> float:
+        """The human side's targets at ``t``; returns the gait phase (cycles)."""
+        gc = self.cfg.gait
+        dt = 1.0 / self.rate
+        if t >= gc.stand_s:
+            ramp = 1.0 if gc.ramp_s <= 0 else min(1.0, (t - gc.stand_s) / gc.ramp_s)
+            self._phase_cycles += dt / gc.cycle_s * ramp
+        ph = self._phase_cycles
+        d = self.data
+        assert self.pattern is not None
+        p = self.pattern.at(ph)
+        for a, col in self._servo:
+            if col is not None:
+                d.ctrl[a] = p[col]
+        z = self._guide_zero
+        d.ctrl[self._guide[0]] = z[0]
+        d.ctrl[self._guide[1]] = z[1] - gc.stride_m * ph
+        for j in (2, 3, 4):
+            d.ctrl[self._guide[j]] = z[j]
+        d.ctrl[self._guide[5]] = p[0] - self._z_offset
+        self._ankle_ref = float(p[5])
+        return ph
+
+    def _ankle(self) -> float:
+        if self.ankle_torque_override_nm is not None:
+            return self.ankle_torque_override_nm
+        a = self.cfg.ankle
+        th = float(self.data.qpos[self._ankle_q])
+        dth = float(self.data.qvel[self._ankle_v])
+        ref = self._ankle_ref  # the walking pattern's ankle angle
+        if self._grf[1] > a.stance_load_share * self.body_weight_n:
+            return (a.stance_stiffness_nm_per_rad * (ref - th)
+                    - a.stance_damping_nms_per_rad * dth)
+        return (a.swing_stiffness_nm_per_rad * (ref - th)
+                - a.swing_damping_nms_per_rad * dth)
+
+    def write(self, command: Command) -> None:
+        mj, m, d = self._mj, self.model, self.data
+        t = self._i / self.rate
+        tau = float(command.torque_nm)
+        if not math.isfinite(tau):
+            tau = 0.0  # the motor driver refuses a non-finite set point: no torque
+        if self.actuator_gain is not None:
+            tau *= float(self.actuator_gain(t))
+        tau = min(self._knee_peak, max(-self._knee_peak, tau))
+        d.ctrl[self._knee_a] = tau / self._knee_gear
+        ank = min(self._ankle_peak, max(-self._ankle_peak, self._ankle()))
+        d.ctrl[self._ankle_a] = ank / self._ankle_gear
+        ph = self._human(t)
+        if self.load_factor is not None:
+            # an overload fault: the body pressed onto the prosthesis by (factor - 1) times
+            # the prosthetic foot's present load (a push, a jump down)
+            lf = float(self.load_factor(t))
+            d.xfrc_applied[self._femur, 2] = -(lf - 1.0) * self._grf[1] if lf != 1.0 else 0.0
+        for _ in range(self.substeps):
+            mj.mj_step(m, d)
+        bad = int(d.warning[mj.mjtWarning.mjWARN_BADQACC].number)
+        if bad or not (math.isfinite(float(d.qpos[2])) and abs(float(d.qpos[2])) < 10.0):
+            raise PlantDivergedError(
+                f"the MuJoCo simulation blew up at t = {t:.3f} s ("
+                + ("bad accelerations: NaN, Inf or huge" if bad else
+                   f"pelvis at z = {float(d.qpos[2]):.3g} m") + ")")
+        self.applied_knee_nm = tau
+        self._contacts()
+        self.truth_log.add(t + 1.0 / self.rate, float(d.xpos[self._pelvis][2]),
+                           float(d.qpos[self._knee_q]), self._grf[0], self._grf[1], tau, ph)
+        self._i += 1
+
+    def truth(self) -> dict[str, np.ndarray]:
+        """The simulator's state after each period (columns :data:`TRUTH_COLUMNS`; forces in
+        N, angles in rad, heights in m, ``gait_cycles`` the human's cycles so far)."""
+        return self.truth_log.table()
