@@ -67,7 +67,7 @@ SERVOS: tuple[tuple[str, str, int | None], ...] = (
     ("hip_flexion_l", "hip_flexion", 1),
     ("hip_adduction_l", "hip_adduction", None),
     ("hip_rotation_l", "hip_rotation", None),
-    ("hip_flexion_r", "hip_flexion", 4),
+    ("hip_flexion_r", "hip_flexion_prosthetic", 4),
     ("hip_adduction_r", "hip_adduction", None),
     ("hip_rotation_r", "hip_rotation", None),
     ("knee_angle_l", "knee", 2),
@@ -90,6 +90,7 @@ class ModelSection(StrictModel):
     path: str = "models/legacy/osl/myolegs_osl.xml"
     timestep_s: float = Field(default=0.001, gt=0, le=0.01)
     integrator: str = "implicitfast"
+    foot_contact_timeconst_s: float = Field(default=0.02, ge=0.002, le=0.2)
 
 
 class GaitSection(StrictModel):
@@ -108,16 +109,17 @@ class GaitSection(StrictModel):
     swing_height_m: float = Field(default=0.90, gt=0.5, lt=1.2)
     swing_ankle_rad: float = Field(default=0.1, ge=-0.5, le=0.5)
     knee_knots: list[tuple[float, float]] = Field(
-        default=[(0.0, 3.0), (0.12, 17.0), (0.40, 6.0), (0.55, 25.0), (0.62, 38.0),
-                 (0.73, 60.0), (0.85, 40.0), (0.97, 2.0)], min_length=2)
+        default=[(0.0, 3.0), (0.12, 12.0), (0.40, 5.0), (0.60, 8.0), (0.68, 40.0),
+                 (0.75, 60.0), (0.86, 40.0), (0.97, 2.0)], min_length=2)
 
 
 class ServoSection(StrictModel):
-    hip_flexion: float = Field(default=2400.0, gt=0)
+    hip_flexion: float = Field(default=1200.0, gt=0)
+    hip_flexion_prosthetic: float = Field(default=500.0, gt=0)
     hip_adduction: float = Field(default=2400.0, gt=0)
     hip_rotation: float = Field(default=800.0, gt=0)
-    knee: float = Field(default=2400.0, gt=0)
-    ankle: float = Field(default=1600.0, gt=0)
+    knee: float = Field(default=600.0, gt=0)
+    ankle: float = Field(default=300.0, gt=0)
     subtalar: float = Field(default=800.0, gt=0)
     mtp: float = Field(default=200.0, gt=0)
     socket_piston: float = Field(default=80000.0, gt=0)
@@ -129,7 +131,7 @@ class GuideSection(StrictModel):
     rotation_stiffness_nm_per_rad: float = Field(default=20000.0, gt=0)
     height_stiffness_n_per_m: float = Field(default=20000.0, gt=0)
     support_share: float = Field(default=0.2, ge=0, lt=1)
-    height_damping_ns_per_m: float = Field(default=3000.0, ge=0)
+    height_damping_ns_per_m: float = Field(default=8000.0, ge=0)
     damping_share: float = Field(default=1.0, ge=0)
 
 
@@ -137,6 +139,8 @@ class AnkleSection(StrictModel):
     stance_load_share: float = Field(default=0.1, gt=0, lt=1)
     stance_stiffness_nm_per_rad: float = Field(default=200.0, ge=0)
     stance_damping_nms_per_rad: float = Field(default=3.0, ge=0)
+    # the stance impedance's angle: the walking pattern's (None) or this one (rad)
+    stance_angle_rad: float | None = None
     swing_stiffness_nm_per_rad: float = Field(default=20.0, ge=0)
     swing_damping_nms_per_rad: float = Field(default=0.5, ge=0)
 
@@ -344,6 +348,12 @@ class WalkPattern:
                 break
         return x, r
 
+    def dz_dphase(self, phase: float) -> float:
+        """The pattern's pelvis height's slope (m per cycle) at ``phase``."""
+        i = int((phase % 1.0) * self.n)
+        t = self.table
+        return float(t[(i + 1) % self.n, 0] - t[i % self.n, 0]) * self.n
+
     def at(self, phase: float) -> np.ndarray:
         """Pelvis height (m) and :data:`PATTERN_JOINTS` angles (rad) at ``phase`` (cycles)."""
         xk = (phase % 1.0) * self.n
@@ -428,8 +438,8 @@ def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
         a.ctrllimited = False
         a.forcelimited = True
         a.forcerange = [-1.0, 1.0]  # set from the body weight once compiled
-        # a vertical damper (no force at rest: it carries no weight) that takes the bounce
-        # out of the stiff servos' foot impacts
+        # a vertical damper on the pelvis's speed relative to the pattern's (no force at
+        # rest: it carries no weight) that takes the bounce out of the foot impacts
         a = spec.add_actuator(name="guide_vz", target="pelvis",
                               trntype=mj.mjtTrn.mjTRN_SITE, refsite="kneectl_guide_ref")
         a.gear = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
@@ -451,6 +461,12 @@ def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
     if cap == 0:
         model.actuator_gainprm[z, 0] = 0.0
         model.actuator_biasprm[z, :] = 0.0
+    # the feet's contacts as soft as a shoe's sole and heel (MuJoCo's solref time constant,
+    # critically damped): the stiff default bounces a servoed heel off the floor
+    feet = {int(model.body(b).id) for names in FEET for b in names}
+    for g in range(model.ngeom):
+        if int(model.geom_bodyid[g]) in feet:
+            model.geom_solref[g] = (cfg.model.foot_contact_timeconst_s, 1.0)
     muscle = model.actuator_dyntype == mj.mjtDyn.mjDYN_MUSCLE
     model.actuator_gainprm[muscle, :] = 0.0
     model.actuator_biasprm[muscle, :] = 0.0
@@ -542,6 +558,7 @@ class OSLMuJoCo(Device):
         self._servo = [(int(m.actuator("servo_" + n).id), col) for n, _g, col in SERVOS]
         self._guide = [int(m.actuator("guide_" + a).id)
                        for a in ("x", "y", "rx", "ry", "rz", "z")]
+        self._guide_vz = int(m.actuator("guide_vz").id)
         self._knee_q = int(m.joint(KNEE_JOINT).qposadr[0])
         self._knee_v = int(m.joint(KNEE_JOINT).dofadr[0])
         self._knee_j = int(m.joint(KNEE_JOINT).id)
@@ -571,6 +588,7 @@ class OSLMuJoCo(Device):
         self._i = 0
         self._seq = -1
         self._phase_cycles = 0.0
+        self._last_phase = 0.0
         self._pressures: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._contacts()
         self.truth_log = _Truth()
@@ -596,6 +614,12 @@ class OSLMuJoCo(Device):
         lowest = min(float(d.site_xpos[s][2]) for pair in self._sites for s in pair)
         d.qpos[2] -= lowest  # feet on the floor
         mj.mj_forward(m, d)
+        # and not in it: the feet's collision geoms may reach below their sites (a first
+        # step out of a penetration kicks like an impact of tens of body weights)
+        dist = [float(d.contact[c].dist) for c in range(d.ncon)]
+        if dist and min(dist) < 0.0:
+            d.qpos[2] -= min(dist)
+            mj.mj_forward(m, d)
         for a, col in self._servo:
             d.ctrl[a] = p[col] if col is not None else 0.0
         for a, v in zip(self._guide, self._guide_zero, strict=True):
@@ -756,6 +780,10 @@ class OSLMuJoCo(Device):
         for j in (2, 3, 4):
             d.ctrl[self._guide[j]] = z[j]
         d.ctrl[self._guide[5]] = p[0] - self._z_offset
+        # the damper acts on the pelvis's vertical speed relative to the pattern's
+        rate_cycles_s = (self._phase_cycles - self._last_phase) * self.rate
+        self._last_phase = self._phase_cycles
+        d.ctrl[self._guide_vz] = float(self.pattern.dz_dphase(ph)) * rate_cycles_s
         self._ankle_ref = float(p[5])
         return ph
 
@@ -767,6 +795,8 @@ class OSLMuJoCo(Device):
         dth = float(self.data.qvel[self._ankle_v])
         ref = self._ankle_ref  # the walking pattern's ankle angle
         if self._grf[1] > a.stance_load_share * self.body_weight_n:
+            if a.stance_angle_rad is not None:
+                ref = a.stance_angle_rad
             return (a.stance_stiffness_nm_per_rad * (ref - th)
                     - a.stance_damping_nms_per_rad * dth)
         return (a.swing_stiffness_nm_per_rad * (ref - th)

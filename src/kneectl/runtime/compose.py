@@ -476,7 +476,8 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
     """Compose a run of the controller on the Open-Source Leg in MuJoCo
     (:class:`~kneectl.plant.osl_mujoco.OSLMuJoCo`, ``kneectl run --device mujoco``): the
     body mass is the model's (73.7 kg), the prosthetic side its right, the pressures the
-    simulated insoles' (N); online calibration at start-up unless ``calibration`` is given.
+    simulated insoles' (N, calibrated by construction: zero 0 N, the model's weight) unless
+    ``calibration`` is given.
     The device is started here (the model loaded), so that a missing package or a bad model
     file fails before any output is written."""
     from kneectl.plant.osl_mujoco import OSLMuJoCo
@@ -492,15 +493,16 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
     mass = dev.mass_kg
     inj = list(injections or [])
     check_injections(inj, dur)
-    cal = load_calibration(calibration) if calibration is not None else None
+    # the simulated insoles measure newtons with no offset: their calibration is known (zero
+    # 0 N, the model's body weight) unless another one is given
+    cal = (load_calibration(calibration) if calibration is not None else
+           Calibration((0.0, 0.0, 0.0, 0.0), mass * 9.81, "given", (0.0, 0.0)))
     ctrl, manifest = build_controller(dev, rate, regulator, tg_mode, mass, feedforward=True,
                                       calibration=cal, table=table, runtime=rt, prm=prm)
     ctrl.stance_envelope = stance_envelope
     manifest["device"] = {"kind": "mujoco", "model": dev.source, "seed": dev.seed,
                           "config": dev.cfg.model_dump(mode="json")}
-    # pressure faults are sized in body weights: the simulated insoles measure newtons
-    size = cal or Calibration((0.0, 0.0, 0.0, 0.0), mass * 9.81, "given", (0.0, 0.0))
-    dev_w = inject_faults(dev, ctrl, inj, size) if inj else dev
+    dev_w = inject_faults(dev, ctrl, inj, cal) if inj else dev
     extra: dict[str, Any] = {
         "body_mass_kg": round(mass, 3), "body_mass_source": "the MuJoCo model's",
         "tg_mode": tg_mode, "prosthetic_side": "right",
