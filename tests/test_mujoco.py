@@ -5,10 +5,14 @@ Needs the ``mujoco`` extra (mujoco + myo-sim); skips with the reason where it is
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from kneectl.errors import ConfigError, InputError
@@ -161,3 +165,50 @@ def test_same_seed_same_run() -> None:
     _run(a, 0.8, kp=2000.0)
     _run(b, 0.8, kp=2000.0)
     assert a.read() == b.read()
+
+
+# -- the outcomes and the CLI ------------------------------------------------------------------
+def test_onsets_merge_short_breaks_and_skip_the_unseen_first() -> None:
+    from kneectl.evaluation.mujoco_outcomes import onsets
+
+    t = np.arange(0, 3, 0.01)
+    on = np.zeros(t.size, dtype=bool)
+    on[:20] = True          # on from the start: its onset is not seen
+    on[50:100] = True       # a contact ...
+    on[103:130] = True      # ... broken for 30 ms: the same contact
+    on[200:250] = True      # the next one, 0.7 s later
+    assert np.allclose(onsets(t, on), [0.5, 2.0])
+    assert onsets(t, np.zeros(0, dtype=bool)).size == 0
+
+
+def _kneectl(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "kneectl.cli.app", *args],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_cli_run_on_the_mujoco_device_writes_outcomes(tmp_path: Path) -> None:
+    out = tmp_path / "mj"
+    r = _kneectl("run", "--device", "mujoco", "--duration", "4", "--out", str(out))
+    # 3: the knee buckled (the run's outputs are written first); both are outcomes
+    assert r.returncode in (0, 3), r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["device"] == "mujoco-osl" and s["frames"] == 4000
+    for k in ("fell", "pelvis_min_height_m", "strides", "buckled", "strikes"):
+        assert k in s
+    st = s["strikes"]["prosthetic"]
+    assert set(st) == {"prm", "raw_threshold"}
+    assert st["prm"]["reference"] >= 1
+    truth = pq.read_table(out / "truth.parquet")
+    assert truth.num_rows == 4000 and set(truth.column_names) == set(om.TRUTH_COLUMNS)
+    assert "mujoco: fell" in r.stdout
+
+
+@pytest.mark.parametrize("args", [
+    ["some.csv"], ["--mass", "80"], ["--leg", "rig"], ["--inject-nan-at", "1"],
+    ["--side", "left"]])
+def test_cli_mujoco_refuses_what_does_not_apply(tmp_path: Path, args: list[str]) -> None:
+    r = _kneectl("run", "--device", "mujoco", "--duration", "1", "--out", str(tmp_path / "o"),
+                 *args)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in r.stderr

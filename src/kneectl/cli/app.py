@@ -105,6 +105,7 @@ class DeviceKind(StrEnum):
     replay = "replay"
     osl = "osl"
     lsl = "lsl"
+    mujoco = "mujoco"
 
 
 def _stopped(summary: dict[str, object], out: Path) -> None:
@@ -128,7 +129,9 @@ def run(
     device: Annotated[DeviceKind, typer.Option(
         help="sim: the simulated leg driven by the recording's insoles; replay: the recording "
              "open loop (ideal position-controlled knee); osl: the Open-Source Leg "
-             "(kneectl[osl]); lsl: sensor frames from an LSL stream (kneectl[lsl]).")
+             "(kneectl[osl]); lsl: sensor frames from an LSL stream (kneectl[lsl]); mujoco: the "
+             "OSL of myo-sim's transfemoral model in MuJoCo, the human side guided "
+             "(kneectl[mujoco]; 30 s by default).")
     ] = DeviceKind.sim,
     duration: Annotated[float | None, typer.Option(
         help="Seconds to run; default: the recording's length (sim repeats it when longer); "
@@ -269,6 +272,8 @@ def run(
         win = check_window(win, res.t)
     for p in write_run(res, summary, out, win):
         typer.echo(f"  wrote {p}")
+    if device == DeviceKind.mujoco:
+        _mujoco_note(summary)
     rms, rms_tg = summary["knee_rms_error_deg"], summary["knee_rms_error_vs_tg_deg"]
     tracking = ("knee tracking n/a (no period in which the TG drove the knee)"
                 if rms is None else
@@ -296,6 +301,16 @@ def run(
         typer.echo(f"kneectl run: the knee buckled ({summary['buckle_criterion']}; "
                    f"{summary['knee_max_flexion_while_flexing_under_load_deg']} deg)", err=True)
         raise typer.Exit(3)
+
+
+def _mujoco_note(summary: dict[str, Any]) -> None:
+    """One line of the simulated body's outcomes (summary.json has the rest)."""
+    st = summary.get("strikes", {}).get("prosthetic", {}).get("prm", {})
+    typer.echo(f"mujoco: fell {summary.get('fell')}, pelvis min "
+               f"{summary.get('pelvis_min_height_m')} m, {summary.get('strides')} strides, "
+               f"prosthetic strikes recall {st.get('recall')} precision {st.get('precision')} "
+               f"(within {summary.get('strikes', {}).get('tolerance_s')} s of the simulator's "
+               "contacts)")
 
 
 VALIDATED_BODY_MASS_KG = (51.0, 105.0)

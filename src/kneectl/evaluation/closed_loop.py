@@ -19,10 +19,15 @@ from typing import Any, Literal
 import numpy as np
 
 from kneectl.errors import InputError
-from kneectl.plant.device import Command, SensorFrame
+from kneectl.plant.device import Command, Device, DeviceWrapper, SensorFrame
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.regulation.pid import load_regulator_config
-from kneectl.runtime.compose import DEFAULT_MASS_KG, SAMPLE_MASS_KG, plan_run
+from kneectl.runtime.compose import (
+    DEFAULT_MASS_KG,
+    SAMPLE_MASS_KG,
+    plan_mujoco_run,
+    plan_run,
+)
 from kneectl.runtime.config import RuntimeConfig
 from kneectl.runtime.faults import Injection
 from kneectl.runtime.log import read_log
@@ -207,11 +212,25 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
     per pressure sample (:class:`LoopResult`) and the tracking and buckling figures added to
     the summary. ``out``: where the run's outputs go (``None``: a temporary directory,
     removed)."""
-    plan = plan_run(path, mass_kg, inject_nan_at_s, fmt, layout, table, leg, regulator,
-                    tg_mode, injections, max_duration_s, device=device,
-                    calibration=calibration, rate_hz=rate_hz, duration_s=duration_s,
-                    runtime=runtime, stance_envelope=stance_envelope, prm=prm,
-                    time_unit=time_unit, nan_policy=nan_policy)
+    if device == "mujoco":
+        if path is not None or inject_nan_at_s is not None:
+            raise InputError("--device mujoco: the simulator makes its own sensor frames "
+                             "(no INPUT recording, no --inject-nan-at; --inject works)")
+        for name, v in (("--mass", mass_kg), ("--format", fmt), ("--layout", layout)):
+            if v is not None:
+                raise InputError(f"{name}: not with --device mujoco (the model's body, "
+                                 "73.7 kg, and its simulated insoles)")
+        if leg != "walking":
+            raise InputError(f"--leg {leg}: not with --device mujoco (the leg is the model's)")
+        plan = plan_mujoco_run(duration_s, table, regulator, tg_mode, injections,
+                               calibration=calibration, rate_hz=rate_hz, runtime=runtime,
+                               stance_envelope=stance_envelope, prm=prm)
+    else:
+        plan = plan_run(path, mass_kg, inject_nan_at_s, fmt, layout, table, leg, regulator,
+                        tg_mode, injections, max_duration_s, device=device,
+                        calibration=calibration, rate_hz=rate_hz, duration_s=duration_s,
+                        runtime=runtime, stance_envelope=stance_envelope, prm=prm,
+                        time_unit=time_unit, nan_policy=nan_policy)
     tmp = None
     if out is None:
         tmp = out = Path(tempfile.mkdtemp(prefix="kneectl-run-"))
@@ -220,12 +239,31 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                               realtime, plan.loop, status, extra=plan.extra)
         res = result_from_log(out, summary["faults"], summary["stop_reason"],
                               summary["stop_detail"], plan.device.pressure_rate_hz)
+        if device == "mujoco":
+            summary.update(_mujoco_summary(plan.device, out, prm))
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     res.t = res.t + plan.t0_s
     summary.update(tracking_summary(res, plan.mass_kg))
     return res, summary
+
+
+def _mujoco_summary(device: Device, out: Path, prm: PRMConfig | None) -> dict[str, Any]:
+    """The body's outcomes and the strike scores of a MuJoCo run (truth.parquet written)."""
+    from kneectl.evaluation.mujoco_outcomes import mujoco_outcomes
+
+    inner = device.inner if isinstance(device, DeviceWrapper) else device
+    truth = getattr(inner, "truth", None)
+    cfg = getattr(inner, "cfg", None)
+    bw = getattr(inner, "body_weight_n", None)
+    if truth is None or cfg is None or bw is None:
+        return {}
+    g = cfg.gait
+    # the start from standing is not scored: the stand and the ramp to full speed
+    return mujoco_outcomes(truth(), out, float(bw), cfg.outcome.fall_height_m,
+                           cfg.outcome.contact_force_n, skip_s=g.stand_s + g.ramp_s,
+                           pressure_rate_hz=device.pressure_rate_hz, config=prm)
 
 
 def buckle_criterion() -> str:

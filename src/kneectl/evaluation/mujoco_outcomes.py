@@ -1,0 +1,127 @@
+"""What a run on the MuJoCo Open-Source Leg did to the simulated body, and how well the PRM saw
+its steps: the outcomes of ``kneectl run --device mujoco`` (``summary.json``, ``truth.parquet``).
+
+The simulator's truth (:meth:`kneectl.plant.osl_mujoco.OSLMuJoCo.truth`) gives each foot's total
+ground force per control period. A foot's **contact onset** (the reference heel strike) is where
+its force rises above ``[outcome] contact_force_n`` after at least ``min_gap_s`` without
+contact: a contact that breaks for less than that (a heel bouncing, a toe scuffing) is the same
+contact. The PRM's heel strikes are its batch face's (:func:`kneectl.recognition.prm.
+recognize_batch`, the kernel the controller ran frame by frame) over the insole samples the
+run logged (one per ``pressure_seq``), calibrated as the run was (zero 0 N, the model's
+weight). The trivial method beside it is a plain threshold on the raw insole sum (heel + MP of
+the foot above the same force, same gap rule). Matching: one-to-one within ``tolerance_s``
+(:func:`kneectl.evaluation.events.match_events`), recall and precision both.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kneectl.evaluation.events import EventMatch, match_events
+from kneectl.recognition.config import PRMConfig
+from kneectl.runtime.log import read_log
+
+STRIKE_TOLERANCE_S = 0.030   # issue 19: within 30 ms of the simulator's contacts
+MIN_GAP_S = 0.2              # a contact broken for less than this is the same contact
+
+
+def onsets(t: np.ndarray, on: np.ndarray, min_gap_s: float = MIN_GAP_S) -> np.ndarray:
+    """Times (s) where ``on`` becomes true after at least ``min_gap_s`` of being false (the
+    first sample counts as an onset only after such a gap, i.e. never)."""
+    on = np.asarray(on, dtype=bool)
+    t = np.asarray(t, dtype=float)
+    if on.size == 0:
+        return np.zeros(0)
+    rise = np.flatnonzero(on[1:] & ~on[:-1]) + 1
+    fall = np.flatnonzero(~on[1:] & on[:-1]) + 1   # first sample off
+    out = []
+    for r in rise.tolist():
+        # the last time the signal went off before this rise
+        k = np.searchsorted(fall, r, side="right") - 1
+        if k < 0:
+            continue  # on since the start: its onset was not seen
+        if t[r] - t[fall[k]] >= min_gap_s:
+            out.append(t[r])
+    return np.asarray(out, dtype=float)
+
+
+def _score(m: EventMatch) -> dict[str, Any]:
+    def r(v: float, nd: int = 4) -> float | None:
+        return None if v != v else round(float(v), nd)
+    return {"reference": m.n_reference, "detected": m.n_detected, "matched": m.tp,
+            "recall": r(m.recall), "precision": r(m.precision),
+            "median_abs_dt_s": r(m.median_abs_dt_s), "p95_abs_dt_s": r(
+                m.abs_dt_percentile_s(95.0))}
+
+
+def prm_heel_strikes(out: Path, body_weight_n: float, rate_hz: float,
+                     config: PRMConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The PRM's heel strike times (s; left, right) over the insole samples of a run's log."""
+    from kneectl.recognition.config import load_prm_config
+    from kneectl.recognition.prm import recognize_batch
+    from kneectl.sensing.calibration import Calibration
+
+    tab = read_log(out)
+    seq = tab.column("pressure_seq").to_numpy()
+    first = np.flatnonzero(np.r_[True, seq[1:] != seq[:-1]] & (seq >= 0))
+    if first.size < 3:
+        return np.zeros(0), np.zeros(0)
+    raw = np.stack([tab.column(f"pressure_{k}").to_numpy()[first] for k in (1, 2, 3, 4)],
+                   axis=1)
+    t = tab.column("pressure_t").to_numpy()[first]
+    cal = Calibration((0.0, 0.0, 0.0, 0.0), body_weight_n, "given",
+                      (float(t[0]), float(t[-1])))
+    res, _ = recognize_batch(config or load_prm_config(), cal, rate_hz,
+                             np.nan_to_num(raw, nan=0.0))
+    hs = res.heel_strike
+    return t[hs[:, 0]], t[hs[:, 1]]
+
+
+def mujoco_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: float,
+                    fall_height_m: float, contact_force_n: float,
+                    skip_s: float = 0.0, pressure_rate_hz: float = 100.0,
+                    config: PRMConfig | None = None) -> dict[str, Any]:
+    """The body's outcomes and the strike scores of a MuJoCo run whose log is in ``out``;
+    writes ``out/truth.parquet`` (the truth table, one row per control period).
+
+    ``skip_s``: events before this time are not scored (the start from standing)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.table({k: np.asarray(v) for k, v in truth.items()}),
+                   out / "truth.parquet")
+    tab = read_log(out)
+    t_log = tab.column("t").to_numpy()
+    tt = truth["t"]
+    pelvis = truth["pelvis_height_m"]
+    res: dict[str, Any] = {
+        "fell": bool(pelvis.size and float(pelvis.min()) < fall_height_m),
+        "fall_height_m": fall_height_m,
+        "pelvis_min_height_m": round(float(pelvis.min()), 4) if pelvis.size else None,
+        "gait_cycles_walked": round(float(truth["gait_cycles"][-1]), 3) if tt.size else 0.0,
+    }
+    strikes: dict[str, Any] = {"tolerance_s": STRIKE_TOLERANCE_S, "min_gap_s": MIN_GAP_S,
+                               "contact_force_n": contact_force_n, "scored_from_s": skip_s}
+    hs_left, hs_right = prm_heel_strikes(out, body_weight_n, pressure_rate_hz, config)
+    for foot, grf, det, chans in (("prosthetic", "grf_right_n", hs_right, (3, 4)),
+                                  ("sound", "grf_left_n", hs_left, (1, 2))):
+        ref = onsets(tt, truth[grf] > contact_force_n)
+        ref = ref[ref >= skip_s]
+        det = det[det >= skip_s - STRIKE_TOLERANCE_S]
+        raw = (tab.column(f"pressure_{chans[0]}").to_numpy()
+               + tab.column(f"pressure_{chans[1]}").to_numpy())
+        base = onsets(t_log, raw > contact_force_n)
+        base = base[base >= skip_s - STRIKE_TOLERANCE_S]
+        strikes[foot] = {
+            "prm": _score(match_events(det, ref, STRIKE_TOLERANCE_S, "mujoco", foot)),
+            "raw_threshold": _score(match_events(base, ref, STRIKE_TOLERANCE_S, "mujoco",
+                                                 foot))}
+        if foot == "prosthetic":
+            # completed strides: from one prosthetic contact onset to the next
+            res["strides"] = max(0, int(onsets(tt, truth[grf] > contact_force_n).size) - 1)
+    res["strikes"] = strikes
+    res["body_weight_n"] = round(body_weight_n, 2)
+    return res
