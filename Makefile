@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test mujoco-doc clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -56,6 +56,10 @@ study: $(STAMP)
 
 popovic: $(STAMP)
 	$(BIN)/kneectl study torque-limits --data ../shared/data --out out/torque-limits --doc docs/popovic1991.md
+
+## docs/mujoco.md: kneectl, the OSL FSM and a locked knee on the MuJoCo OSL (30 s each)
+mujoco-doc: $(STAMP)
+	$(BIN)/python -m kneectl.reports.mujoco
 
 ## docs/safety.md from data/safety.toml (the hazard table the supervisor loads)
 safety-doc: $(STAMP)

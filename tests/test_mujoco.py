@@ -68,9 +68,16 @@ def test_bad_config_names_the_file_and_field(tmp_path: Path) -> None:
     bad.write_text("[gait]\ncycle_s = -1\n")
     with pytest.raises(ConfigError, match=r"mj\.toml: field 'gait\.cycle_s'"):
         om.load_mujoco_config(bad)
-    bad.write_text("[insoles]\nheel_site = 0.8\nmp_site = 0.7\n")
-    with pytest.raises(InputError, match="heel_site"):
-        om.load_mujoco_config(bad)
+    for text, field in (("[insoles]\nheel_site = 0.8\nmp_site = 0.7\n", "insoles.heel_site"),
+                        ("[gait]\nknee_knots = [[0.9, 3.0], [0.1, 80.0]]\n", "gait.knee_knots"),
+                        ("[gait]\nknee_knots = [[0.0, 3.0], [0.5, 1e6]]\n", "gait.knee_knots"),
+                        ("[gait]\nstance_share = 0.51\nheel_rise_at = 0.55\n",
+                         "gait.heel_rise_at"),
+                        ("[model]\nintegrator = \"rk5\"\n", "model.integrator"),
+                        ("[insoles]\nrate_hz = 7\n", "insoles.rate_hz")):
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=rf"mj\.toml: field '{field}'"):
+            om.load_mujoco_config(bad)
 
 
 def test_a_model_file_that_does_not_load_is_one_input_error(tmp_path: Path) -> None:
@@ -212,3 +219,145 @@ def test_cli_mujoco_refuses_what_does_not_apply(tmp_path: Path, args: list[str])
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "Traceback" not in r.stderr
+
+
+# -- the peer and docs/mujoco.md ---------------------------------------------------------------
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def test_vendored_fsm_is_the_wheels_file() -> None:
+    import hashlib
+
+    from kneectl.evaluation.mujoco_peer import VENDOR, VENDOR_SHA256
+
+    assert hashlib.sha256(VENDOR.read_bytes()).hexdigest() == VENDOR_SHA256
+    assert VENDOR_SHA256 in (VENDOR.parent / "README.md").read_text()
+    assert "Apache License" in (VENDOR.parent / "LICENSE").read_text()
+
+
+def test_osl_fsm_runs_behind_the_same_device(tmp_path: Path) -> None:
+    from kneectl.evaluation.mujoco_peer import STATES, run_osl_fsm
+
+    s = run_osl_fsm(tmp_path, 2.0)
+    assert s["frames"] == 2000 and s["stop_reason"] == "duration"
+    assert set(s["time_in_state_s"]) == set(STATES)
+    assert sum(s["time_in_state_s"].values()) == pytest.approx(2.0)
+    peer = pq.read_table(tmp_path / "peer.parquet")
+    assert peer.num_rows == 2000
+    # its torques are the FSM's impedance law, within the OSL's peak
+    assert float(np.max(np.abs(peer.column("knee_torque_nm").to_numpy()))) <= 142.3
+    assert json.loads((tmp_path / "summary.json").read_text())["controller"] == "osl-fsm"
+
+
+def test_cli_osl_fsm_only_on_mujoco(tmp_path: Path) -> None:
+    r = _kneectl("run", "--controller", "osl-fsm", "--duration", "1", "--out",
+                 str(tmp_path / "o"))
+    assert r.returncode == 2 and "only with --device mujoco" in r.stderr
+
+
+def test_mujoco_doc_is_rendered_from_its_results() -> None:
+    from kneectl.reports.mujoco import ROWS, render
+
+    res = json.loads((DOCS / "mujoco.json").read_text())
+    assert [r["controller"] for r in res["rows"]] == list(ROWS)
+    assert (DOCS / "mujoco.md").read_text(encoding="utf-8") == render(res)
+
+
+def test_mujoco_doc_is_from_the_present_device_and_config() -> None:
+    from kneectl.reports.mujoco import provenance
+
+    want = json.loads((DOCS / "mujoco.json").read_text())["provenance"]
+    got = provenance()
+    # the device's code and configuration: regenerate docs/mujoco.md (make mujoco-doc)
+    assert got["osl_mujoco.py"] == want["osl_mujoco.py"]
+    assert got["mujoco.toml"] == want["mujoco.toml"]
+    if got["myo-sim"] == want["myo-sim"]:
+        assert got["model"] == want["model"]
+
+
+def test_mujoco_doc_rows_reproduce(tmp_path: Path) -> None:
+    """Re-run every row; only on the simulator build and machine that made the document
+    (a contact-rich 30 s simulation is not bit-stable across CPUs and MuJoCo builds)."""
+    from kneectl.reports.mujoco import DURATION_S, ROWS, provenance, row_figures, run_row
+
+    res = json.loads((DOCS / "mujoco.json").read_text())
+    p = provenance()
+    if (p["machine"], p["mujoco"]) != (res["provenance"]["machine"],
+                                       res["provenance"]["mujoco"]):
+        pytest.skip(f"docs/mujoco.json was made on {res['provenance']['machine']} with MuJoCo "
+                    f"{res['provenance']['mujoco']}; this is {p['machine']}, {p['mujoco']}")
+    for name, want in zip(ROWS, res["rows"], strict=True):
+        got = row_figures(name, run_row(name, tmp_path / name, DURATION_S))
+        for k in want:
+            if k != "compute_us_p50":
+                assert got[k] == want[k], (name, k, got[k], want[k])
+
+
+def _fault_kinds() -> list[tuple[str, str]]:
+    from kneectl.runtime.faults import list_faults
+
+    return [(ln.split("\t")[0], ln.split("-> ")[1].split("\t")[0]) for ln in list_faults()]
+
+
+@pytest.mark.parametrize(("kind", "code"), _fault_kinds())
+def test_every_fault_kind_works_on_the_mujoco_device(tmp_path: Path, kind: str,
+                                                     code: str) -> None:
+    from kneectl.evaluation.closed_loop import run_closed_loop
+    from kneectl.runtime.faults import parse_injection
+
+    _res, s = run_closed_loop(None, None, None, device="mujoco", duration_s=4.2, out=tmp_path,
+                              injections=[parse_injection(f"{kind}@3")])
+    assert s["stop_reason"] == "duration"
+    assert code in s["hazard_codes"], (kind, s["hazard_codes"])
+    faults = [json.loads(ln) for ln in (tmp_path / "faults.jsonl").read_text().splitlines()]
+    assert any(f["code"] == code and f["t"] >= 3.0 for f in faults)
+
+
+def test_a_blow_up_mujoco_resets_quietly_ends_the_run() -> None:
+    """MuJoCo resets a state with huge velocities to the model's start and goes on: the device
+    must not carry on from there."""
+    from kneectl.errors import PlantDivergedError
+
+    dev = om.OSLMuJoCo(1000.0)
+    dev.start()
+    _run(dev, 0.2, kp=2000.0)
+    dev.data.qvel[:] = 1e12
+    with pytest.raises(PlantDivergedError, match="bad"):
+        _run(dev, 0.05, kp=2000.0)
+
+
+def test_nan_ankle_torque_applies_none() -> None:
+    dev = om.OSLMuJoCo(1000.0)
+    dev.start()
+    dev.ankle_torque_override_nm = float("nan")
+    f = dev.read()
+    dev.write(Command(f.t, 0.0, 0.0, 0.0, 0.0, False, GaitState()))
+    assert dev.data.ctrl[dev._ankle_a] == 0.0
+
+
+@pytest.mark.parametrize("args", [
+    ["--rate", "0"], ["--mass", "0"], ["--inject-nan-at", "0.5"], ["--window", "0:1"],
+    ["--leg", "rig"], ["--regulator", "adaptive"], ["--duration", "1e8"]])
+def test_cli_osl_fsm_refuses_kneectl_options(tmp_path: Path, args: list[str]) -> None:
+    r = _kneectl("run", "--device", "mujoco", "--controller", "osl-fsm", "--duration", "1",
+                 "--out", str(tmp_path / "o"), *args)
+    assert r.returncode == 2, r.stderr
+    assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1
+
+
+def test_cli_mujoco_refuses_realtime_and_huge_durations(tmp_path: Path) -> None:
+    for args in (["--realtime"], ["--duration", "1e8"]):
+        r = _kneectl("run", "--device", "mujoco", "--out", str(tmp_path / "o"), *args)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+
+
+def test_runs_in_one_folder_leave_no_stale_outputs(tmp_path: Path) -> None:
+    from kneectl.evaluation.closed_loop import run_closed_loop
+    from kneectl.evaluation.mujoco_peer import run_osl_fsm
+
+    run_closed_loop(None, None, None, device="mujoco", duration_s=0.5, out=tmp_path)
+    assert (tmp_path / "loop.parquet").exists()
+    run_osl_fsm(tmp_path, 0.5)
+    assert not (tmp_path / "loop.parquet").exists() and (tmp_path / "peer.parquet").exists()
+    run_closed_loop(None, None, None, device="mujoco", duration_s=0.5, out=tmp_path)
+    assert not (tmp_path / "peer.parquet").exists()

@@ -100,6 +100,11 @@ class Side(StrEnum):
     right = "right"
 
 
+class ControllerKind(StrEnum):
+    kneectl = "kneectl"
+    osl_fsm = "osl-fsm"
+
+
 class DeviceKind(StrEnum):
     sim = "sim"
     replay = "replay"
@@ -133,6 +138,10 @@ def run(
              "OSL of myo-sim's transfemoral model in MuJoCo, the human side guided "
              "(kneectl[mujoco]; 30 s by default).")
     ] = DeviceKind.sim,
+    controller: Annotated[ControllerKind, typer.Option(
+        help="kneectl (PRM -> TG -> REG, the default) or osl-fsm: the OSL community's 4-state "
+             "impedance FSM as MyoSuite publishes it (vendored, unmodified; --device mujoco "
+             "only), on the same physics and seed.")] = ControllerKind.kneectl,
     duration: Annotated[float | None, typer.Option(
         help="Seconds to run; default: the recording's length (sim repeats it when longer); "
              "osl/lsl: until Ctrl-C.", show_default=False)] = None,
@@ -215,6 +224,44 @@ def run(
     injections = [parse_injection(x) for x in inject or []]
     from kneectl.errors import InputError
 
+    if controller == ControllerKind.osl_fsm:
+        if device != DeviceKind.mujoco:
+            raise InputError("--controller osl-fsm: only with --device mujoco")
+        given = [n for n, v in (
+            ("INPUT", input), ("--inject", inject), ("--mass", mass),
+            ("--calibration", calibration), ("--table", table), ("--config", config),
+            ("--side", side), ("--inject-nan-at", inject_nan_at), ("--window", window),
+            ("--format", format), ("--layout", layout), ("--lsl-stream", lsl_stream))
+            if v is not None and v != []]
+        given += [n for n, on in (("--regulator", regulator != "pid"),
+                                  ("--tg-mode", tg_mode != "time"), ("--leg", leg != "walking"),
+                                  ("--osl-offline", osl_offline), ("--realtime", bool(realtime)),
+                                  ("--nan", nan != NanPolicy.hold)) if on]
+        if given:
+            raise InputError(f"--controller osl-fsm: {', '.join(given)}: kneectl's controller's "
+                             "options (the FSM runs as published)")
+        for name, v in (("--duration", duration), ("--rate", rate)):
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise InputError(f"{name}: need a positive number, got {v}")
+        from kneectl.evaluation.mujoco_peer import run_osl_fsm
+
+        summary = run_osl_fsm(out, 30.0 if duration is None else duration,
+                              1000.0 if rate is None else rate)
+        typer.echo(f"  wrote {out}/summary.json, truth.parquet, peer.parquet")
+        _mujoco_note(summary)
+        _stopped(summary, out)
+        if summary["stop_reason"] == "plant_diverged":
+            typer.echo(f"kneectl run: stopped: {summary['stop_detail']}", err=True)
+            raise typer.Exit(3)
+        if summary["body"]["buckled"]:
+            typer.echo("kneectl run: the knee buckled (the simulator's knee and ground force)",
+                       err=True)
+            raise typer.Exit(3)
+        return
+
+    if device == DeviceKind.mujoco and realtime:
+        raise InputError("--realtime: not with --device mujoco (the simulator runs on its own "
+                         "clock, as fast as it can; --realtime paces hardware)")
     if lsl_stream is not None and device not in (DeviceKind.osl, DeviceKind.lsl):
         raise InputError(f"--lsl-stream '{lsl_stream}': only with --device osl or lsl")
     if osl_offline and device != DeviceKind.osl:
@@ -273,6 +320,7 @@ def run(
     for p in write_run(res, summary, out, win):
         typer.echo(f"  wrote {p}")
     if device == DeviceKind.mujoco:
+        typer.echo(f"  wrote {out / 'truth.parquet'}")
         _mujoco_note(summary)
     rms, rms_tg = summary["knee_rms_error_deg"], summary["knee_rms_error_vs_tg_deg"]
     tracking = ("knee tracking n/a (no period in which the TG drove the knee)"
@@ -305,7 +353,8 @@ def run(
 
 def _mujoco_note(summary: dict[str, Any]) -> None:
     """One line of the simulated body's outcomes (summary.json has the rest)."""
-    st = summary.get("strikes", {}).get("prosthetic", {}).get("prm", {})
+    by = summary.get("strikes", {}).get("prosthetic", {})
+    st = by.get("prm", by.get("stance_onsets", {}))
     typer.echo(f"mujoco: fell {summary.get('fell')}, pelvis min "
                f"{summary.get('pelvis_min_height_m')} m, {summary.get('strides')} strides, "
                f"prosthetic strikes recall {st.get('recall')} precision {st.get('precision')} "

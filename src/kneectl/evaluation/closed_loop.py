@@ -19,6 +19,13 @@ from typing import Any, Literal
 import numpy as np
 
 from kneectl.errors import InputError
+from kneectl.evaluation.buckle import (
+    BUCKLE_FLEXION_DEG,
+    BUCKLE_LOAD_SHARE,
+    HELD_FLEXED_LOAD_SHARE,
+    HELD_FLEXED_S,
+)
+from kneectl.evaluation.mujoco_outcomes import mujoco_outcomes
 from kneectl.plant.device import Command, Device, DeviceWrapper, SensorFrame
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.regulation.pid import load_regulator_config
@@ -183,14 +190,6 @@ def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = 
                       stop_reason, stop_detail)
 
 
-# A buckle: the knee flexing beyond this while the foot carries a quarter of the body weight
-# (level walking's loaded stance stays below 25 deg; a knee that lands flexed and extends
-# under the load is not giving way; docs/safety.md), or held beyond it under half the body
-# weight (a knee that landed flexed and is stopped there by the brake: the user falls)
-BUCKLE_FLEXION_DEG = 40.0
-BUCKLE_LOAD_SHARE = 0.25
-HELD_FLEXED_LOAD_SHARE = 0.5  # ... or held at BUCKLE_FLEXION_DEG or more under half the body
-HELD_FLEXED_S = 0.05          # weight for this long (fixed before measuring, 2026-12-16)
 
 
 def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | None,
@@ -222,6 +221,13 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                                  "73.7 kg, and its simulated insoles)")
         if leg != "walking":
             raise InputError(f"--leg {leg}: not with --device mujoco (the leg is the model's)")
+        from kneectl.evaluation.mujoco_peer import PEER_OUTPUTS, check_mujoco_duration
+
+        if duration_s is not None:
+            check_mujoco_duration(duration_s)
+        if out is not None:
+            for name in PEER_OUTPUTS:  # a peer's run in the same folder: not this run's
+                (out / name).unlink(missing_ok=True)
         plan = plan_mujoco_run(duration_s, table, regulator, tg_mode, injections,
                                calibration=calibration, rate_hz=rate_hz, runtime=runtime,
                                stance_envelope=stance_envelope, prm=prm)
@@ -251,8 +257,6 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
 
 def _mujoco_summary(device: Device, out: Path, prm: PRMConfig | None) -> dict[str, Any]:
     """The body's outcomes and the strike scores of a MuJoCo run (truth.parquet written)."""
-    from kneectl.evaluation.mujoco_outcomes import mujoco_outcomes
-
     inner = device.inner if isinstance(device, DeviceWrapper) else device
     truth = getattr(inner, "truth", None)
     cfg = getattr(inner, "cfg", None)

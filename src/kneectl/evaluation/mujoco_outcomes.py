@@ -15,11 +15,18 @@ the foot above the same force, same gap rule). Matching: one-to-one within ``tol
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from kneectl.evaluation.buckle import (
+    BUCKLE_FLEXION_DEG,
+    BUCKLE_LOAD_SHARE,
+    HELD_FLEXED_LOAD_SHARE,
+    HELD_FLEXED_S,
+)
 from kneectl.evaluation.events import EventMatch, match_events
 from kneectl.recognition.config import PRMConfig
 from kneectl.runtime.log import read_log
@@ -124,4 +131,59 @@ def mujoco_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: floa
             res["strides"] = max(0, int(onsets(tt, truth[grf] > contact_force_n).size) - 1)
     res["strikes"] = strikes
     res["body_weight_n"] = round(body_weight_n, 2)
+    res["body"] = body_metrics(truth, body_weight_n, contact_force_n, skip_s)
+    return res
+
+
+def body_metrics(truth: dict[str, np.ndarray], body_weight_n: float, contact_force_n: float,
+                 skip_s: float = 0.0) -> dict[str, Any]:
+    """What any controller did to the simulated knee, from the simulator's truth alone (so
+    kneectl and a peer controller are judged by the same code), after ``skip_s``:
+
+    * ``buckled``: the true knee at 40 deg or more while flexing with a quarter of the body
+      weight or more on the prosthetic foot, or held there under half of it for 0.05 s or
+      longer (the closed loop's criterion, :func:`kneectl.evaluation.closed_loop.
+      buckle_criterion`, on the true knee and the true ground force);
+    * per stride (prosthetic contact onset to the next), medians of the largest flexion
+      under a quarter body weight (``stance_flexion_deg``) and of the largest flexion with
+      the foot off the ground (``swing_peak_deg``);
+    * ``knee_torque_peak_nm`` (largest |torque| applied) and ``knee_energy_per_stride_j``
+      (Popović Eq. 17, ``sum |M| |dtheta|`` on the control periods, over the scored strides).
+    """
+    t = truth["t"]
+    keep = t >= skip_s
+    knee = np.degrees(truth["knee_true_rad"][keep])
+    grf = truth["grf_right_n"][keep]
+    tau = truth["knee_torque_applied_nm"][keep]
+    tt = t[keep]
+    res: dict[str, Any] = {"buckled": False, "stance_flexion_deg": None, "swing_peak_deg": None,
+                           "knee_torque_peak_nm": None, "knee_energy_per_stride_j": None}
+    if tt.size < 3:
+        return res
+    dt = float(np.median(np.diff(tt)))
+    flexing = np.r_[False, np.diff(knee) > 0]
+    giving = (knee >= BUCKLE_FLEXION_DEG) & flexing & (grf >= BUCKLE_LOAD_SHARE * body_weight_n)
+    held = (knee >= BUCKLE_FLEXION_DEG) & (grf >= HELD_FLEXED_LOAD_SHARE * body_weight_n)
+    longest = 0
+    run = 0
+    for h in held.tolist():
+        run = run + 1 if h else 0
+        longest = max(longest, run)
+    res["buckled"] = bool(giving.any() or longest * dt >= HELD_FLEXED_S)
+    on = onsets(tt, grf > contact_force_n)
+    idx = np.searchsorted(tt, on)
+    stance, swing, energy = [], [], []
+    for a, b in itertools.pairwise(idx.tolist()):
+        k, g, q = knee[a:b], grf[a:b], tau[a:b]
+        loaded = g >= BUCKLE_LOAD_SHARE * body_weight_n
+        off = g <= contact_force_n
+        if loaded.any():
+            stance.append(float(k[loaded].max()))
+        if off.any():
+            swing.append(float(k[off].max()))
+        energy.append(float(np.sum(np.abs(q[:-1]) * np.abs(np.diff(np.radians(k))))))
+    res["stance_flexion_deg"] = round(float(np.median(stance)), 2) if stance else None
+    res["swing_peak_deg"] = round(float(np.median(swing)), 2) if swing else None
+    res["knee_torque_peak_nm"] = round(float(np.max(np.abs(tau))), 2)
+    res["knee_energy_per_stride_j"] = round(float(np.median(energy)), 2) if energy else None
     return res

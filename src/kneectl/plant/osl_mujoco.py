@@ -47,6 +47,7 @@ from __future__ import annotations
 import itertools
 import math
 import random
+import re
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +55,7 @@ import numpy as np
 from pydantic import Field
 
 from kneectl._config import StrictModel, load_model, package_data_path
-from kneectl.errors import InputError, PlantDivergedError
+from kneectl.errors import ConfigError, InputError, PlantDivergedError
 from kneectl.plant.device import NAN, Command, Device, SensorFrame
 
 KNEE_JOINT = "osl_knee_angle_r"
@@ -81,6 +82,8 @@ SERVOS: tuple[tuple[str, str, int | None], ...] = (
 )
 FEET = (("calcn_l", "toes_l"), ("osl_foot_assembly",))   # left (sound), right (prosthetic)
 FOOT_SITES = (("l_heel_btm", "l_toe_btm"), ("r_heel_btm", "r_toe_btm"))
+INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT",
+               "euler": "mjINT_EULER", "rk4": "mjINT_RK4"}
 TRUTH_COLUMNS = ("t", "pelvis_height_m", "knee_true_rad", "grf_left_n", "grf_right_n",
                  "knee_torque_applied_nm", "gait_cycles")
 
@@ -91,6 +94,7 @@ class ModelSection(StrictModel):
     timestep_s: float = Field(default=0.001, gt=0, le=0.01)
     integrator: str = "implicitfast"
     foot_contact_timeconst_s: float = Field(default=0.02, ge=0.002, le=0.2)
+    settle_s: float = Field(default=0.3, ge=0.0, le=5.0)
 
 
 class GaitSection(StrictModel):
@@ -182,9 +186,27 @@ class MuJoCoConfig(StrictModel):
 
 def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
     """The MuJoCo device's configuration (default: the packaged ``mujoco.toml``)."""
-    cfg = load_model(MuJoCoConfig, path or package_data_path("mujoco.toml"))
-    if not cfg.insoles.heel_site < cfg.insoles.mp_site:
-        raise InputError(f"{path or 'mujoco.toml'}: insoles.heel_site must be below mp_site")
+    src = path or package_data_path("mujoco.toml")
+    cfg = load_model(MuJoCoConfig, src)
+    g = cfg.gait
+    checks = (
+        (cfg.insoles.heel_site < cfg.insoles.mp_site, "insoles.heel_site",
+         "must be below mp_site"),
+        (g.foot_flat_at < g.heel_rise_at < g.stance_share, "gait.heel_rise_at",
+         "must lie between foot_flat_at and stance_share"),
+        (all(0.0 <= u < 1.0 for u, _ in g.knee_knots)
+         and all(a[0] < b[0] for a, b in itertools.pairwise(g.knee_knots)),
+         "gait.knee_knots", "phases must rise, from 0 up to below 1"),
+        (all(-10.0 <= d <= 130.0 for _, d in g.knee_knots), "gait.knee_knots",
+         "angles must lie within the knee's -10 to 130 deg"),
+        (cfg.model.integrator in INTEGRATORS, "model.integrator",
+         f"must be one of {', '.join(INTEGRATORS)}"),
+        (abs(1000.0 / cfg.insoles.rate_hz - round(1000.0 / cfg.insoles.rate_hz)) < 1e-9,
+         "insoles.rate_hz", "must divide 1000 Hz (a whole number of control periods)"),
+    )
+    for ok, field, what in checks:
+        if not ok:
+            raise ConfigError(f"{src}: field '{field}': {what}")
     return cfg
 
 
@@ -393,20 +415,15 @@ def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
     try:
         spec = mj.MjSpec.from_file(str(path))
     except Exception as exc:  # mujoco raises ValueError with the parser's message
-        raise InputError(f"{path}: MuJoCo cannot load it: {str(exc).splitlines()[0]}") from None
+        msg = " ".join(ln.strip() for ln in str(exc).splitlines() if ln.strip())
+        raise InputError(f"{path}: MuJoCo cannot load it: {msg}") from None
     for g in spec.geoms:
         if g.name == "terrain":
             g.type = mj.mjtGeom.mjGEOM_PLANE
             g.size = [0.0, 0.0, 1.0]
             g.pos = [0.0, 0.0, 0.0]
             g.hfieldname = ""
-    integrators = {"implicitfast": mj.mjtIntegrator.mjINT_IMPLICITFAST,
-                   "implicit": mj.mjtIntegrator.mjINT_IMPLICIT,
-                   "euler": mj.mjtIntegrator.mjINT_EULER}
-    if cfg.model.integrator not in integrators:
-        raise InputError(f"mujoco.toml: model.integrator '{cfg.model.integrator}' "
-                         f"(known: {', '.join(integrators)})")
-    spec.option.integrator = integrators[cfg.model.integrator]
+    spec.option.integrator = getattr(mj.mjtIntegrator, INTEGRATORS[cfg.model.integrator])
     spec.option.timestep = cfg.model.timestep_s
     gains = cfg.servo.model_dump()
     try:
@@ -552,6 +569,29 @@ class OSLMuJoCo(Device):
         m = self.model = build_model(self.cfg, self.model_path)
         self.data = mj.MjData(m)
         self.mass_kg = float(m.body_subtreemass[0])
+        try:
+            self._bind(m)
+        except KeyError as exc:  # mujoco: "Invalid name 'x'. Valid names: [...]"
+            found = re.search(r"Invalid name '([^']*)'", str(exc))
+            what = f"no element named '{found.group(1)}'" if found else str(exc)[:80]
+            raise InputError(f"{self.model_path or 'the myo-sim model'}: not the myolegs_osl "
+                             f"model kneectl expects ({what})") from None
+        self._reset_pose()
+        self._i = 0
+        self._seq = -1
+        self._phase_cycles = 0.0
+        self._last_phase = 0.0
+        self._pressures: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._contacts()
+        self._ankle_ref = float(self.pattern.at(0.0)[5]) if self.pattern is not None else 0.0
+        self._bad_seen: dict[int, int] = {}
+        self._settle()
+        self.truth_log = _Truth()
+        self.applied_knee_nm = 0.0
+        super().start()
+
+    def _bind(self, m: Any) -> None:
+        """Look up the model's joints, actuators, bodies and sites by name."""
         self._rng = random.Random(self.seed)
         self._rng_gyro = random.Random(self.seed + 1)
         self._jq = {n: int(m.joint(n).qposadr[0]) for n, _g, _c in SERVOS}
@@ -584,16 +624,23 @@ class OSLMuJoCo(Device):
         self._vel6 = np.zeros(6)
         self._q = (2.0 * math.pi / (1 << self.cfg.sensors.encoder_bits)
                    if self.cfg.sensors.encoder_bits > 0 else 0.0)
-        self._reset_pose()
-        self._i = 0
-        self._seq = -1
-        self._phase_cycles = 0.0
-        self._last_phase = 0.0
-        self._pressures: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-        self._contacts()
-        self.truth_log = _Truth()
-        self.applied_knee_nm = 0.0
-        super().start()
+
+    def _settle(self) -> None:
+        """Let the body settle onto its feet for ``[model] settle_s`` before the first frame
+        (the knee held at its start angle by a stiff spring, the human in the first pose):
+        the first contact after placing the feet is a transient, not a reading."""
+        mj, m, d = self._mj, self.model, self.data
+        q0 = float(d.qpos[self._knee_q])
+        for _ in range(int(round(self.cfg.model.settle_s / self.cfg.model.timestep_s))):
+            tau = 300.0 * (q0 - float(d.qpos[self._knee_q])) - 10.0 * float(d.qvel[self._knee_v])
+            d.ctrl[self._knee_a] = min(self._knee_peak, max(-self._knee_peak, tau)) \
+                / self._knee_gear
+            d.ctrl[self._ankle_a] = min(self._ankle_peak, max(-self._ankle_peak, self._ankle())) \
+                / self._ankle_gear
+            mj.mj_step(m, d)
+            self._contacts()
+        d.ctrl[self._knee_a] = 0.0
+        self._check_state(0.0)
 
     def _reset_pose(self) -> None:
         mj, m, d = self._mj, self.model, self.data
@@ -812,7 +859,10 @@ class OSLMuJoCo(Device):
             tau *= float(self.actuator_gain(t))
         tau = min(self._knee_peak, max(-self._knee_peak, tau))
         d.ctrl[self._knee_a] = tau / self._knee_gear
-        ank = min(self._ankle_peak, max(-self._ankle_peak, self._ankle()))
+        ank = self._ankle()
+        if not math.isfinite(ank):
+            ank = 0.0  # as for the knee: a non-finite set point applies no torque
+        ank = min(self._ankle_peak, max(-self._ankle_peak, ank))
         d.ctrl[self._ankle_a] = ank / self._ankle_gear
         ph = self._human(t)
         if self.load_factor is not None:
@@ -822,17 +872,29 @@ class OSLMuJoCo(Device):
             d.xfrc_applied[self._femur, 2] = -(lf - 1.0) * self._grf[1] if lf != 1.0 else 0.0
         for _ in range(self.substeps):
             mj.mj_step(m, d)
-        bad = int(d.warning[mj.mjtWarning.mjWARN_BADQACC].number)
-        if bad or not (math.isfinite(float(d.qpos[2])) and abs(float(d.qpos[2])) < 10.0):
-            raise PlantDivergedError(
-                f"the MuJoCo simulation blew up at t = {t:.3f} s ("
-                + ("bad accelerations: NaN, Inf or huge" if bad else
-                   f"pelvis at z = {float(d.qpos[2]):.3g} m") + ")")
+        self._check_state(t)
         self.applied_knee_nm = tau
         self._contacts()
         self.truth_log.add(t + 1.0 / self.rate, float(d.xpos[self._pelvis][2]),
                            float(d.qpos[self._knee_q]), self._grf[0], self._grf[1], tau, ph)
         self._i += 1
+
+    def _check_state(self, t: float) -> None:
+        """Raise :class:`PlantDivergedError` when MuJoCo found a NaN, Inf or huge position,
+        velocity or acceleration (it then resets the state to the model's start and goes on:
+        a run would carry on from there as if nothing happened) or the pelvis left the
+        world."""
+        mj, d = self._mj, self.data
+        w = mj.mjtWarning
+        for kind, what in ((w.mjWARN_BADQPOS, "positions"), (w.mjWARN_BADQVEL, "velocities"),
+                           (w.mjWARN_BADQACC, "accelerations")):
+            if int(d.warning[kind].number) > self._bad_seen.get(int(kind), 0):
+                raise PlantDivergedError(f"the MuJoCo simulation blew up at t = {t:.3f} s "
+                                         f"(bad {what}: NaN, Inf or huge)")
+        z = float(d.qpos[2])
+        if not (math.isfinite(z) and abs(z) < 10.0):
+            raise PlantDivergedError(f"the MuJoCo simulation blew up at t = {t:.3f} s "
+                                     f"(pelvis at z = {z:.3g} m)")
 
     def truth(self) -> dict[str, np.ndarray]:
         """The simulator's state after each period (columns :data:`TRUTH_COLUMNS`; forces in
