@@ -396,12 +396,23 @@ def _model_file(cfg: MuJoCoConfig, override: Path | None) -> Path:
     return Path(myo_sim.__file__).resolve().parent / cfg.model.path
 
 
+_LAST_WARNING: list[str] = [""]
+
+
+def _on_warning(msg: str) -> None:
+    """MuJoCo's warnings (by default printed and appended to MUJOCO_LOG.TXT in the working
+    folder): kept for the error that ends the run (the device reads MuJoCo's warning
+    counters, which are what it acts on)."""
+    _LAST_WARNING[0] = str(msg).strip()
+
+
 def _mujoco() -> Any:
     try:
         import mujoco
     except ImportError as exc:
         raise InputError("--device mujoco needs MuJoCo: pip install 'kneectl[mujoco]' "
                          f"({exc})") from None
+    mujoco.set_mju_user_warning(_on_warning)
     return mujoco
 
 
@@ -889,8 +900,9 @@ class OSLMuJoCo(Device):
         for kind, what in ((w.mjWARN_BADQPOS, "positions"), (w.mjWARN_BADQVEL, "velocities"),
                            (w.mjWARN_BADQACC, "accelerations")):
             if int(d.warning[kind].number) > self._bad_seen.get(int(kind), 0):
+                said = f"; MuJoCo: {_LAST_WARNING[0]}" if _LAST_WARNING[0] else ""
                 raise PlantDivergedError(f"the MuJoCo simulation blew up at t = {t:.3f} s "
-                                         f"(bad {what}: NaN, Inf or huge)")
+                                         f"(bad {what}: NaN, Inf or huge{said})")
         z = float(d.qpos[2])
         if not (math.isfinite(z) and abs(z) < 10.0):
             raise PlantDivergedError(f"the MuJoCo simulation blew up at t = {t:.3f} s "
