@@ -184,6 +184,17 @@ def render(res: dict[str, Any]) -> str:
         "1-3 ms, so no stride is counted for it. The locked knee shows what the human side "
         "does to a knee that never flexes: a foot that drags, no stride either.",
         "",
+        "Two things this plant shows that the replayed-force leg could not. First, the "
+        "prosthetic foot's centre of pressure follows the ankle: with the ankle impedance "
+        "about the pattern's angle (the default) the load stays on the heel for the whole "
+        "stance, and the PRM never sees the MP phase a real foot gives. A fixed stance angle "
+        "moves the load forward to the MP, but its push-off flexes the knee under load in "
+        "pre-swing. Second, kneectl's TG holds the knee until the foot unloads, while a real "
+        "pre-swing flexes the knee with 0.2-0.5 body weights still on the forefoot. The "
+        "supervisor reads that as buckling (`flexion_under_load`, then `tracking_error` when "
+        "that rule is relaxed). What is left is work on the human side (a reactive hip, an "
+        "ankle push-off timed with the sound heel strike) and on the TG's pre-swing.",
+        "",
         f"Provenance: MuJoCo {p['mujoco']}, model sha256 {p['model'][:12]}…, mujoco.toml "
         f"{p['mujoco.toml'][:12]}…, osl_mujoco.py {p['osl_mujoco.py'][:12]}…; {p['machine']}.",
         "",
