@@ -361,3 +361,33 @@ def test_runs_in_one_folder_leave_no_stale_outputs(tmp_path: Path) -> None:
     assert not (tmp_path / "loop.parquet").exists() and (tmp_path / "peer.parquet").exists()
     run_closed_loop(None, None, None, device="mujoco", duration_s=0.5, out=tmp_path)
     assert not (tmp_path / "peer.parquet").exists()
+
+
+def test_cli_mujoco_run_has_pictures_or_says_why(tmp_path: Path) -> None:
+    import ctypes.util
+
+    out = tmp_path / "pic"
+    r = _kneectl("run", "--device", "mujoco", "--duration", "2", "--out", str(out))
+    assert r.returncode in (0, 3), r.stderr
+    pictures = json.loads((out / "summary.json").read_text())["pictures"]
+    if pictures == "frames.png":
+        assert (out / "frames.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert "The simulated walk" in (out / "report.html").read_text()
+    else:
+        assert pictures.startswith("no pictures:") and "no pictures" in r.stderr
+        # where Mesa's off-screen library is installed (CI installs it), there are pictures
+        assert ctypes.util.find_library("OSMesa") is None, pictures
+
+
+def test_no_gl_is_one_clear_note(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from kneectl.apps.mujoco_frames import render_strip
+    from kneectl.evaluation.mujoco_outcomes import save_snapshots
+
+    dev = om.OSLMuJoCo(1000.0)
+    dev.start()
+    _run(dev, 0.3, kp=2000.0)
+    assert save_snapshots(tmp_path / "s.npz", dev, lambda t: ("x", "tab:gray"))
+    monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
+    why = render_strip(tmp_path / "s.npz", tmp_path / "f.png")
+    assert why is not None and why.startswith("no pictures:") and "\n" not in why
+    assert not (tmp_path / "f.png").exists()

@@ -133,4 +133,11 @@ def run_report_html(out: Path, window: tuple[float, float] | None = None,
                "The phase words on top; solid lines heel strikes, dotted lines toe-offs."),
         Figure("The whole run", _knee_overview_png(series, traces)),
     ]
+    frames = out / "frames.png"
+    if frames.is_file():  # a MuJoCo run's pictures (kneectl.apps.mujoco_frames)
+        series.figures.append(Figure(
+            "The simulated walk, its last gait cycle", frames.read_bytes(),
+            "Rendered by MuJoCo from the simulator's states; each frame's border and title: "
+            "the knee's state then (red: safe state; blue: stance; green: swing; the TG's "
+            "cycle fraction)."))
     return report_html(series, window, with_window_figure=False)

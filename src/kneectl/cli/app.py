@@ -7,6 +7,7 @@ stderr naming the option or the file and exit status 2, never a traceback
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from enum import StrEnum
@@ -247,6 +248,8 @@ def run(
 
         summary = run_osl_fsm(out, 30.0 if duration is None else duration,
                               1000.0 if rate is None else rate)
+        summary["pictures"] = _mujoco_pictures(out)
+        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
         typer.echo(f"  wrote {out}/summary.json, truth.parquet, peer.parquet")
         _mujoco_note(summary)
         _stopped(summary, out)
@@ -317,6 +320,8 @@ def run(
                                        nan_policy=nan.value)
     if win is not None and res.t.size:
         win = check_window(win, res.t)
+    if device == DeviceKind.mujoco:
+        summary["pictures"] = _mujoco_pictures(out)
     for p in write_run(res, summary, out, win):
         typer.echo(f"  wrote {p}")
     if device == DeviceKind.mujoco:
@@ -349,6 +354,22 @@ def run(
         typer.echo(f"kneectl run: the knee buckled ({summary['buckle_criterion']}; "
                    f"{summary['knee_max_flexion_while_flexing_under_load_deg']} deg)", err=True)
         raise typer.Exit(3)
+
+
+def _mujoco_pictures(out: Path) -> str:
+    """Render a MuJoCo run's last gait cycle into ``out/frames.png``; what happened (the
+    file's name, or why there are no pictures: said on stderr too)."""
+    from kneectl.apps.mujoco_frames import render_strip
+
+    snaps = out / "snapshots.npz"
+    if not snaps.is_file():
+        return "no pictures: the run kept no states"
+    why = render_strip(snaps, out / "frames.png")
+    if why is not None:
+        typer.echo(f"kneectl run: note: {why}", err=True)
+        return why
+    typer.echo(f"  wrote {out / 'frames.png'}")
+    return "frames.png"
 
 
 def _mujoco_note(summary: dict[str, Any]) -> None:

@@ -264,6 +264,9 @@ def _mujoco_summary(device: Device, out: Path, prm: PRMConfig | None) -> dict[st
     if truth is None or cfg is None or bw is None:
         return {}
     g = cfg.gait
+    from kneectl.evaluation.mujoco_outcomes import log_labeller, save_snapshots
+
+    save_snapshots(out / "snapshots.npz", inner, log_labeller(out))
     # the start from standing is not scored: the stand and the ramp to full speed
     return mujoco_outcomes(truth(), out, float(bw), cfg.outcome.fall_height_m,
                            cfg.outcome.contact_force_n, skip_s=g.stand_s + g.ramp_s,

@@ -187,3 +187,41 @@ def body_metrics(truth: dict[str, np.ndarray], body_weight_n: float, contact_for
     res["knee_torque_peak_nm"] = round(float(np.max(np.abs(tau))), 2)
     res["knee_energy_per_stride_j"] = round(float(np.median(energy)), 2) if energy else None
     return res
+
+
+FRAMES = 8  # pictures of a run's end: frames over its last gait cycle
+
+
+def save_snapshots(path: Path, dev: Any, label_at: Any, frames: int = FRAMES) -> bool:
+    """Keep ``frames`` of the device's last states, evenly over its last gait cycle, with a
+    label and a colour each (``label_at(t) -> (label, colour)``), for
+    :mod:`kneectl.apps.mujoco_frames` to render; False when the run kept none."""
+    t, q = dev.snapshots()
+    if t.size == 0:
+        return False
+    span = float(dev.cfg.gait.cycle_s)
+    want = np.linspace(float(t[-1]) - span, float(t[-1]), frames)
+    idx = np.unique(np.clip(np.searchsorted(t, want), 0, t.size - 1))
+    labels, colours = zip(*(label_at(float(t[i])) for i in idx), strict=True)
+    np.savez(path, t=t[idx], qpos=q[idx], labels=np.array(labels), colours=np.array(colours),
+             model_path=np.array(str(dev.model_path or "")))
+    return True
+
+
+def log_labeller(out: Path) -> Any:
+    """The knee's state at a time, from a kneectl run's log: the safe state (red), or the
+    prosthetic foot's stance (blue) or swing (green) with the TG's cycle fraction."""
+    tab = read_log(out)
+    t = tab.column("t").to_numpy()
+    safe = tab.column("safe").to_numpy()
+    contact = tab.column("contact").to_numpy()
+    frac = tab.column("cycle_fraction").to_numpy()
+
+    def at(x: float) -> tuple[str, str]:
+        i = int(np.clip(np.searchsorted(t, x) - 1, 0, t.size - 1))
+        if safe[i]:
+            return "safe state", "tab:red"
+        what = "stance" if contact[i] else "swing"
+        return f"{what}, TG {frac[i]:.2f}", "tab:blue" if contact[i] else "tab:green"
+
+    return at

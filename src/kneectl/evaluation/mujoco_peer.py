@@ -32,10 +32,12 @@ from kneectl.evaluation.mujoco_outcomes import (
     _score,
     body_metrics,
     onsets,
+    save_snapshots,
 )
 from kneectl.plant.device import Command, GaitState, SensorFrame
 
-PEER_OUTPUTS = ("summary.json", "truth.parquet", "peer.parquet", "report.html")
+PEER_OUTPUTS = ("summary.json", "truth.parquet", "peer.parquet", "report.html",
+                "snapshots.npz", "frames.png")
 MAX_DURATION_S = 3600.0  # the runs keep the simulator's truth in memory (~56 kB/s)
 
 
@@ -187,6 +189,15 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
             "prosthetic": {"stance_onsets": _score(match_events(
                 on[on >= skip - STRIKE_TOLERANCE_S], ref[ref >= skip], STRIKE_TOLERANCE_S,
                 "mujoco", "prosthetic"))}}
+    if states:
+        def label_at(x: float) -> tuple[str, str]:
+            i = int(np.clip(np.searchsorted(t[:k], x) - 1, 0, max(k - 1, 0)))
+            nm = states[int(state[i])] if k else ""
+            return nm, "tab:blue" if "stance" in nm else "tab:green"
+    else:
+        def label_at(x: float) -> tuple[str, str]:
+            return name, "tab:gray"
+    save_snapshots(out / "snapshots.npz", dev, label_at)
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary
 

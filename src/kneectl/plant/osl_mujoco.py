@@ -82,6 +82,8 @@ SERVOS: tuple[tuple[str, str, int | None], ...] = (
 )
 FEET = (("calcn_l", "toes_l"), ("osl_foot_assembly",))   # left (sound), right (prosthetic)
 FOOT_SITES = (("l_heel_btm", "l_toe_btm"), ("r_heel_btm", "r_toe_btm"))
+SNAPSHOTS = 64             # states kept for pictures of the run's end ...
+SNAPSHOT_EVERY_S = 0.025   # ... one every 25 ms (the last 1.6 s)
 INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT",
                "euler": "mjINT_EULER", "rk4": "mjINT_RK4"}
 TRUTH_COLUMNS = ("t", "pelvis_height_m", "knee_true_rad", "grf_left_n", "grf_right_n",
@@ -434,6 +436,7 @@ def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
             g.size = [0.0, 0.0, 1.0]
             g.pos = [0.0, 0.0, 0.0]
             g.hfieldname = ""
+            g.rgba = [0.35, 0.35, 0.38, 1.0]  # seen in the rendered frames
     spec.option.integrator = getattr(mj.mjtIntegrator, INTEGRATORS[cfg.model.integrator])
     spec.option.timestep = cfg.model.timestep_s
     gains = cfg.servo.model_dump()
@@ -596,6 +599,11 @@ class OSLMuJoCo(Device):
         self._contacts()
         self._ankle_ref = float(self.pattern.at(0.0)[5]) if self.pattern is not None else 0.0
         self._bad_seen: dict[int, int] = {}
+        # the last SNAPSHOTS states, one every SNAPSHOT_EVERY_S (pictures of the run's end)
+        self._snap_every = max(1, int(round(SNAPSHOT_EVERY_S * self.rate)))
+        self._snap_q = np.empty((SNAPSHOTS, m.nq))
+        self._snap_t = np.full(SNAPSHOTS, np.nan)
+        self._snap_n = 0
         self._settle()
         self.truth_log = _Truth()
         self.applied_knee_nm = 0.0
@@ -886,9 +894,20 @@ class OSLMuJoCo(Device):
         self._check_state(t)
         self.applied_knee_nm = tau
         self._contacts()
+        if self._i % self._snap_every == 0:
+            k = self._snap_n % SNAPSHOTS
+            self._snap_q[k] = d.qpos
+            self._snap_t[k] = t + 1.0 / self.rate
+            self._snap_n += 1
         self.truth_log.add(t + 1.0 / self.rate, float(d.xpos[self._pelvis][2]),
                            float(d.qpos[self._knee_q]), self._grf[0], self._grf[1], tau, ph)
         self._i += 1
+
+    def snapshots(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last states kept (times in s, ``qpos`` rows), oldest first."""
+        n = min(self._snap_n, SNAPSHOTS)
+        order = (np.arange(n) + (self._snap_n - n)) % SNAPSHOTS
+        return self._snap_t[order].copy(), self._snap_q[order].copy()
 
     def _check_state(self, t: float) -> None:
         """Raise :class:`PlantDivergedError` when MuJoCo found a NaN, Inf or huge position,
