@@ -134,3 +134,9 @@ def test_run_holds_a_recordings_non_finite_samples_by_default(
     assert s["input_nonfinite_samples"]["held"] == 11 and not s["buckled"]
     assert run_app(app, ["run", str(f), "--nan", "error", "--out", str(tmp_path / "e")]) == 2
     assert "non-finite sample at frame 0" in capsys.readouterr().err
+
+
+def test_run_shorter_than_one_control_period_is_refused(tmp_path: Path) -> None:
+    r = kneectl("run", "--duration", "0.0001", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "less than one control period" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "o" / "summary.json").exists()

@@ -391,3 +391,9 @@ def test_no_gl_is_one_clear_note(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     why = render_strip(tmp_path / "s.npz", tmp_path / "f.png")
     assert why is not None and why.startswith("no pictures:") and "\n" not in why
     assert not (tmp_path / "f.png").exists()
+
+
+def test_cli_mujoco_checks_fault_times_before_starting_the_model(tmp_path: Path) -> None:
+    r = _kneectl("run", "--device", "mujoco", "--inject", "nan@50", "--duration", "2",
+                 "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "outside it" in r.stderr

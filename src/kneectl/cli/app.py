@@ -244,6 +244,7 @@ def run(
         for name, v in (("--duration", duration), ("--rate", rate)):
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise InputError(f"{name}: need a positive number, got {v}")
+        _check_periods(duration, rate)
         from kneectl.evaluation.mujoco_peer import run_osl_fsm
 
         summary = run_osl_fsm(out, 30.0 if duration is None else duration,
@@ -272,6 +273,7 @@ def run(
     for name, v in (("--duration", duration), ("--rate", rate)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise InputError(f"{name}: need a positive number, got {v}")
+    _check_periods(duration, rate)
     if rate is not None and rate > MAX_RATE_HZ:
         raise InputError(f"--rate: at most {MAX_RATE_HZ:g} Hz (a prosthesis' control loop; "
                          f"data/runtime.toml's default is 1000), got {rate:g}")
@@ -354,6 +356,22 @@ def run(
         typer.echo(f"kneectl run: the knee buckled ({summary['buckle_criterion']}; "
                    f"{summary['knee_max_flexion_while_flexing_under_load_deg']} deg)", err=True)
         raise typer.Exit(3)
+
+
+def _check_periods(duration: float | None, rate: float | None) -> None:
+    """A --duration of at least one control period (a run of none writes no log)."""
+    if duration is None:
+        return
+    hz = rate
+    if hz is None:
+        from kneectl.runtime.config import load_runtime_config
+
+        hz = load_runtime_config().loop.rate_hz
+    if round(duration * hz) < 1:
+        from kneectl.errors import InputError
+
+        raise InputError(f"--duration: {duration:g} s is less than one control period "
+                         f"({1.0 / hz:g} s at {hz:g} Hz)")
 
 
 def _mujoco_pictures(out: Path) -> str:

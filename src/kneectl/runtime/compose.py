@@ -488,15 +488,15 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
     rt = runtime or load_runtime_config()
     rate = float(rate_hz or rt.loop.rate_hz)
     dur = MUJOCO_DURATION_S if duration_s is None else float(duration_s)
+    inj = list(injections or [])
+    check_injections(inj, dur)  # the cheap checks first: starting the model takes ~2 s
+    cal_file = load_calibration(calibration) if calibration is not None else None
     dev = OSLMuJoCo(rate, model_path=model_path, seed=seed)
     dev.start()
     mass = dev.mass_kg
-    inj = list(injections or [])
-    check_injections(inj, dur)
     # the simulated insoles measure newtons with no offset: their calibration is known (zero
     # 0 N, the model's body weight) unless another one is given
-    cal = (load_calibration(calibration) if calibration is not None else
-           Calibration((0.0, 0.0, 0.0, 0.0), mass * 9.81, "given", (0.0, 0.0)))
+    cal = cal_file or Calibration((0.0, 0.0, 0.0, 0.0), mass * 9.81, "given", (0.0, 0.0))
     ctrl, manifest = build_controller(dev, rate, regulator, tg_mode, mass, feedforward=True,
                                       calibration=cal, table=table, runtime=rt, prm=prm)
     ctrl.stance_envelope = stance_envelope
