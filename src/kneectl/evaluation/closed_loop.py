@@ -25,7 +25,7 @@ from kneectl.evaluation.buckle import (
     HELD_FLEXED_LOAD_SHARE,
     HELD_FLEXED_S,
 )
-from kneectl.evaluation.mujoco_outcomes import mujoco_outcomes
+from kneectl.evaluation.mujoco_outcomes import log_labeller, mujoco_outcomes, save_snapshots
 from kneectl.plant.device import Command, Device, DeviceWrapper, SensorFrame
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.regulation.pid import load_regulator_config
@@ -257,18 +257,15 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
 
 def _mujoco_summary(device: Device, out: Path, prm: PRMConfig | None) -> dict[str, Any]:
     """The body's outcomes and the strike scores of a MuJoCo run (truth.parquet written)."""
-    inner = device.inner if isinstance(device, DeviceWrapper) else device
-    truth = getattr(inner, "truth", None)
-    cfg = getattr(inner, "cfg", None)
-    bw = getattr(inner, "body_weight_n", None)
-    if truth is None or cfg is None or bw is None:
-        return {}
-    g = cfg.gait
-    from kneectl.evaluation.mujoco_outcomes import log_labeller, save_snapshots
+    from kneectl.plant.osl_mujoco import OSLMuJoCo
 
+    inner = device.inner if isinstance(device, DeviceWrapper) else device
+    assert isinstance(inner, OSLMuJoCo)
+    cfg = inner.cfg
+    g = cfg.gait
     save_snapshots(out / "snapshots.npz", inner, log_labeller(out))
     # the start from standing is not scored: the stand and the ramp to full speed
-    return mujoco_outcomes(truth(), out, float(bw), cfg.outcome.fall_height_m,
+    return mujoco_outcomes(inner.truth(), out, inner.body_weight_n, cfg.outcome.fall_height_m,
                            cfg.outcome.contact_force_n, skip_s=g.stand_s + g.ramp_s,
                            pressure_rate_hz=device.pressure_rate_hz, config=prm)
 

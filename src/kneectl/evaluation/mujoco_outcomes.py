@@ -55,7 +55,7 @@ def onsets(t: np.ndarray, on: np.ndarray, min_gap_s: float = MIN_GAP_S) -> np.nd
     return np.asarray(out, dtype=float)
 
 
-def _score(m: EventMatch) -> dict[str, Any]:
+def score(m: EventMatch) -> dict[str, Any]:
     def r(v: float, nd: int = 4) -> float | None:
         return None if v != v else round(float(v), nd)
     return {"reference": m.n_reference, "detected": m.n_detected, "matched": m.tp,
@@ -64,14 +64,14 @@ def _score(m: EventMatch) -> dict[str, Any]:
                 m.abs_dt_percentile_s(95.0))}
 
 
-def prm_heel_strikes(out: Path, body_weight_n: float, rate_hz: float,
+def prm_heel_strikes(tab: Any, body_weight_n: float, rate_hz: float,
                      config: PRMConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The PRM's heel strike times (s; left, right) over the insole samples of a run's log."""
+    """The PRM's heel strike times (s; left, right) over the insole samples of a run's log
+    (``tab``: the log's table, :func:`kneectl.runtime.log.read_log`)."""
     from kneectl.recognition.config import load_prm_config
     from kneectl.recognition.prm import recognize_batch
     from kneectl.sensing.calibration import Calibration
 
-    tab = read_log(out)
     seq = tab.column("pressure_seq").to_numpy()
     first = np.flatnonzero(np.r_[True, seq[1:] != seq[:-1]] & (seq >= 0))
     if first.size < 3:
@@ -95,24 +95,13 @@ def mujoco_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: floa
     writes ``out/truth.parquet`` (the truth table, one row per control period).
 
     ``skip_s``: events before this time are not scored (the start from standing)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    pq.write_table(pa.table({k: np.asarray(v) for k, v in truth.items()}),
-                   out / "truth.parquet")
+    res = body_outcomes(truth, out, body_weight_n, fall_height_m, contact_force_n, skip_s)
     tab = read_log(out)
     t_log = tab.column("t").to_numpy()
     tt = truth["t"]
-    pelvis = truth["pelvis_height_m"]
-    res: dict[str, Any] = {
-        "fell": bool(pelvis.size and float(pelvis.min()) < fall_height_m),
-        "fall_height_m": fall_height_m,
-        "pelvis_min_height_m": round(float(pelvis.min()), 4) if pelvis.size else None,
-        "gait_cycles_walked": round(float(truth["gait_cycles"][-1]), 3) if tt.size else 0.0,
-    }
     strikes: dict[str, Any] = {"tolerance_s": STRIKE_TOLERANCE_S, "min_gap_s": MIN_GAP_S,
                                "contact_force_n": contact_force_n, "scored_from_s": skip_s}
-    hs_left, hs_right = prm_heel_strikes(out, body_weight_n, pressure_rate_hz, config)
+    hs_left, hs_right = prm_heel_strikes(tab, body_weight_n, pressure_rate_hz, config)
     for foot, grf, det, chans in (("prosthetic", "grf_right_n", hs_right, (3, 4)),
                                   ("sound", "grf_left_n", hs_left, (1, 2))):
         ref = onsets(tt, truth[grf] > contact_force_n)
@@ -123,16 +112,36 @@ def mujoco_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: floa
         base = onsets(t_log, raw > contact_force_n)
         base = base[base >= skip_s - STRIKE_TOLERANCE_S]
         strikes[foot] = {
-            "prm": _score(match_events(det, ref, STRIKE_TOLERANCE_S, "mujoco", foot)),
-            "raw_threshold": _score(match_events(base, ref, STRIKE_TOLERANCE_S, "mujoco",
+            "prm": score(match_events(det, ref, STRIKE_TOLERANCE_S, "mujoco", foot)),
+            "raw_threshold": score(match_events(base, ref, STRIKE_TOLERANCE_S, "mujoco",
                                                  foot))}
-        if foot == "prosthetic":
-            # completed strides: from one prosthetic contact onset to the next
-            res["strides"] = max(0, int(onsets(tt, truth[grf] > contact_force_n).size) - 1)
     res["strikes"] = strikes
-    res["body_weight_n"] = round(body_weight_n, 2)
-    res["body"] = body_metrics(truth, body_weight_n, contact_force_n, skip_s)
     return res
+
+
+def body_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: float,
+                  fall_height_m: float, contact_force_n: float,
+                  skip_s: float = 0.0) -> dict[str, Any]:
+    """What a MuJoCo run did to the simulated body, whichever controller ran it; writes
+    ``out/truth.parquet`` (the truth table, one row per control period)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.table({k: np.asarray(v) for k, v in truth.items()}),
+                   out / "truth.parquet")
+    pelvis = truth["pelvis_height_m"]
+    ref = onsets(truth["t"], truth["grf_right_n"] > contact_force_n)
+    return {
+        "fell": bool(pelvis.size and float(pelvis.min()) < fall_height_m),
+        "fall_height_m": fall_height_m,
+        "pelvis_min_height_m": round(float(pelvis.min()), 4) if pelvis.size else None,
+        "gait_cycles_walked": (round(float(truth["gait_cycles"][-1]), 3)
+                               if pelvis.size else 0.0),
+        # completed strides: from one prosthetic contact onset to the next
+        "strides": max(0, int(ref.size) - 1),
+        "body_weight_n": round(body_weight_n, 2),
+        "body": body_metrics(truth, body_weight_n, contact_force_n, skip_s),
+    }
 
 
 def body_metrics(truth: dict[str, np.ndarray], body_weight_n: float, contact_force_n: float,

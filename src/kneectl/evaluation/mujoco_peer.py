@@ -29,10 +29,10 @@ from kneectl.errors import InputError
 from kneectl.evaluation.events import match_events
 from kneectl.evaluation.mujoco_outcomes import (
     STRIKE_TOLERANCE_S,
-    _score,
-    body_metrics,
+    body_outcomes,
     onsets,
     save_snapshots,
+    score,
 )
 from kneectl.plant.device import Command, GaitState, SensorFrame
 
@@ -157,11 +157,8 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
                              "state": state[:k], "compute_us": compute_us[:k]}),
                    out / "peer.parquet")
     truth = dev.truth()
-    pq.write_table(pa.table(dict(truth.items())), out / "truth.parquet")
     cfg = dev.cfg
     skip = cfg.gait.stand_s + cfg.gait.ramp_s
-    bw = dev.body_weight_n
-    pelvis = truth["pelvis_height_m"]
     ref = onsets(truth["t"], truth["grf_right_n"] > cfg.outcome.contact_force_n)
     summary: dict[str, Any] = {
         "controller": name, "description": description, "device": dev.tag,
@@ -170,13 +167,8 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
         "stop_detail": detail, "wall_s": round(wall, 3),
         "compute_us_p50": round(float(np.percentile(compute_us[:k], 50)), 2) if k else None,
         "compute_us_p99": round(float(np.percentile(compute_us[:k], 99)), 2) if k else None,
-        "fell": bool(pelvis.size and float(pelvis.min()) < cfg.outcome.fall_height_m),
-        "fall_height_m": cfg.outcome.fall_height_m,
-        "pelvis_min_height_m": round(float(pelvis.min()), 4) if pelvis.size else None,
-        "gait_cycles_walked": round(float(truth["gait_cycles"][-1]), 3) if k else 0.0,
-        "strides": max(0, int(ref.size) - 1),
-        "body_weight_n": round(bw, 2),
-        "body": body_metrics(truth, bw, cfg.outcome.contact_force_n, skip),
+        **body_outcomes(truth, out, dev.body_weight_n, cfg.outcome.fall_height_m,
+                        cfg.outcome.contact_force_n, skip),
     }
     if states:
         summary["time_in_state_s"] = {s: round(float(np.sum(state[:k] == i)) / rate_hz, 3)
@@ -186,7 +178,7 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
             else np.zeros(0)
         summary["strikes"] = {
             "tolerance_s": STRIKE_TOLERANCE_S, "scored_from_s": skip,
-            "prosthetic": {"stance_onsets": _score(match_events(
+            "prosthetic": {"stance_onsets": score(match_events(
                 on[on >= skip - STRIKE_TOLERANCE_S], ref[ref >= skip], STRIKE_TOLERANCE_S,
                 "mujoco", "prosthetic"))}}
     if states:
