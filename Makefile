@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test mujoco-doc clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test mujoco-doc standing-doc clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -60,6 +60,10 @@ popovic: $(STAMP)
 ## docs/mujoco.md: kneectl, the OSL FSM and a locked knee on the MuJoCo OSL (30 s each)
 mujoco-doc: $(STAMP)
 	$(BIN)/python -m kneectl.reports.mujoco
+
+## docs/standing.md: the PRM on the 12 BMClab PDS quiet-standing trials (issue 20, item 1)
+standing-doc: $(STAMP)
+	$(BIN)/python -m kneectl.reports.standing ../shared/data
 
 ## docs/safety.md from data/safety.toml (the hazard table the supervisor loads)
 safety-doc: $(STAMP)

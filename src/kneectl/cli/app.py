@@ -48,6 +48,7 @@ class Format(StrEnum):
     csv = "csv"
     parquet = "parquet"
     c3d = "c3d"
+    pds = "pds"
 
 
 class TimeUnit(StrEnum):
@@ -499,7 +500,8 @@ def recognize(
         "--format", "-f", help="Input format; default: detected from the file.")] = None,
     layout: Annotated[str | None, typer.Option(
         help="Sensor layout from layouts.toml (gaitpdb, gaitndd, frames, c3d_plates, "
-             "c3d_events, c3d_footswitch); default per format (C3D: by what the file has)."
+             "c3d_events, c3d_footswitch, pds_plates); default per format (C3D: by what the "
+             "file has)."
     )] = None,
     config: Annotated[Path | None, typer.Option(
         help="PRM configuration TOML (default: the packaged prm.toml).")] = None,
@@ -512,6 +514,10 @@ def recognize(
         "--window", help="Zoom window of timeline.png and report.html, START:END in s "
                          "(default: the first 8 s of walking).", show_default=False)] = None,
     time_unit: TimeUnitOption = TimeUnit.s,
+    calibration: Annotated[Path | None, typer.Option(
+        help="A saved calibration (`kneectl calibrate`): its zero values, for a recording "
+             "that starts standing and never unloads a foot; the weight value from the "
+             "recording's quiet stance, else the saved one.", show_default=False)] = None,
 ) -> None:
     """Run the Phase Recognition Module on one recording.
 
@@ -528,9 +534,14 @@ def recognize(
 
     path = input if input is not None else sample_path()
     win = parse_window(window) if window is not None else None
+    saved = None
+    if calibration is not None:
+        from kneectl.runtime.compose import load_calibration
+        saved = load_calibration(calibration)
     with progress(path.name, 4) as step:
         run = run_recognition(path, format.value if format else None, layout, config,
-                              nan_policy=nan.value, progress=step, time_unit=time_unit.value)
+                              nan_policy=nan.value, progress=step, time_unit=time_unit.value,
+                              saved=saved)
         if win is not None:
             win = check_window(win, run.recording.t)
         step("writing outputs")

@@ -50,7 +50,7 @@ class ContactParams(StrictModel):
     method: Literal["adaptive", "patent_eq6"] = "adaptive"
     rise_fraction: float = Field(default=0.08, ge=0.0, le=1.0)
     fall_fraction: float = Field(default=0.85, ge=0.0, le=1.0)
-    initial_range: float = Field(default=0.2, gt=0.0)
+    initial_range: float = Field(default=0.35, gt=0.0)
     min_range: float = Field(default=0.05, gt=0.0)
     contact_level: float = Field(default=0.05, ge=0.0)
     min_swing_s: float = Field(default=0.25, ge=0.0, le=5.0)
@@ -63,6 +63,10 @@ class ContactParams(StrictModel):
     relax_swing_s: float = Field(default=1.2, ge=0.0)
     threshold_heel_loading: float = Field(default=0.01, ge=0.0)
     zero_level: float = Field(default=0.02, ge=0.0)
+    swing_max_share: float = Field(default=0.25, ge=0.0, le=1.0)
+    """The PRM's strike rule (not the detector's): a heel rise ends a swing, and is a heel
+    strike, only if the foot carried at most this share of the two feet's load at some frame
+    since its toe-off (see :mod:`kneectl.recognition.prm`)."""
 
 
 class ContactDetector:

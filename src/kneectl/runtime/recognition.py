@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from kneectl.errors import InputError
+from kneectl.errors import CalibrationError, InputError
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.recognition.portion import AvailabilityReport
 from kneectl.recognition.prm import BatchRecognition, recognize_batch
@@ -67,9 +67,11 @@ def run_recognition(path: str | Path, fmt: str | None = None, layout: str | None
                     config_path: str | Path | None = None,
                     nan_policy: Literal["error", "hold"] = "hold",
                     progress: Callable[[str], None] | None = None,
-                    time_unit: str = "s") -> RecognitionRun:
+                    time_unit: str = "s",
+                    saved: Calibration | None = None) -> RecognitionRun:
     """Read, calibrate and run the batch PRM over one recording (``time_unit``: of a frame
-    table's ``t`` column, see :func:`kneectl.sensing.sources.read_recording`)."""
+    table's ``t`` column, see :func:`kneectl.sensing.sources.read_recording`; ``saved``: a
+    saved calibration, see :func:`layout_calibration`)."""
     def say(msg: str) -> None:
         if progress is not None:
             progress(msg)
@@ -82,17 +84,33 @@ def run_recognition(path: str | Path, fmt: str | None = None, layout: str | None
     lp.raw, held, first, chan = hold_implausible(lp.raw, lp.available)
     where = (f"fr{chan + 1} frame {first} (t = {rec.t[first]:.4f} s)" if held else "")
     say("calibrating")
-    config, cal = layout_calibration(rec, lay, lp, config)
+    config, cal = layout_calibration(rec, lay, lp, config, saved)
     say("recognizing")
     res, rep = recognize_batch(config, cal, rec.sampling_rate_hz, lp.raw, lp.available, lp.aux)
     return RecognitionRun(rec, name, lp, cal, config, res, rep, held, where)
 
 
 def layout_calibration(rec: Recording, lay: SensorLayout, lp: LocalizedPressures,
-                       config: PRMConfig) -> tuple[PRMConfig, Calibration]:
-    """The PRM configuration and calibration for a layout (``weight``, ``initial_range`` of
-    layouts.toml: force plates are calibrated by the subject's body weight and their contact
-    detector starts on a one-body-weight loading range)."""
+                       config: PRMConfig, saved: Calibration | None = None
+                       ) -> tuple[PRMConfig, Calibration]:
+    """The PRM configuration and calibration for a layout (``weight``, ``zero``,
+    ``initial_range`` of layouts.toml: force plates are calibrated by the subject's body weight
+    or read 0 N off contact, and their contact detector starts on a one-body-weight loading
+    range).
+
+    ``saved`` (``kneectl calibrate``'s file, for a user who is already standing and never
+    unloads a foot in this recording): its zero values; the weight value from this
+    recording's quiet stance when it has one (FIG. 17, method ``quiet_standing``), else the
+    saved one (method ``saved``)."""
+    if saved is not None:
+        qcfg = config.calibration.model_copy(update={"method": "quiet_standing"})
+        try:
+            cal = calibrate(lp.raw, lp.available, rec.sampling_rate_hz, float(rec.t[0]), qcfg,
+                            zero=saved.zero, source=str(rec.path))
+        except CalibrationError:
+            cal = Calibration(saved.zero, saved.weight, "saved",
+                              (float(rec.t[0]), float(rec.t[-1])))
+        return config, cal
     if lay.initial_range is not None:
         ge = config.gait_events.model_copy(update={"initial_range": lay.initial_range})
         config = config.model_copy(update={"gait_events": ge})
@@ -104,5 +122,7 @@ def layout_calibration(rec: Recording, lay: SensorLayout, lp: LocalizedPressures
                                       (float(rec.t[0]), float(rec.t[-1])))
     else:
         cal = calibrate(lp.raw, lp.available, rec.sampling_rate_hz, float(rec.t[0]),
-                        config.calibration, source=str(rec.path))
+                        config.calibration,
+                        zero=(0.0, 0.0, 0.0, 0.0) if lay.zero == "sensor" else None,
+                        source=str(rec.path))
     return config, cal

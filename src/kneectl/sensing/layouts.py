@@ -34,6 +34,10 @@ class SensorLayout(StrictModel):
     recording (patent FIG. 17, :func:`~kneectl.sensing.calibration.calibrate`) or the
     subject's body weight in N that the reader found (``meta["body_weight_n"]``; force plates,
     which see one foot at a time and nothing between plates)."""
+    zero: Literal["recording", "sensor"] = "recording"
+    """Where the zero values (each sensor unloaded, FIG. 16) come from: estimated from the
+    recording (each foot's swing), or 0 in the sensor's units (force plates, zeroed before a
+    trial; a standing person never unloads a foot, so the recording cannot give them)."""
     initial_range: float | None = Field(default=None, gt=0)
     """The contact detector's loading range of one foot before it has seen a stride
     (normalized units; None: prm.toml's ``gait_events.initial_range``). A plate measures a

@@ -1,6 +1,7 @@
 """Readers for recordings: PhysioNet gaitpdb text, PhysioNet WFDB records (gaitndd), and CSV /
-Parquet in kneectl's frame schema (see :mod:`kneectl.sensing.recording`), and C3D trials of any
-vendor (:mod:`kneectl.sensing.c3d`, ezc3d).
+Parquet in kneectl's frame schema (see :mod:`kneectl.sensing.recording`), C3D trials of any
+vendor (:mod:`kneectl.sensing.c3d`, ezc3d), and BMClab PDS force-plate standing trials
+(:func:`read_pds`).
 
 Every reader returns a validated :class:`~kneectl.sensing.recording.Recording` or raises a
 one-line :class:`~kneectl.errors.InputError` naming the file and the problem. WFDB decoding uses
@@ -18,7 +19,7 @@ import numpy as np
 from kneectl.errors import InputError
 from kneectl.sensing.recording import SLOWEST_RATE_HZ, TIME_UNITS, FloatArray, Recording
 
-FORMATS = ("gaitpdb", "wfdb", "csv", "parquet", "c3d")
+FORMATS = ("gaitpdb", "wfdb", "csv", "parquet", "c3d", "pds")
 
 GAITPDB_COLUMNS = (
     ["t"] + [f"L{i}" for i in range(1, 9)] + [f"R{i}" for i in range(1, 9)] + ["L_total", "R_total"]
@@ -46,6 +47,8 @@ def detect_format(path: Path) -> str:
     if suffix in (".txt", ".tsv", ""):
         with path.open("rb") as fh:
             first = fh.readline().decode("utf-8", "replace").split()
+        if set(first) >= PDS_COLUMNS:
+            return "pds"
         if len(first) == len(GAITPDB_COLUMNS):
             try:
                 [float(v) for v in first]
@@ -236,12 +239,94 @@ def read_c3d(path: Path, nan_policy: str = "error") -> Recording:
     return read_c3d_recording(path, nan_policy)
 
 
+# BMClab PDS (dos Santos et al. 2017): each foot on its own force plate; Y vertical, X
+# antero-posterior (N, m)
+PDS_COLUMNS = frozenset({"Time", "RGRF_Y", "LGRF_Y", "RCOP_X", "LCOP_X"})
+PDS_HEEL_SITE = 0.14   # heel and MP sites, fractions of the foot length from the heel: the
+PDS_MP_SITE = 0.76     # patent's Table 1 foot (trajectory/foot_model.py), as the MuJoCo insoles
+PDS_STANDING_COP = 0.43  # the trial's mean COP, a fraction of the foot from the heel (in quiet
+                         # standing the COP lies a few cm in front of the ankle)
+PDS_FOOT_M = 0.25      # foot length when no info table beside the file names it (m)
+
+
+def _pds_foot_length_m(path: Path) -> tuple[float, str]:
+    """The trial's foot length from a BMClab info table beside it (``*info*.tsv``/``.txt``
+    with ``Trial`` and ``FootLen`` in cm), else :data:`PDS_FOOT_M`."""
+    trial = path.name.removesuffix("grf.txt")
+    for info in sorted(path.parent.glob("*info*")):
+        if info.suffix.lower() not in (".tsv", ".txt"):
+            continue
+        lines = info.read_text(encoding="utf-8", errors="replace").splitlines()
+        if not lines:
+            continue
+        head = lines[0].split("\t")
+        if "Trial" not in head or "FootLen" not in head:
+            continue
+        i, j = head.index("Trial"), head.index("FootLen")
+        for line in lines[1:]:
+            row = line.split("\t")
+            if len(row) > max(i, j) and row[i] == trial:
+                try:
+                    cm = float(row[j])
+                except ValueError:
+                    break
+                if 10.0 <= cm <= 40.0:
+                    return cm / 100.0, f"{info.name} FootLen {cm:g} cm"
+    return PDS_FOOT_M, f"default {PDS_FOOT_M * 100:g} cm"
+
+
+def read_pds(path: Path, nan_policy: str = "error", forward_sign: float = 1.0) -> Recording:
+    """A BMClab PDS trial (``PDS13OR1grf.txt``: tab-separated, a header row, 100 Hz, each foot's
+    force in N and centre of pressure in m on its own plate).
+
+    Each foot's vertical force is split between heel and MP (``L_heel``, ``L_mp``, ``R_heel``,
+    ``R_mp``, N) by the lever rule on its antero-posterior COP: the foot is placed so that the
+    trial's mean COP lies at :data:`PDS_STANDING_COP` of its length from the heel (the plates
+    do not say where the foot stands; the length from the info table beside the file, else
+    :data:`PDS_FOOT_M`), the heel and MP sites at :data:`PDS_HEEL_SITE` and
+    :data:`PDS_MP_SITE`. Whether +X points forward is not documented; the split reads it so
+    (``forward_sign`` -1: the other way; docs/standing.md shows the results hold for either).
+    Plates read 0 N off contact: the layout ``pds_plates`` takes that as the zero values.
+    """
+    _check_exists(path)
+    with path.open("r", encoding="utf-8", errors="replace") as fh:
+        head = fh.readline().split()
+    missing = sorted(PDS_COLUMNS - set(head))
+    if missing:
+        raise InputError(f"{path}: not a BMClab PDS force file (no column {', '.join(missing)})")
+    try:
+        a = np.loadtxt(path, skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise InputError(f"{path}: unreadable PDS row ({str(exc).splitlines()[0][:80]})") from None
+    if a.shape[1] != len(head):
+        raise InputError(f"{path}: {a.shape[1]} values per row, the header names {len(head)}")
+    if a.shape[0] < 2:
+        raise InputError(f"{path}: fewer than 2 frames")
+    col = {n: a[:, k] for k, n in enumerate(head)}
+    foot_m, foot_src = _pds_foot_length_m(path)
+    channels: dict[str, FloatArray] = {}
+    for side in ("L", "R"):
+        fz = col[f"{side}GRF_Y"]
+        cop = forward_sign * col[f"{side}COP_X"]
+        finite = np.isfinite(cop)
+        mean = float(np.mean(cop[finite])) if finite.any() else 0.0
+        pos = PDS_STANDING_COP + (cop - mean) / foot_m
+        w = np.clip((pos - PDS_HEEL_SITE) / (PDS_MP_SITE - PDS_HEEL_SITE), 0.0, 1.0)
+        channels[f"{side}_heel"] = fz * (1.0 - w)
+        channels[f"{side}_mp"] = fz * w
+    t = col["Time"]
+    rec = Recording(path, t, _uniform_rate(path, t), channels, "pds",
+                    {"record": path.stem, "foot_length": foot_src})
+    return rec.validate(nan_policy=nan_policy)
+
+
 READERS: dict[str, Callable[[Path, str], Recording]] = {
     "gaitpdb": read_gaitpdb,
     "wfdb": read_wfdb,
     "csv": read_csv,
     "parquet": read_parquet,
     "c3d": read_c3d,
+    "pds": read_pds,
 }
 FRAME_TABLE_FORMATS = ("csv", "parquet")
 

@@ -61,16 +61,26 @@ class BatchRecognition(NamedTuple):
 
 
 def _accepted_strikes(heel_rises: np.ndarray, foot_falls: np.ndarray,
-                      swung_at_start: bool) -> np.ndarray:
-    """Heel rises preceded by a foot toe-off since the previous heel rise (see ``step``)."""
+                      swung_at_start: bool, unloaded: np.ndarray) -> np.ndarray:
+    """Heel rises preceded by a foot toe-off since the previous heel rise, with a frame since
+    that toe-off (before the rise) where the foot was unloaded (``unloaded``, per frame: it
+    carried at most ``swing_max_share`` of the two feet's load; see ``step``)."""
     if heel_rises.size == 0:
         return heel_rises
     prev = np.concatenate(([0], heel_rises[:-1]))
     # number of foot falls in [prev, rise): falls at the previous rise's frame count
-    n_falls = (np.searchsorted(foot_falls, heel_rises, side="left")
-               - np.searchsorted(foot_falls, prev, side="left"))
+    first = np.searchsorted(foot_falls, prev, side="left")
+    n_falls = np.searchsorted(foot_falls, heel_rises, side="left") - first
     ok = n_falls > 0
-    ok[0] = ok[0] or swung_at_start
+    # the swing began at the first of those falls (frame 0 for a foot in the air at the start)
+    start = foot_falls[np.minimum(first, max(foot_falls.size - 1, 0))] if foot_falls.size \
+        else np.zeros_like(heel_rises)
+    if swung_at_start:
+        start = start.copy()
+        start[0] = 0
+        ok[0] = True
+    counts = np.concatenate(([0], np.cumsum(unloaded, dtype=np.int64)))
+    ok &= counts[heel_rises] - counts[np.minimum(start, heel_rises)] > 0
     return heel_rises[ok]
 
 
@@ -146,13 +156,16 @@ def recognize_batch(config: PRMConfig, calibration: Calibration, sampling_rate_h
     heel_events = []
     foot_rises = []
     strikes_by_side = []
+    loads = (x[:, 0] + x[:, 1], x[:, 2] + x[:, 3])
+    share_cap = gp.swing_max_share * (np.maximum(loads[0], 0.0) + np.maximum(loads[1], 0.0))
     for side in (LEFT, RIGHT):
         he = detect_contacts(gp, plan.fs, x[:, 2 * side])
         heel_events.append(he)
         if available[2 * side + 1]:
-            fe = detect_contacts(gp, plan.fs, x[:, 2 * side] + x[:, 2 * side + 1])
+            fe = detect_contacts(gp, plan.fs, loads[side])
             foot_rises.append(fe.rises)
-            strikes = _accepted_strikes(he.rises, fe.falls, not bool(fe.contact[0]))
+            strikes = _accepted_strikes(he.rises, fe.falls, not bool(fe.contact[0]),
+                                        np.maximum(loads[side], 0.0) <= share_cap)
         else:
             fe = he
             foot_rises.append(np.array([], dtype=np.int64))

@@ -95,6 +95,7 @@ class PhaseRecognizer:
         self._pre: Preprocessor | None = None
         self._sm = [SensorStateMachine(plan.state_rules[j % 2]) for j in range(4)]
         gp = config.gait_events
+        self._swing_share = float(gp.swing_max_share)
         self._heel = [ContactDetector(gp, plan.fs) for _ in range(2)]
         self._foot = [ContactDetector(gp, plan.fs) if available[2 * s + 1] else None
                       for s in range(2)]
@@ -126,6 +127,7 @@ class PhaseRecognizer:
         self._last_btw = -(10**12)
         self._last_hs = [-(10**12), -(10**12)]
         self._foot_swung = [False, False]
+        self._foot_unloaded = [False, False]  # ... and carried at most swing_max_share since
         # before any valid frame, a missing sample is taken as the sensor's zero value
         self._last_raw: tuple[float, float, float, float] = self._zero
         # values held from the last prosthetic strike / contact onsets (latched events)
@@ -201,6 +203,14 @@ class PhaseRecognizer:
         hs_l = hs_r = to_l = to_r = False
         heel, foot = self._heel, self._foot
         swung = self._foot_swung
+        unloaded = self._foot_unloaded
+        load_l = x[0] + x[1]
+        load_r = x[2] + x[3]
+        # the most a foot may carry, at some frame of its swing, for the heel rise that ends the
+        # swing to be a strike: a share of the two feet's load (a weight shift while standing
+        # leaves each foot 35 % or more; a swinging foot carries nothing)
+        share_cap = self._swing_share * ((load_l if load_l > 0.0 else 0.0)
+                                         + (load_r if load_r > 0.0 else 0.0))
         ev = heel[0].step(x[0])
         fd = foot[0]
         if fd is None:
@@ -208,14 +218,18 @@ class PhaseRecognizer:
             hs_l = ev == 1
         else:
             # a heel rise is a heel strike only if the whole foot left the ground since the
-            # last one (a pivot on the forefoot unloads the heel but is no step)
+            # last one (a pivot on the forefoot unloads the heel but is no step) and unloaded
+            # (a weight shift from foot to foot is no step either)
             if ev == 1:
-                hs_l = swung[0]
+                hs_l = swung[0] and unloaded[0]
                 swung[0] = False
-            fev = fd.step(x[0] + x[1])
+                unloaded[0] = False
+            fev = fd.step(load_l)
             c_l = fd.in_contact
             if fev == -1 or (k == 0 and not c_l):
                 swung[0] = True
+            if swung[0] and (load_l if load_l > 0.0 else 0.0) <= share_cap:
+                unloaded[0] = True
         if hs_l:
             self._cadence.heel_strike(k, LEFT)
         fev_l = fev
@@ -227,12 +241,15 @@ class PhaseRecognizer:
             hs_r = ev == 1
         else:
             if ev == 1:
-                hs_r = swung[1]
+                hs_r = swung[1] and unloaded[1]
                 swung[1] = False
-            fev = fd.step(x[2] + x[3])
+                unloaded[1] = False
+            fev = fd.step(load_r)
             c_r = fd.in_contact
             if fev == -1 or (k == 0 and not c_r):
                 swung[1] = True
+            if swung[1] and (load_r if load_r > 0.0 else 0.0) <= share_cap:
+                unloaded[1] = True
         if hs_r:
             self._cadence.heel_strike(k, RIGHT)
         to_r = fev == -1
