@@ -109,6 +109,12 @@ def _table(block: np.ndarray) -> Any:
     return pa.table(cols)
 
 
+def _write_options() -> Any:
+    import pyarrow as pa
+
+    return pa.ipc.IpcWriteOptions(compression="zstd" if pa.Codec.is_available("zstd") else None)
+
+
 class RunLog:
     """Incremental log of a run in ``out_dir`` (see the module docstring).
 
@@ -122,7 +128,16 @@ class RunLog:
     """
 
     def __init__(self, out_dir: Path, batch_rows: int = 1000, flush_s: float = 0.5) -> None:
-        import pyarrow  # noqa: F401  (fail now, not in the writer thread)
+        import pyarrow as pa  # fail now, not in the writer thread
+
+        # the first block's work once here, before the loop, into memory: pyarrow's lazy
+        # imports and the codec's set-up held the interpreter for tens of ms in the writer
+        # thread at the first flush, and a real-time loop missed its deadlines meanwhile
+        # (loop_overrun at 0.5 s of every --realtime run)
+        warm = _table(np.zeros((1, _NCOL)))
+        with pa.ipc.new_stream(pa.BufferOutputStream(), warm.schema,
+                               options=_write_options()) as w:
+            w.write_table(warm)
 
         self.dir = out_dir
         self.stream_path = out_dir / "loop.arrows"
@@ -192,9 +207,8 @@ class RunLog:
                 table = _table(block)
                 if self._writer is None:
                     self._sink = pa.OSFile(str(self.stream_path), "wb")
-                    opts = pa.ipc.IpcWriteOptions(
-                        compression="zstd" if pa.Codec.is_available("zstd") else None)
-                    self._writer = pa.ipc.new_stream(self._sink, table.schema, options=opts)
+                    self._writer = pa.ipc.new_stream(self._sink, table.schema,
+                                                     options=_write_options())
                 self._writer.write_table(table)
                 self._sink.flush()
             except BaseException as exc:  # reported by the next flush/close
