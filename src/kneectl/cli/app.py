@@ -180,7 +180,9 @@ def run(
         help="osl/lsl: name of the LSL stream with the 4 pressures (default: runtime.toml "
              "[lsl]; osl without it: INPUT played on the clock).", show_default=False)] = None,
     osl_offline: Annotated[bool, typer.Option(
-        help="osl: opensourceleg's offline mode (no hardware; commands are not sent).")
+        help="osl: no hardware (and no opensourceleg): the adapter on stand-ins of its "
+             "actuator and encoder, read from the simulated walking leg driven by the commanded "
+             "torque (with --lsl-stream: the knee rig); summary.json knee_source says so.")
     ] = False,
     status: Annotated[bool | None, typer.Option(
         "--status/--no-status", help="Live status in the terminal (default: when stdout and "

@@ -6,11 +6,27 @@ read as knee angle (rad) and knee velocity (rad/s) when present). Samples are qu
 arrive and handed to the controller one per control period, oldest first, so that none is lost
 when several arrive between two periods.
 
-:class:`LslDevice` is a :class:`~kneectl.plant.device.Device` around it: the knee is an ideal
-position-controlled one (its angle the last set point) unless the stream carries the knee, and
-after each pressure sample's first control period it pushes the controller's state on an outlet
-(:data:`OUTLET_CHANNELS`, one sample per input sample, stamped with the input's LSL time), so a
-lab can stream a live insole and watch the controller.
+:class:`LslDevice` is a :class:`~kneectl.plant.device.Device` around it. Where the knee's
+readings come from (``knee_source``, also in ``summary.json`` and on the outlet):
+
+* ``stream``: the stream's channels 5 and 6 (a knee angle and rate measured elsewhere);
+* ``simulated``: a stream of insoles alone has no knee, and none is invented: the controller
+  drives a simulated knee (:class:`~kneectl.plant.sim.SimulatedKnee`, the knee test rig of
+  ``--device sim --leg rig`` stepped by the commanded torque once per control period), whose
+  encoder, rate, load-cell moment and delivered torque are the frame's - so every hazard of
+  the supervisor stays armed and means what it means on a plant. The outlet's ``knee_angle_rad``
+  is then that simulation's, flagged by its channel ``knee_simulated`` = 1 and the stream's
+  ``<kneectl><knee_source>`` description.
+
+``knee`` chooses: ``"auto"`` (the default; ``runtime.toml`` ``[lsl] knee``) the stream's knee
+when it has one, else the simulated one; ``"stream"`` refuses a stream without knee channels
+(a lab that must not run on a simulation by mistake); ``"simulated"`` ignores the stream's knee.
+(Earlier versions reported the last set point as the knee angle: an encoder reading nothing
+measured, whose set-point steps read as ``encoder_jump``.)
+
+After each pressure sample's first control period the device pushes the controller's state on
+an outlet (:data:`OUTLET_CHANNELS`, one sample per input sample, stamped with the input's LSL
+time), so a lab can stream a live insole and watch the controller.
 
 pylsl is imported when a device is built, never by the core.
 """
@@ -24,10 +40,12 @@ from typing import Any
 
 from kneectl.errors import InputError
 from kneectl.plant.device import NAN, Command, Device, InsoleSource, SensorFrame
+from kneectl.plant.sim import SimulatedKnee
 
 OUTLET_CHANNELS = ("pressure_seq", "torque_nm", "setpoint_rad", "tg_angle_rad", "safe_state",
                    "portion", "phase", "tg_phase", "cycle_fraction", "cadence_steps_per_min",
-                   "knee_angle_rad", "engaged")
+                   "knee_angle_rad", "engaged", "knee_simulated")
+KNEE_MODES = ("auto", "stream", "simulated")
 
 
 def _pylsl() -> Any:
@@ -54,6 +72,12 @@ class LslInsoles(InsoleSource):
         self.knee: tuple[float, float] | None = None
         self.last_stamp = math.nan
         self.dropped = 0
+        self.name = value
+
+    @property
+    def has_knee(self) -> bool:
+        """The stream carries a knee angle and rate (channels 5 and 6); known once started."""
+        return self._n >= 6
 
     def start(self) -> None:
         if self._inlet is not None:
@@ -68,6 +92,7 @@ class LslInsoles(InsoleSource):
             raise InputError(f"LSL stream '{info.name()}': {info.channel_count()} channels, "
                              "need at least 4 pressures")
         self._n = info.channel_count()
+        self.name = info.name()
         self._rate = float(info.nominal_srate()) or 100.0
         self._inlet = lsl.StreamInlet(info, max_buflen=60, recover=True)
         self._inlet.open_stream(timeout=self.timeout_s)
@@ -111,20 +136,28 @@ class LslDevice(Device):
     insoles : LslInsoles
     outlet_name : str
         Name of the outlet stream (type ``KneectlState``).
+    knee : {"auto", "stream", "simulated"}
+        Where the knee's readings come from (see the module docstring).
+    simulated_knee : SimulatedKnee, optional
+        The knee driven when the stream has none (``auto``, ``simulated``); required then.
     """
 
     tag = "lsl"
 
-    def __init__(self, insoles: LslInsoles, outlet_name: str = "kneectl-state") -> None:
+    def __init__(self, insoles: LslInsoles, outlet_name: str = "kneectl-state",
+                 knee: str = "auto", simulated_knee: SimulatedKnee | None = None) -> None:
         super().__init__()
+        if knee not in KNEE_MODES:
+            raise InputError(f"LSL: unknown knee mode '{knee}' (known: {', '.join(KNEE_MODES)})")
         self.insoles = insoles
         self.outlet_name = outlet_name
+        self.knee_mode = knee
+        self.sim = simulated_knee
+        self.knee_source = ""           # "stream" or "simulated", decided at start
         self._outlet: Any = None
         self._t0 = 0.0
-        self._theta = 0.0
-        self._dtheta = 0.0
+        self._theta = NAN
         self._pushed = -1
-        self._prev_t = 0.0
         self.pushed = 0
 
     def start(self) -> None:
@@ -132,11 +165,18 @@ class LslDevice(Device):
             return
         lsl = _pylsl()
         self.insoles.start()
+        try:
+            self.knee_source = self._decide_knee()
+        except BaseException:
+            self.insoles.stop()
+            raise
         info = lsl.StreamInfo(self.outlet_name, "KneectlState", len(OUTLET_CHANNELS),
                               lsl.IRREGULAR_RATE, lsl.cf_double64, f"kneectl-{self.outlet_name}")
         chans = info.desc().append_child("channels")
         for c in OUTLET_CHANNELS:
             chans.append_child("channel").append_child_value("label", c)
+        k = info.desc().append_child("kneectl")
+        k.append_child_value("knee_source", self.knee_text)
         self._outlet = lsl.StreamOutlet(info)
         self._t0 = time.perf_counter()
         super().start()
@@ -158,28 +198,61 @@ class LslDevice(Device):
 
     @property
     def source(self) -> str:
-        return f"lsl:{self.insoles.prop}={self.insoles.value}"
+        sim = "+simulated-knee" if self.knee_source == "simulated" else ""
+        return f"lsl:{self.insoles.prop}={self.insoles.value}{sim}"
+
+    @property
+    def knee_text(self) -> str:
+        """Where the knee's readings come from, for the logs (``summary.json``)."""
+        if self.knee_source == "stream":
+            return f"stream: channels 5-6 of LSL stream '{self.insoles.name}'"
+        if self.knee_source == "simulated":
+            return SimulatedKnee.text
+        return ""
+
+    @property
+    def true_knee_angle_rad(self) -> float:
+        if self.knee_source == "simulated" and self.sim is not None:
+            return self.sim.true_knee_angle_rad
+        return NAN
+
+    def _decide_knee(self) -> str:
+        has = self.insoles.has_knee
+        if self.knee_mode == "stream" or (self.knee_mode == "auto" and has):
+            if not has:
+                raise InputError(f"LSL stream '{self.insoles.name}': no knee channels (5: "
+                                 "angle, 6: rate) and knee = 'stream' ([lsl] knee in "
+                                 "runtime.toml: 'auto' or 'simulated' drive a simulated knee)")
+            return "stream"
+        if self.sim is None:
+            raise InputError(f"LSL stream '{self.insoles.name}': no knee channels and no "
+                             "simulated knee given")
+        return "simulated"
 
     def read(self) -> SensorFrame:
         t = time.perf_counter() - self._t0
         p, seq = self.insoles.poll(t)
+        if self.knee_source == "simulated" and self.sim is not None:
+            th, dth, moment, tau = self.sim.read()
+            self._theta = th
+            return SensorFrame(t, p, seq, th, dth, moment, tau)
+        # the stream's knee (before its first sample: 0 rad, 0 rad/s, as the loop has always
+        # started a streamed knee; the supervisor judges every reading after it)
         knee = self.insoles.knee
-        th, dth = knee if knee is not None else (self._theta, self._dtheta)
+        th, dth = knee if knee is not None else (0.0, 0.0)
+        self._theta = th
         return SensorFrame(t, p, seq, th, dth)
 
     def write(self, command: Command) -> None:
         g = command.gait
-        if self.insoles.knee is None:
-            # the ideal position-controlled knee
-            dt = command.t - self._prev_t
-            self._dtheta = (command.setpoint_rad - self._theta) / dt if dt > 0 else 0.0
-            self._theta = command.setpoint_rad
-            self._prev_t = command.t
+        if self.knee_source == "simulated" and self.sim is not None:
+            self.sim.write(command.torque_nm, command.brake)
         if g.seq != self._pushed and g.seq >= 0 and self._outlet is not None:
             self._pushed = g.seq
             self._outlet.push_sample(
                 [float(g.seq), command.torque_nm, command.setpoint_rad, command.tg_angle_rad,
                  float(command.safe_state), float(int(g.portion)), float(g.phase),
                  float(g.tg_phase), g.cycle_fraction, g.cadence_steps_per_min, self._theta,
-                 float(g.engaged)], self.insoles.last_stamp)
+                 float(g.engaged), float(self.knee_source == "simulated")],
+                self.insoles.last_stamp)
             self.pushed += 1

@@ -11,9 +11,14 @@ vertical force ``-fz`` and the sagittal moment from the load cell); :meth:`write
 command's torque with :meth:`set_output_torque` in current mode. :meth:`stop` commands zero
 torque and stops everything (the knee is left passive), even after a failure.
 
-opensourceleg pins numpy < 2: install it in its own environment (``make osl-test``). Every
-opensourceleg class has an offline mode (``offline=True``: the hardware calls are stubs), which
-is how this adapter is tested on a machine without a leg; :func:`offline_osl` builds one.
+opensourceleg pins numpy < 2 (3.5.0, the newest release): install it in its own environment
+(``make osl-test``). Every opensourceleg class has an offline mode (``offline=True``: the
+hardware calls are stubs reading 0), which checks this adapter's calls against the library on a
+machine without a leg (:func:`offline_osl`; ``make osl-test``) but measures nothing, so that a
+controller behind it cannot control. ``kneectl run --device osl --osl-offline`` therefore runs
+the adapter on kneectl's stand-ins of those classes with a simulated plant behind them
+(:mod:`kneectl.plant.osl_offline`: the walking leg of ``--device sim``, the torque measured
+from what the plant received, the frame's time the plant's), which needs no opensourceleg.
 
 Sign: kneectl's torques and angles are knee flexion positive; ``flexion_sign`` (+1 or -1)
 maps them to the actuator's output convention.
@@ -27,6 +32,7 @@ from typing import Any
 
 from kneectl.errors import InputError
 from kneectl.plant.device import NAN, Command, Device, InsoleSource, SensorFrame
+from kneectl.plant.osl_offline import CURRENT_MODE, DEFAULT_CURRENT_GAINS, OfflineOSL
 
 # The OSL v2 knee's transmission (opensourceleg's examples: 9 * 83 / 18)
 OSL_KNEE_GEAR_RATIO = 9.0 * 83.0 / 18.0
@@ -57,6 +63,10 @@ class OSLKnee(Device):
     flexion_sign : {1, -1}
     current_gains : (kp, ki, kd, ff), optional
         The actuator's current loop (default: opensourceleg's ``DEFAULT_CURRENT_GAINS``).
+    offline : OfflineOSL, optional
+        The simulated plant behind kneectl's offline stand-ins (``actuator`` and
+        ``joint_encoder`` are then :mod:`kneectl.plant.osl_offline`'s): the frames' time is
+        the plant's, and the plant's true knee angle is logged beside the readings.
     """
 
     tag = "osl"
@@ -64,7 +74,7 @@ class OSLKnee(Device):
     def __init__(self, actuator: Any, insoles: InsoleSource, joint_encoder: Any = None,
                  loadcell: Any = None, imu: Any = None, flexion_sign: int = 1,
                  current_gains: tuple[float, float, float, float] | None = None,
-                 thigh_gyro_sign: int = 1) -> None:
+                 thigh_gyro_sign: int = 1, offline: OfflineOSL | None = None) -> None:
         super().__init__()
         if flexion_sign not in (1, -1):
             raise ValueError("flexion_sign must be 1 or -1")
@@ -80,27 +90,31 @@ class OSLKnee(Device):
         self.imu = imu
         self.sign = float(flexion_sign)
         self.current_gains = current_gains
+        self.offline = offline
         self._t0 = 0.0
         self.writes = 0
 
     def start(self) -> None:
         if self.is_started:
             return
-        _osl()
-        from opensourceleg.actuators.base import CONTROL_MODES
+        standin = getattr(self.actuator, "kneectl_standin", False)
+        mode: Any = CURRENT_MODE
+        default_gains = DEFAULT_CURRENT_GAINS
+        if not standin:
+            _osl()
+            from opensourceleg.actuators.base import CONTROL_MODES
+            from opensourceleg.actuators.dephy import DEFAULT_CURRENT_GAINS as g
+
+            mode = CONTROL_MODES.CURRENT
+            default_gains = (g.kp, g.ki, g.kd, g.ff)
 
         self.insoles.start()
         self.actuator.start()
         for s in (self.joint_encoder, self.loadcell, self.imu):
             if s is not None:
                 s.start()
-        self.actuator.set_control_mode(CONTROL_MODES.CURRENT)
-        if self.current_gains is None:
-            from opensourceleg.actuators.dephy import DEFAULT_CURRENT_GAINS as g
-
-            gains = (g.kp, g.ki, g.kd, g.ff)
-        else:
-            gains = self.current_gains
+        self.actuator.set_control_mode(mode)
+        gains = default_gains if self.current_gains is None else self.current_gains
         self.actuator.set_current_gains(*gains)
         self.actuator.set_output_torque(0.0)
         self._t0 = time.perf_counter()
@@ -131,13 +145,23 @@ class OSLKnee(Device):
     @property
     def source(self) -> str:
         a = self.actuator
-        off = " (offline)" if getattr(a, "is_offline", False) else ""
+        off = (" (offline, simulated plant)" if self.offline is not None
+               else " (offline)" if getattr(a, "is_offline", False) else "")
         return f"osl:{getattr(a, 'tag', 'knee')}{off}"
+
+    @property
+    def true_knee_angle_rad(self) -> float:
+        return NAN if self.offline is None else self.offline.true_angle_rad
+
+    def _now(self) -> float:
+        if self.offline is not None:
+            return self.offline.clock()
+        return time.perf_counter() - self._t0
 
     def read(self) -> SensorFrame:
         a = self.actuator
         a.update()
-        t = time.perf_counter() - self._t0
+        t = self._now()
         sg = self.sign
         enc = self.joint_encoder
         if enc is not None:

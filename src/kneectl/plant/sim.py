@@ -25,6 +25,10 @@ controller's contact.) The knee's actuator (:class:`~kneectl.plant.leg.KneeActua
 stops, passive stance brake) follows ``Command.brake``; its delivered torque is read back as
 ``motor_torque_nm``.
 
+:class:`SimulatedKnee` is the knee rig on its own, stepped by the commanded torque and read
+through the same sensor models, for a device whose insoles come from elsewhere and which has no
+knee of its own (an LSL stream of insoles alone, the OSL offline on live insoles).
+
 :class:`RecordingReplay` (``--device replay``) feeds any recording kneectl reads to the
 controller open loop: the pressures as recorded, and an ideal position-controlled knee (the knee
 angle it reports is the last command's set point, its rate the set point's difference), so the
@@ -238,6 +242,79 @@ class SimulatedLeg(Device):
         leg.sense()  # this period's external forces, with the gait just set
         leg.actuate(command.torque_nm, self.dt)  # PlantDivergedError if it diverges
         self._i += 1
+
+
+class SimulatedKnee:
+    """A simulated knee without a recording behind it: the knee test rig
+    (:class:`~kneectl.plant.leg.KneeTestRig`: thigh clamped, the Table 1 shank under gravity,
+    unloaded) stepped once per control period by the commanded torque, read through the same
+    sensor models as :class:`SimulatedLeg` (joint encoder quantized to ``encoder_bits``, white
+    noise on the rate and the load cell's moment, from ``random.Random(seed)``).
+
+    This is what a device whose own sensors lack a knee (an LSL stream of insoles alone, the
+    OSL offline on live insoles) puts behind the controller so that it has a plant to control
+    instead of an invented encoder: its readings are a simulation's, and the devices that use
+    it say so (:attr:`text`).
+
+    Parameters
+    ----------
+    control_rate_hz : float
+        One :meth:`write` integrates one period of this length.
+    motor_limit_nm : float
+        The rig's motor (the regulator's output limit).
+    brake_capacity_nm : float
+        The rig's passive stance brake (:class:`~kneectl.plant.leg.KneeActuator`; 0: none).
+    encoder_bits : int
+    velocity_noise_rad_s, moment_noise_nm : float
+    seed : int
+    """
+
+    text = ("simulated: knee test rig (thigh clamped, Popović's Table 1 shank under gravity, "
+            "unloaded) driven by the commanded torque; the knee readings are the simulation's")
+
+    def __init__(self, control_rate_hz: float, motor_limit_nm: float = 80.0,
+                 brake_capacity_nm: float = 150.0, encoder_bits: int = 14,
+                 velocity_noise_rad_s: float = 0.01, moment_noise_nm: float = 0.2,
+                 seed: int = 0) -> None:
+        if not control_rate_hz > 0:
+            raise ValueError("control_rate_hz must be > 0")
+        self.dt = 1.0 / float(control_rate_hz)
+        self.rig = KneeTestRig()
+        self.rig.actuator.motor_limit_nm = motor_limit_nm
+        self.rig.actuator.brake_capacity_nm = brake_capacity_nm
+        self._q = 2.0 * math.pi / (1 << encoder_bits) if encoder_bits > 0 else 0.0
+        self._sv, self._sm = velocity_noise_rad_s, moment_noise_nm
+        self._rng = random.Random(seed)
+        self.steps = 0
+
+    @property
+    def time_s(self) -> float:
+        """The simulation's time (s): one control period per :meth:`write`."""
+        return self.steps * self.dt
+
+    @property
+    def true_knee_angle_rad(self) -> float:
+        return self.rig.knee_angle_rad
+
+    def read(self) -> tuple[float, float, float, float]:
+        """(knee angle, knee rate, load-cell moment, delivered motor torque) as the sensors
+        read them now (rad, rad/s, N·m, N·m)."""
+        theta, dtheta, moment = self.rig.sense()
+        q = self._q
+        if q:
+            theta = q * round(theta / q)
+        if self._sv:
+            dtheta += self._rng.gauss(0.0, self._sv)
+        if self._sm:
+            moment += self._rng.gauss(0.0, self._sm)
+        return theta, dtheta, moment, self.rig.measured_torque_nm
+
+    def write(self, torque_nm: float, brake: bool = False) -> None:
+        """Apply ``torque_nm`` (flexion positive) for one control period."""
+        self.rig.set_brake(brake)
+        self.rig.sense()
+        self.rig.actuate(torque_nm if math.isfinite(torque_nm) else 0.0, self.dt)
+        self.steps += 1
 
 
 class RecordingReplay(Device):
