@@ -1,12 +1,20 @@
-"""Hardware and streaming devices: the LSL loopback and the OSL adapter in offline mode.
+"""Hardware and streaming devices: the LSL loopback and the OSL adapter offline.
 
-Both need optional packages (``kneectl[lsl]``: pylsl with its liblsl; ``kneectl[osl]``:
-opensourceleg, which pins numpy < 2 - ``make osl-test`` runs this file in its own environment)
-and skip with the reason when they are absent.
+The LSL tests need ``kneectl[lsl]`` (pylsl with its liblsl) and skip with the reason when it is
+absent. The OSL adapter runs offline in two ways: on kneectl's stand-ins with the simulated walking
+leg behind them (``--osl-offline``; no opensourceleg needed, so ``make test`` runs it), and on
+opensourceleg's own offline classes (``kneectl[osl]``, which pins numpy < 2: ``make osl-test``
+runs this file in its own environment; those tests skip without it).
+
+The end-to-end runs through the CLI assert that the controller controls: no hazard, under 5 %
+of the run in the safe state, the knee tracking its set point, the torque measured.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -46,13 +54,15 @@ def _pylsl() -> Any:
 def test_lsl_loopback_loses_nothing(tmp_path: Path) -> None:
     lsl = _pylsl()
     from kneectl.plant.lsl import OUTLET_CHANNELS, LslDevice, LslInsoles
+    from kneectl.plant.sim import SimulatedKnee
 
     tag = uuid.uuid4().hex[:8]
     ins = Insoles(None)
     n = 300  # 3 s of the bundled recording at 100 Hz
     info = lsl.StreamInfo(f"insoles-{tag}", "Pressure", 4, 100.0, lsl.cf_double64, tag)
     producer = lsl.StreamOutlet(info)
-    dev = LslDevice(LslInsoles(f"insoles-{tag}", timeout_s=10.0), f"state-{tag}")
+    dev = LslDevice(LslInsoles(f"insoles-{tag}", timeout_s=10.0), f"state-{tag}",
+                    simulated_knee=SimulatedKnee(1000.0))
     dev.start()
     found = lsl.resolve_byprop("name", f"state-{tag}", timeout=10.0)
     assert found, "the controller's outlet is not visible on the loopback"
@@ -96,6 +106,142 @@ def test_lsl_loopback_loses_nothing(tmp_path: Path) -> None:
     out_seq = [int(g[OUTLET_CHANNELS.index("pressure_seq")]) for g in got]
     assert out_seq == list(range(n))
     assert s["frames"] == 4500 and dev.insoles.dropped == 0
+    # four channels, no knee: the knee is a simulated one, and the outlet says so
+    assert dev.knee_source == "simulated" and "+simulated-knee" in s["input"]
+    assert all(g[OUTLET_CHANNELS.index("knee_simulated")] == 1.0 for g in got)
+    assert np.all(np.isfinite(tab.column("knee_true_rad").to_numpy()))
+
+
+def _publish(lsl: Any, name: str, seconds: float, stop: threading.Event) -> None:
+    """The bundled recording on an LSL outlet in real time, sample by sample at 100 Hz (the
+    device hands one queued sample per control period: bursts spaced near the supervisor's
+    50 ms frame age would read as a stale link whenever the producer is a little late)."""
+    ins = Insoles(None)
+    out = lsl.StreamOutlet(lsl.StreamInfo(name, "Pressure", 4, 100.0, lsl.cf_double64, name))
+    t0 = time.perf_counter()
+    for k in range(int(seconds * 100)):
+        while time.perf_counter() - t0 < k / 100.0:
+            if stop.is_set():
+                return
+            time.sleep(0.001)
+        out.push_sample([float(v) for v in ins.raw[k % len(ins.raw)]])
+    stop.wait(30.0)
+
+
+# ``kneectl run`` with the packaged configuration, except for an overrun budget no loaded
+# machine exhausts (a real-time loop on a shared CI machine; the other hazards all as packaged)
+_CLI_TOLERANT_OVERRUN = """
+import sys
+import kneectl.runtime.compose as compose
+from kneectl.runtime.safety import load_safety_config
+
+def tolerant():
+    c = load_safety_config()
+    return c.model_copy(update={"thresholds": c.thresholds.model_copy(
+        update={"overrun_budget": 10**6})})
+
+compose.load_safety_config = tolerant
+from kneectl.cli.app import main
+sys.argv = ["kneectl", *sys.argv[1:]]
+main()
+"""
+
+
+def _controls(out: Path, duration_s: float) -> dict[str, Any]:
+    """The run in ``out`` controlled the knee: no hazard, < 5 % of it in the safe state, the
+    controller engaged, the knee tracking the set point and moving through swings, the
+    measured torque what was commanded."""
+    s = json.loads((out / "summary.json").read_text())
+    assert s["duration_s"] == pytest.approx(duration_s)
+    assert s["hazards_started"] == 0 and s["hazard_codes"] == [], s["faults"]
+    assert s["safe_state_s"] < 0.05 * s["duration_s"], s["safe_state_s"]
+    assert s["calibration"]["engaged_at_s"] is not None
+    tab = read_log(out)
+    t = tab.column("t").to_numpy()
+    on = tab.column("engaged").to_numpy().astype(bool)
+    assert on.sum() > 0.3 * t.size
+    th = tab.column("knee_angle_rad").to_numpy()[on]
+    sp = tab.column("setpoint_rad").to_numpy()[on]
+    assert np.degrees(np.sqrt(np.mean((th - sp) ** 2))) < 5.0
+    assert np.degrees(th.max()) > 40.0  # swings, not a knee held still
+    # the actuator measures the torque it delivered (the previous period's command)
+    tau = tab.column("torque_nm").to_numpy()
+    meas = tab.column("motor_torque_nm").to_numpy()
+    assert np.all(np.isfinite(meas))
+    assert np.max(np.abs(meas[1:] - tau[:-1])) < 0.1
+    assert np.all(np.isfinite(tab.column("knee_true_rad").to_numpy()))
+    assert s["knee_source"].startswith("simulated: ")
+    return s
+
+
+def test_lsl_loopback_through_the_cli_controls_a_simulated_knee(tmp_path: Path) -> None:
+    """``kneectl run --device lsl`` on a stream of insoles alone: the knee is the simulated
+    rig driven by the commanded torque (no encoder invented), and the controller controls it.
+    Real time: 12 s (5 s of online calibration, then the walk)."""
+    lsl = _pylsl()
+    name = f"insoles-{uuid.uuid4().hex[:8]}"
+    stop = threading.Event()
+    th = threading.Thread(target=_publish, args=(lsl, name, 20.0, stop), daemon=True)
+    th.start()
+    try:
+        r = subprocess.run([sys.executable, "-c", _CLI_TOLERANT_OVERRUN, "run", "--device",
+                            "lsl", "--lsl-stream", name, "--duration", "12", "--out",
+                            str(tmp_path)], capture_output=True, text=True, timeout=120)
+    finally:
+        stop.set()
+        th.join()
+    assert r.returncode == 0, r.stderr
+    s = _controls(tmp_path, 12.0)
+    assert s["device"] == "lsl" and "+simulated-knee" in s["input"]
+    assert "knee test rig" in s["simulated_leg"]
+
+
+def test_osl_offline_through_the_cli_controls_the_simulated_leg(tmp_path: Path) -> None:
+    """``kneectl run --device osl --osl-offline``: the OSL adapter on the stand-ins of
+    opensourceleg's actuator and encoder, the simulated walking leg behind them (no
+    opensourceleg needed): the torque is measured and the controller takes over."""
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "run", "--device", "osl",
+                        "--osl-offline", "--fast", "--duration", "20", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    s = _controls(tmp_path, 20.0)
+    assert s["device"] == "osl" and s["input"] == "osl:knee (offline, simulated plant)"
+    assert "walking leg" in s["simulated_leg"] and "no stance brake" in s["simulated_leg"]
+    assert replay_run(tmp_path, tmp_path / "replay")["identical"]
+
+
+@pytest.mark.parametrize("flexion_sign", [1, -1])
+def test_osl_offline_adapter_maps_the_actuator_convention(tmp_path: Path,
+                                                          flexion_sign: int) -> None:
+    """The stand-ins follow ``[osl] flexion_sign`` like the real actuator: the same run either
+    way (kneectl's flexion-positive readings and torques), the actuator's own readings signed
+    by its convention, its current quantized to 1 mA as opensourceleg's DephyActuator sends
+    it."""
+    from kneectl.plant.osl_offline import NM_PER_MILLIAMP
+    from kneectl.runtime.config import OSLConfig, RuntimeConfig
+    from kneectl.runtime.hardware import offline_osl_device
+
+    rt = RuntimeConfig(osl=OSLConfig(flexion_sign=flexion_sign))
+    dev = offline_osl_device(rt, 1000.0, mass_kg=83.0)
+    ctrl, manifest = build_controller(dev, 1000.0, mass_kg=83.0, runtime=rt)
+    seen: list[tuple[float, float, float]] = []
+    real_update = dev.actuator.update
+
+    def spy() -> None:
+        real_update()
+        a = dev.actuator
+        seen.append((a.output_position, a.motor_current, dev.offline.true_angle_rad))
+
+    dev.actuator.update = spy
+    s = run_session(ctrl, dev, tmp_path, manifest, 12000, False, LoopConfig())
+    assert s["hazards_started"] == 0 and s["safe_state_s"] == 0.0, s["faults"]
+    pos, cur, true = (np.array(v) for v in zip(*seen, strict=True))
+    assert np.max(np.abs(flexion_sign * pos - true)) < 1e-3
+    assert np.all(cur == np.round(cur))  # whole mA
+    tab = read_log(tmp_path)
+    tau = tab.column("motor_torque_nm").to_numpy()
+    assert np.allclose(flexion_sign * cur[1:] * NM_PER_MILLIAMP * 41.5, tau[1:], atol=1e-9)
+    assert np.degrees(tab.column("knee_angle_rad").to_numpy().max()) > 40.0
 
 
 def _osl() -> Any:
@@ -133,6 +279,28 @@ def test_osl_adapter_in_offline_mode(tmp_path: Path) -> None:
     # the offline leg reads 0 rad; the controller holds it there while it calibrates
     assert np.all(tab.column("knee_angle_rad").to_numpy() == 0.0)
     assert replay_run(tmp_path, tmp_path / "replay")["identical"]
+
+
+def test_osl_offline_standins_have_opensourceleg_s_members() -> None:
+    """Every member the adapter uses of the offline stand-ins exists on opensourceleg's
+    DephyActuator and AS5048B too, so that the adapter runs on either unchanged."""
+    _osl()
+    from opensourceleg.actuators.dephy import DephyActuator
+    from opensourceleg.sensors.encoder import AS5048B
+
+    from kneectl.plant.osl_offline import MOTOR_COUNT_PER_REV, NM_PER_AMP, OfflineActuator
+
+    for name in ("start", "stop", "update", "set_control_mode", "set_current_gains",
+                 "set_output_torque", "motor_current", "motor_torque", "motor_position",
+                 "motor_velocity", "output_position", "output_velocity", "gear_ratio", "tag",
+                 "is_offline"):
+        assert hasattr(OfflineActuator, name) or name in ("gear_ratio", "tag"), name
+        assert hasattr(DephyActuator, name), name
+    for name in ("start", "stop", "update", "position", "is_offline"):
+        assert hasattr(AS5048B, name), name
+    from opensourceleg.actuators.dephy import DEPHY_ACTUATOR_CONSTANTS as k
+
+    assert (k.NM_PER_AMP, k.MOTOR_COUNT_PER_REV) == (NM_PER_AMP, MOTOR_COUNT_PER_REV)
 
 
 def test_osl_fsm_for_the_benchmark() -> None:

@@ -366,8 +366,8 @@ def test_hardware_devices_say_what_is_missing(tmp_path: Path) -> None:
         pytest.skip("opensourceleg is installed here")
     except ImportError:
         pass
-    r = _cli("run", "--device", "osl", "--osl-offline", "--duration", "1", "--out",
-             str(tmp_path))
+    # (--osl-offline needs no opensourceleg: it runs on kneectl's stand-ins, test_hardware.py)
+    r = _cli("run", "--device", "osl", "--duration", "1", "--out", str(tmp_path))
     assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1
     assert "opensourceleg" in r.stderr and "kneectl[osl]" in r.stderr
 
