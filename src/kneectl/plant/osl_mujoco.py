@@ -28,7 +28,8 @@ configuration is ``kneectl/data/mujoco.toml`` (:class:`MuJoCoConfig`).
 **The sensor frame** carries what the real OSL with insoles gives (``[insoles]``, ``[sensors]``,
 noise from ``random.Random(seed)``): heel and MP pressures of both feet at 100 Hz (each foot
 contact's normal force split between the heel and MP sites by where it acts along the foot,
-lever rule; N, 2 N noise, 1 N quantum), knee angle (14-bit encoder) and rate (0.01 rad/s
+lever rule; each sample the mean over its 10 ms period, as an insole's front end integrates;
+N, 2 N noise, 1 N quantum), knee angle (14-bit encoder) and rate (0.01 rad/s
 noise), the motor torque, the load cell's axial force and knee moment (the ground reaction's
 moment about the knee axis as the flexion torque that cancels it), a thigh IMU (angle from the
 downward vertical, knee forward positive; gyro with 0.01 rad/s noise) and the sound shank's
@@ -641,6 +642,8 @@ class OSLMuJoCo(Device):
         self._sites = [(int(m.site(h).id), int(m.site(t).id)) for h, t in FOOT_SITES]
         self._force6 = np.zeros(6)
         self._vel6 = np.zeros(6)
+        self._insole_acc = [0.0, 0.0, 0.0, 0.0]  # heel, MP of each foot summed (N)
+        self._insole_n = 0  # ... over this many periods since the last sample
         self._q = (2.0 * math.pi / (1 << self.cfg.sensors.encoder_bits)
                    if self.cfg.sensors.encoder_bits > 0 else 0.0)
 
@@ -659,6 +662,8 @@ class OSLMuJoCo(Device):
             mj.mj_step(m, d)
             self._contacts()
         d.ctrl[self._knee_a] = 0.0
+        self._insole_acc[:] = [0.0, 0.0, 0.0, 0.0]
+        self._insole_n = 0
         self._check_state(0.0)
 
     def _reset_pose(self) -> None:
@@ -768,15 +773,29 @@ class OSLMuJoCo(Device):
         self._grf = (tot[0], tot[1])
         self._mp = (mp[0], mp[1])
         self._knee_moment = moment
+        # the insoles' front end: each sample the mean over its sampling period (a contact
+        # that chatters for 1-3 ms is not read as 0 or full load by the one instant sampled)
+        acc = self._insole_acc
+        acc[0] += tot[0] - mp[0]
+        acc[1] += mp[0]
+        acc[2] += tot[1] - mp[1]
+        acc[3] += mp[1]
+        self._insole_n += 1
 
     def _sample_pressures(self) -> tuple[float, float, float, float]:
         ins = self.cfg.insoles
         g = self._rng.gauss
         out = []
+        acc, n = self._insole_acc, self._insole_n
+        if n:
+            mean = [v / n for v in acc]
+        else:  # the first sample: the present contacts
+            mean = [self._grf[0] - self._mp[0], self._mp[0], self._grf[1] - self._mp[1],
+                    self._mp[1]]
+        acc[:] = [0.0, 0.0, 0.0, 0.0]
+        self._insole_n = 0
         for f in (0, 1):
-            mp = self._mp[f]
-            heel = self._grf[f] - mp
-            for v in (heel, mp):
+            for v in (mean[2 * f], mean[2 * f + 1]):
                 if ins.noise_n:
                     v += g(0.0, ins.noise_n)
                 if ins.quantum_n:
