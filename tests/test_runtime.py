@@ -673,3 +673,36 @@ def test_a_user_standing_still_at_start_up_is_calibrated_once_walking(tmp_path: 
     assert cal["online"] and cal["span_s"][0] >= 5.0  # not the first (standing) window
     assert s["safe_state_s"] < 1.0 and not s["buckled"]
     assert s["knee_swing_peak_flexion_median_deg"] > 40.0
+
+
+def test_the_prm_gets_the_aux_channels_a_device_declares(tmp_path: Path) -> None:
+    """A device whose frames carry the sound shank's rate (``aux_channels``, the MuJoCo OSL)
+    gives the controller's PRM its BTW_SWING event; the manifest keeps the channels, so the
+    run replays with them; a manifest naming an unknown channel is a one-line error."""
+    from kneectl.errors import InputError
+    from kneectl.runtime.compose import controller_from_manifest
+
+    class WithShank(DeviceWrapper):
+        @property
+        def aux_channels(self) -> frozenset[str]:
+            return frozenset({"gyro_shank_sound"})
+
+    ins = Insoles(None)
+    plain = sim_device(ins, "walking", 83.0, RATE)
+    ctrl, manifest = build_controller(plain, RATE, mass_kg=83.0)
+    assert manifest["aux_channels"] == [] and ctrl.aux_channels == frozenset()
+    dev = WithShank(sim_device(ins, "walking", 83.0, RATE))
+    ctrl, manifest = build_controller(dev, RATE, mass_kg=83.0, calibration=calibration_of(ins))
+    assert manifest["aux_channels"] == ["gyro_shank_sound"]
+    run_session(ctrl, dev, tmp_path, manifest, 3 * RATE, False, LoopConfig())
+    prm = ctrl._prm
+    assert prm is not None and "BTW_SWING" not in prm.report.unavailable_events
+    again = controller_from_manifest(json.loads((tmp_path / "run.json").read_text()))
+    assert again.aux_channels == frozenset({"gyro_shank_sound"})
+    rep = replay_run(tmp_path, tmp_path / "replay")
+    assert rep["identical"], rep
+    with pytest.raises(InputError, match="field 'aux_channels'"):
+        controller_from_manifest({**manifest, "aux_channels": ["gyro_yaw_pelvis"]})
+    with pytest.raises(ValueError, match="aux channels"):
+        build_controller(type("D", (WithShank,), {"aux_channels": property(
+            lambda self: frozenset({"knee_angle"}))})(plain), RATE)

@@ -18,7 +18,7 @@ from kneectl.recognition.portion import Portion
 from kneectl.resources import default_table_path
 from kneectl.trajectory.build import TrainingCycle, build_table
 from kneectl.trajectory.foot_model import cycle_pressures, split_heel_mp
-from kneectl.trajectory.generator import TrajectoryGenerator, generate_batch
+from kneectl.trajectory.generator import TGOutput, TrajectoryGenerator, generate_batch
 from kneectl.trajectory.table import (
     FALLBACK_ENTRY,
     NO_GAIT_EVENT,
@@ -1021,3 +1021,39 @@ def test_paired_comparison_counts_ties_as_ties() -> None:
     assert mean.tg_better == 6 and mean.p_value == pytest.approx(2 / 64)
     assert mean.verdict == "TG better"
     assert ("moment", "mean curve") not in got  # no moment anywhere: not compared
+
+
+def test_a_first_step_with_the_prosthesis_from_standing_swings(table: CompiledTable) -> None:
+    """Before any heel strike (standing), a prosthetic foot that carried weight, unloads and
+    leaves with the thigh swinging forward starts the swing at its toe-off (flag
+    ``swing_from_standing``), on the clock of the table's middle cadence; it lands as any
+    swing does. A foot lifted with the thigh still or moving back (a weight shift), or
+    without a thigh gyro, starts none: the knee waits for a heel strike as before."""
+    from kneectl.trajectory.table import NO_GAIT_EVENT, STRIKE_FROM_LOAD, SWING_FROM_STANDING
+
+    por = int(Portion.STA)
+    nan = math.nan
+
+    def stand_then_lift(rate: float) -> list[TGOutput]:
+        tg = _gate_tg(table)
+        for _ in range(50):  # standing, both feet loaded
+            o = tg.step(por, False, nan, None, (True, True), 0.5, rate)
+            assert o.flags & NO_GAIT_EVENT and o.cycle_fraction == 0.0
+        out = [tg.step(por, False, nan, None, (True, True), ld, rate)
+               for ld in np.linspace(0.5, 0.1, 10)]
+        out += [tg.step(por, False, nan, None, (False, True), 0.0, rate) for _ in range(30)]
+        # the landing: the foot takes weight
+        out += [tg.step(por, False, nan, None, (True, True), 0.4, rate) for _ in range(3)]
+        return out
+
+    fr = stand_then_lift(1.5)
+    lift = fr[10]
+    assert lift.flags & SWING_FROM_STANDING and lift.cycle_fraction == pytest.approx(0.6)
+    swing = fr[10:40]
+    assert all(o.flags & SWING_FROM_STANDING for o in swing)
+    assert swing[-1].cycle_fraction > 0.6  # the clock runs without a cadence
+    assert max(o.knee_angle_deg for o in swing) > fr[9].knee_angle_deg + 10.0
+    assert fr[40].flags & STRIKE_FROM_LOAD and fr[40].cycle_fraction == 0.0
+    for rate in (0.0, -0.8, nan):
+        fr = stand_then_lift(rate)
+        assert all(o.flags & NO_GAIT_EVENT and o.cycle_fraction == 0.0 for o in fr), rate

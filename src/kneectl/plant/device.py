@@ -163,6 +163,13 @@ class Device(ABC):
         """Which of the four localized pressures exist."""
 
     @property
+    def aux_channels(self) -> frozenset[str]:
+        """The PRM's auxiliary channels the frames carry for the whole run
+        (``gyro_shank_sound``: the sound shank's sagittal rate, rad/s, for the BTW_SWING event
+        of STA -> BTW); none by default."""
+        return frozenset()
+
+    @property
     def frames_total(self) -> int | None:
         """Control periods the device can serve (a finite replay), None if unbounded."""
         return None
@@ -226,6 +233,10 @@ class DeviceWrapper(Device):
     @property
     def available(self) -> tuple[bool, bool, bool, bool]:
         return self.inner.available
+
+    @property
+    def aux_channels(self) -> frozenset[str]:
+        return self.inner.aux_channels
 
     @property
     def frames_total(self) -> int | None:

@@ -711,6 +711,10 @@ class OSLMuJoCo(Device):
         return (True, True, True, True)
 
     @property
+    def aux_channels(self) -> frozenset[str]:
+        return frozenset({"gyro_shank_sound"})  # the sound shank's rate, from the model
+
+    @property
     def source(self) -> str:
         return f"mujoco:{self.cfg.model.path}"
 

@@ -291,11 +291,13 @@ def build_controller(device: Device, rate_hz: float, regulator: str = "pid",
     tg = tg or load_tg_config()
     ctrl = Controller(prm, CompiledTable(load_table(table_path)), reg, safety, rate_hz,
                       device.pressure_rate_hz, device.available, regulator, tg_mode, tg,
-                      mass_kg, feedforward, calibration, rt.startup, control=rt.control)
+                      mass_kg, feedforward, calibration, rt.startup, control=rt.control,
+                      aux_channels=device.aux_channels)
     manifest = {
         "kneectl": __version__, "regulator": regulator, "tg_mode": tg_mode,
         "mass_kg": mass_kg, "feedforward": feedforward, "rate_hz": rate_hz,
         "pressure_rate_hz": device.pressure_rate_hz, "available": list(device.available),
+        "aux_channels": sorted(device.aux_channels),
         "calibration": None if calibration is None else {
             "zero": list(calibration.zero), "weight": calibration.weight,
             "method": calibration.method, "span_s": list(calibration.span_s)},
@@ -337,9 +339,20 @@ def controller_from_manifest(m: dict[str, Any], source: str = "run.json") -> Con
             None if cal is None else Calibration(tuple(cal["zero"]), float(cal["weight"]),
                                                  cal["method"], tuple(cal["span_s"])),
             StartupConfig.model_validate(m["startup"]),
-            control=_control_of(m))
+            control=_control_of(m),
+            aux_channels=_aux_of(m, source))
     except KeyError as exc:
         raise InputError(f"{source}: field {exc} missing") from None
+
+
+def _aux_of(m: dict[str, Any], source: str) -> frozenset[str]:
+    """The manifest's PRM aux channels (runs from before the field had none)."""
+    aux = m.get("aux_channels", [])
+    known = {"gyro_shank_sound"}
+    if not isinstance(aux, list) or not set(map(str, aux)) <= known:
+        raise InputError(f"{source}: field 'aux_channels': {aux!r} is not a list of "
+                         f"{', '.join(sorted(known))}")
+    return frozenset(str(c) for c in aux)
 
 
 # -- a run on a recording -------------------------------------------------------------------

@@ -155,7 +155,8 @@ class Controller:
                  calibration: Calibration | None = None,
                  startup: StartupConfig | None = None,
                  channels: tuple[str, str, str, str] = ("fr1", "fr2", "fr3", "fr4"),
-                 control: ControlConfig | None = None) -> None:
+                 control: ControlConfig | None = None,
+                 aux_channels: frozenset[str] = frozenset()) -> None:
         if not control_rate_hz > 0 or not pressure_rate_hz > 0:
             raise ValueError("rates must be positive")
         self.prm_config = prm_config
@@ -163,6 +164,14 @@ class Controller:
         self.tg_config = tg_config
         self.tg_mode = tg_mode
         self.available = available
+        # the PRM's auxiliary channels the device's frames carry (the sound shank's rate for
+        # the BTW_SWING event of STA -> BTW); others are absent for the whole run
+        unknown = set(aux_channels) - {"gyro_shank_sound"}
+        if unknown:
+            raise ValueError(f"aux channels the controller does not feed: {sorted(unknown)}")
+        self.aux_channels = frozenset(aux_channels)
+        self._use_shank = "gyro_shank_sound" in self.aux_channels
+        self._shank = math.nan  # the present sample's sound-shank rate (rad/s), NaN if none
         self.control_rate_hz = float(control_rate_hz)
         self.pressure_rate_hz = fs = float(pressure_rate_hz)
         self.period_s = 1.0 / self.control_rate_hz
@@ -197,7 +206,7 @@ class Controller:
         self._side = 1 if prm_config.prosthetic_side == "right" else 0
         self._hc, self._mc = (2, 3) if self._side == 1 else (0, 1)
         # the first PhaseRecognizer pays one-off costs (imports, caches): pay them here
-        PhaseRecognizer(prm_config, _PLACEHOLDER, fs, available)
+        PhaseRecognizer(prm_config, _PLACEHOLDER, fs, available, self.aux_channels)
         self._tg = TrajectoryGenerator.from_config(table, fs, prm_config.prosthetic_side,
                                                    tg_mode, tg_config)
         # the thigh rate the TG's swing rule may use (the gyro while plausible)
@@ -227,7 +236,8 @@ class Controller:
         self.calibration_: Calibration | None = self._given
         self._prm: PhaseRecognizer | None = (
             None if self._given is None else
-            PhaseRecognizer(self.prm_config, self._given, self.pressure_rate_hz, self.available))
+            PhaseRecognizer(self.prm_config, self._given, self.pressure_rate_hz, self.available,
+                            self.aux_channels))
         self._cal_m = 0
         self._cal_t0 = math.nan
         self._mode = _LIVE if self._prm is not None else _STANDBY
@@ -411,7 +421,8 @@ class Controller:
         self.calibration_ = cal
         self.calibrated_at_s = frame.t
         self.supervisor.calibrated(cal.zero, cal.weight)
-        self._prm = PhaseRecognizer(self.prm_config, cal, self.pressure_rate_hz, self.available)
+        self._prm = PhaseRecognizer(self.prm_config, cal, self.pressure_rate_hz, self.available,
+                                    self.aux_channels)
         self._caught = 0
         self._mode = _CATCHUP
 
@@ -470,7 +481,7 @@ class Controller:
         prm = self._prm
         if prm is None:
             raise RuntimeError("the PRM runs only once calibrated")
-        rec = prm.step(raw)
+        rec = prm.step(raw)  # a buffered sample of the catch-up: no aux kept for it
         return rec, self._tg_step(rec)
 
     def _tg_step(self, rec: Recognition, thigh_rate_rad_s: float = math.nan) -> TGOutput:
@@ -489,6 +500,8 @@ class Controller:
         ``split_sample_work``) the TG and the set point."""
         raw = frame.pressures
         t = frame.t
+        if self._use_shank:
+            self._shank = frame.gyro_shank_sound_rad_s
         sup = self.supervisor
         mon = self.thigh
         self._pending_thigh = mon.step(t, frame.gyro_thigh_rad_s, frame.thigh_angle_rad)
@@ -516,7 +529,7 @@ class Controller:
                     sup.axial_load(t, g_n / self._bw)  # the pylon load cell's axial force
                 self._stage = 1
                 return
-            rec = prm.step(raw)
+            rec = prm.step(raw, self._shank)
             self._sample_tg(t, rec)
             if g_n == g_n:
                 sup.axial_load(t, g_n / self._bw)
@@ -561,7 +574,7 @@ class Controller:
         elif piece == _FINISH:
             prm = self._prm
             if self._begun and prm is not None:
-                self._pending = prm.finish()
+                self._pending = prm.finish(self._shank)
             self._begun = False
         elif piece == _TG:
             rec = self._pending

@@ -32,7 +32,8 @@ class LogReplay(Device):
     tag = "log-replay"
 
     def __init__(self, columns: dict[str, np.ndarray], rate_hz: float,
-                 available: tuple[bool, bool, bool, bool], source: str) -> None:
+                 available: tuple[bool, bool, bool, bool], source: str,
+                 aux_channels: frozenset[str] = frozenset()) -> None:
         super().__init__()
         c = columns
         self._frames = [
@@ -42,6 +43,7 @@ class LogReplay(Device):
                                                      strict=True)]
         self._rate = rate_hz
         self._available = available
+        self._aux = aux_channels
         self._source = source
         self._i = 0
 
@@ -52,6 +54,10 @@ class LogReplay(Device):
     @property
     def available(self) -> tuple[bool, bool, bool, bool]:
         return self._available
+
+    @property
+    def aux_channels(self) -> frozenset[str]:
+        return self._aux
 
     @property
     def frames_total(self) -> int | None:
@@ -104,7 +110,8 @@ def replay_run(run_dir: Path, out: Path) -> dict[str, Any]:
     ctrl = controller_from_manifest(manifest, str(mpath))
     av = manifest["available"]
     dev = LogReplay(cols, float(manifest["pressure_rate_hz"]),
-                    (bool(av[0]), bool(av[1]), bool(av[2]), bool(av[3])), str(run_dir))
+                    (bool(av[0]), bool(av[1]), bool(av[2]), bool(av[3])), str(run_dir),
+                    ctrl.aux_channels)
     loop = LoopConfig.model_validate(manifest.get("loop", {}))
     summary = run_session(ctrl, dev, out, manifest, None, False, loop,
                           compute_feed=[float(v) for v in cols["supervised_compute_s"]],

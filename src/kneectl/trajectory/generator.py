@@ -21,6 +21,12 @@ The clock still moves the cycle fraction, but
   prosthetic foot leaves (without ``load``, the clock runs pre-swing);
 * at toe-off (the contact ends after it began) it starts the swing there, jumping ahead if
   the foot leaves early (flag ``swing_early``);
+* before any heel strike (standing), a first step taken with the prosthesis: a foot that
+  carried weight, unloads to ``toe_off_load`` and leaves with a thigh gyro saying the thigh
+  swings forward (the toe-off rule below) starts the swing at its toe-off (flag
+  ``swing_from_standing``), evaluated as the walk's beginning (BTW) while the PRM still says
+  STA, on the clock of the table's middle cadence until one is measured; without a gyro, or
+  with the thigh still (a weight shift), the knee waits for a heel strike;
 * a foot that lands in terminal swing (from ``landing_fraction`` on, 0.9: the knee is back
   near extension) without a detected heel strike (flat-foot or toe landings, frequent in
   Parkinsonian gait) starts the cycle at the contact's onset (flag ``strike_from_contact``).
@@ -86,6 +92,7 @@ from kneectl.trajectory.table import (
     STRIKE_FROM_LOAD,
     STRIKE_REJECTED,
     SWING_EARLY,
+    SWING_FROM_STANDING,
     CompiledTable,
 )
 
@@ -152,7 +159,7 @@ class TrajectoryGenerator:
                  "_peak_load", "_prev_own", "landing", "max_cadence_change",
                  "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames",
                  "hold_frames", "_load_run", "_took_load", "toe_off_thigh_rate", "_prev_thigh",
-                 "thigh_window_frames", "_off_frames")
+                 "thigh_window_frames", "_off_frames", "_first_swing", "_default_cadence")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -215,6 +222,10 @@ class TrajectoryGenerator:
         self.fs = float(sampling_rate_hz)
         self.mode = mode
         self.n_phases = table.n_phases
+        # the clock of a first step from standing (no cadence yet): the table's middle speed,
+        # the one its NO_CADENCE frames are evaluated at
+        speeds = next(iter(table.cells.values()))[0] if table.cells else [100.0]
+        self._default_cadence = float(speeds[len(speeds) // 2])
         self.ipsi = (2, 3) if prosthetic_side == "right" else (0, 1)
         self.contra = (0, 1) if prosthetic_side == "right" else (2, 3)
         self.reset()
@@ -232,6 +243,7 @@ class TrajectoryGenerator:
         self._took_load = False  # this stance carried weight (landing_hold_s)
         self._prev_thigh = math.nan  # the previous sample's thigh rate (rad/s)
         self._off_frames = 0  # frames since the prosthetic foot's contact ended
+        self._first_swing = False  # in a first swing from standing (before any strike)
 
     def step(self, portion: Portion, heel_strike_prosthetic: bool,
              cadence_steps_per_min: float,
@@ -295,23 +307,52 @@ class TrajectoryGenerator:
         else:
             no_thigh_swing = False
         self._prev_thigh = thr
+        if (self._since < 0 and contact is not None and load_prosthetic is not None
+                and not heel_strike_prosthetic):
+            # before the first heel strike: a first step taken with the prosthesis from
+            # standing. The foot carried weight (landing_load for landing_hold_s), unloads to
+            # toe_off_load, and a thigh gyro says the thigh swings forward (without one, or
+            # with the thigh still - a weight shift - the knee waits for a heel strike as
+            # before): the swing starts at its toe-off
+            if contact[0]:
+                if load_prosthetic >= self.landing_load:
+                    self._load_run += 1
+                    if self._load_run >= self.hold_frames:
+                        self._took_load = True
+                else:
+                    self._load_run = 0
+            elif (self._took_load and load_prosthetic <= self.toe_off_load and thr == thr
+                  and not no_thigh_swing):
+                self._since = 0
+                self._frac = self.stance
+                self._swing = self._loaded = self._first_swing = True
+                self._load_run = 0
+                self._took_load = False
+                flags |= SWING_FROM_STANDING
         if heel_strike_prosthetic:
             if cad == cad:
                 self._cadence_ref = cad
             self._since = 0
             self._frac = 0.0
             self._swing = False
+            self._first_swing = False
             self._loaded = False
             self._peak_load = 0.0
             self._load_run = 0
             self._took_load = False
-        elif self._since >= 0:
-            self._since += 1
+        elif self._since >= 0 and not flags & SWING_FROM_STANDING:
+            self._since += 1  # (a swing from standing starts at its toe-off, as a strike does)
         if self._since < 0:
             frac = 0.0
             flags |= NO_GAIT_EVENT
         else:
-            stride_frames = 120.0 * self.fs / cad if cad == cad and cad > 0 else math.inf
+            if cad == cad and cad > 0:
+                stride_frames = 120.0 * self.fs / cad
+            elif self._first_swing:
+                stride_frames = 120.0 * self.fs / self._default_cadence
+                flags |= SWING_FROM_STANDING
+            else:
+                stride_frames = math.inf
             if contact is None:
                 frac = self._since / stride_frames
             else:
@@ -384,6 +425,10 @@ class TrajectoryGenerator:
         if pressures is not None:
             i, c = self.ipsi, self.contra
             p = (pressures[i[0]], pressures[i[1]], pressures[c[0]], pressures[c[1]])
+        if self._first_swing and portion == Portion.STA:
+            # the PRM names the walk once the other foot strikes; the first step is the
+            # walk's beginning (BTW) already
+            portion = Portion.BTW
         a, m, f = self.table.evaluate(portion, phase, tau, cad, p, self.mode)
         return TGOutput(a, m, phase, frac, flags | f, cad)
 

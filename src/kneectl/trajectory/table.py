@@ -68,6 +68,9 @@ class TGFlag(enum.IntFlag):
     """The cadence changed more than a step allows: limited."""
     STRIKE_FROM_LOAD = 8192
     """The foot took weight during the swing: the cycle started there."""
+    SWING_FROM_STANDING = 16384
+    """A first step taken with the prosthesis from standing (no heel strike yet): the swing
+    started at its toe-off, on the clock of the table's middle cadence."""
 
 
 # plain-int aliases for the per-frame code (see TGFlag)
@@ -85,6 +88,7 @@ KNEE_FLOORED = TGFlag.KNEE_FLOORED.value
 STRIKE_REJECTED = TGFlag.STRIKE_REJECTED.value
 CADENCE_LIMITED = TGFlag.CADENCE_LIMITED.value
 STRIKE_FROM_LOAD = TGFlag.STRIKE_FROM_LOAD.value
+SWING_FROM_STANDING = TGFlag.SWING_FROM_STANDING.value
 
 FLAG_NAMES = {int(f): str(f.name).lower() for f in TGFlag}
 
