@@ -148,3 +148,55 @@ def test_standing_doc_matches_a_fresh_run_and_meets_the_bars(shared_data: Path) 
     assert all(standing.passes(r) for r in mine), [r for r in mine if not standing.passes(r)]
     # and on the other reading of the plates' axis
     assert all(standing.passes(r) for r in res["rows"] if r["variant"] == "reversed AP")
+
+
+def test_calibrate_on_plates_writes_their_zero(tmp_path: Path) -> None:
+    """`kneectl calibrate` on a PDS trial keeps the plates' 0 N zero (the layout's), the weight
+    from the quiet stance; it used to estimate zeros of ~100 N from the standing load."""
+    out = tmp_path / "cal.toml"
+    r = kneectl("calibrate", str(PDS), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    text = out.read_text()
+    assert "zero = [0.0, 0.0, 0.0, 0.0]" in text
+    weight = float(text.split("weight = ")[1].split("\n")[0])
+    a = np.genfromtxt(PDS, names=True, delimiter="\t")
+    assert weight == pytest.approx(float(np.mean(a["LGRF_Y"] + a["RGRF_Y"])), rel=0.03)
+
+
+@pytest.mark.parametrize("body, what", [
+    ('weight = -5.0\nzero = [0.0, 0.0, 0.0, 0.0]', "field 'weight'"),
+    ('weight = 600.0\nzero = [0.0, 0.0, 0.0, nan]', "field 'zero.3'"),
+    ('weight = 600.0\nzero = [5000.0, 0.0, 0.0, 0.0]', "saved zero of fr1"),
+])
+def test_a_saved_calibration_that_cannot_be_this_recordings_is_refused(
+        tmp_path: Path, body: str, what: str) -> None:
+    cal = tmp_path / "cal.toml"
+    cal.write_text(f'source = "x"\nmethod = "quiet_standing"\n{body}\nspan_s = [0.0, 1.0]\n')
+    r = kneectl("recognize", str(PDS), "--calibration", str(cal), "--out", str(tmp_path / "o"),
+                "--no-plot")
+    assert r.returncode == 2 and what in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_header_only_pds_file_says_so(tmp_path: Path) -> None:
+    p = tmp_path / "PDS99OR1grf.txt"
+    p.write_text("Time\tRGRF_Y\tLGRF_Y\tRCOP_X\tLCOP_X\n")
+    with pytest.raises(InputError, match="no data rows"):
+        read_pds(p)
+
+
+def test_a_lifted_foot_does_not_move_where_the_foot_stands(tmp_path: Path) -> None:
+    """The foot's place on the plate comes from its COP while loaded: a plate that reads COP
+    0 while its foot is lifted leaves the loaded frames' heel/MP split as it was."""
+    lines = PDS.read_text().splitlines()
+    head = lines[0].split("\t")
+    f, c = head.index("LGRF_Y"), head.index("LCOP_X")
+    rows = [ln.split("\t") for ln in lines[1:]]
+    for r in rows[1000:1500]:
+        r[f], r[c] = "0.0", "0.0"
+    p = tmp_path / "PDS99OR1grf.txt"
+    p.write_text("\n".join([lines[0]] + ["\t".join(r) for r in rows]) + "\n")
+    a, b = read_pds(PDS), read_pds(p)
+    keep = np.r_[0:1000, 1500:2500]
+    np.testing.assert_allclose(b.channels["L_heel"][keep], a.channels["L_heel"][keep],
+                               rtol=0.02)

@@ -50,7 +50,7 @@ class ContactParams(StrictModel):
     method: Literal["adaptive", "patent_eq6"] = "adaptive"
     rise_fraction: float = Field(default=0.08, ge=0.0, le=1.0)
     fall_fraction: float = Field(default=0.85, ge=0.0, le=1.0)
-    initial_range: float = Field(default=0.35, gt=0.0)
+    initial_range: float = Field(default=0.2, gt=0.0)
     min_range: float = Field(default=0.05, gt=0.0)
     contact_level: float = Field(default=0.05, ge=0.0)
     min_swing_s: float = Field(default=0.25, ge=0.0, le=5.0)

@@ -85,6 +85,7 @@ class Insoles:
         self.nonfinite_first = rec.meta.get("repaired_first", "")
         self.layout_name, lay = resolve_layout(rec, layout)
         self.layout_kind = lay.kind
+        self.layout_zero = lay.zero
         lp = LocalizedPressures(rec, lay)
         self.recording = rec
         self.raw = lp.raw
@@ -227,17 +228,23 @@ class CalibrationFile(StrictModel):
     span_s: tuple[float, float]
     source: str = ""
 
-    def calibration(self) -> Calibration:
-        if not self.weight > 0 or not all(math.isfinite(z) for z in self.zero):
-            raise InputError("calibration: weight must be > 0 and the zeros finite")
+    def calibration(self, source: str = "calibration") -> Calibration:
+        if not (math.isfinite(self.weight) and self.weight > 0):
+            raise InputError(f"{source}: field 'weight': {self.weight!r} is not a positive "
+                             "number")
+        if not all(math.isfinite(z) for z in self.zero):
+            raise InputError(f"{source}: field 'zero': {list(self.zero)!r} are not all finite")
         return Calibration(self.zero, self.weight, self.method, self.span_s)
 
 
 def calibration_of(insoles: Insoles, prm: PRMConfig | None = None) -> CalibrationFile:
     """Zero and weight values from a whole recording (:func:`calibrate`)."""
     cfg = prm or load_prm_config()
+    # sensors that read 0 unloaded (force plates) give their zero; the recording the weight
     c = calibrate(insoles.raw, insoles.available, insoles.rate_hz,
-                  float(insoles.recording.t[0]), cfg.calibration, source=str(insoles.path))
+                  float(insoles.recording.t[0]), cfg.calibration,
+                  zero=(0.0, 0.0, 0.0, 0.0) if insoles.layout_zero == "sensor" else None,
+                  source=str(insoles.path))
     return CalibrationFile(zero=c.zero, weight=c.weight, method=c.method, span_s=c.span_s,
                            source=str(insoles.path))
 
@@ -257,7 +264,7 @@ def _toml_str(s: str) -> str:
 
 
 def load_calibration(path: Path) -> Calibration:
-    return load_model(CalibrationFile, path).calibration()
+    return load_model(CalibrationFile, path).calibration(str(path))
 
 
 # -- the controller -------------------------------------------------------------------------

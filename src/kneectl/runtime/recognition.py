@@ -34,6 +34,24 @@ from kneectl.sensing.sources import read_recording
 __all__ = ["RecognitionRun", "layout_calibration", "run_recognition"]
 
 
+def _check_saved(rec: Recording, lp: LocalizedPressures, saved: Calibration) -> None:
+    """A saved zero value above nearly all of a sensor's samples in this recording (another
+    device, other units, a different user's insole) would make its pressures negative for
+    the whole recording: refused."""
+    for j in range(4):
+        if not lp.available[j]:
+            continue
+        x = lp.raw[:, j]
+        x = x[np.isfinite(x)]
+        if x.size == 0:
+            continue
+        p99 = float(np.percentile(x, 99))
+        if saved.zero[j] > p99:
+            raise InputError(f"{rec.path}: the saved zero of fr{j + 1} ({saved.zero[j]:.6g}) "
+                             f"is above 99 % of its samples (99th percentile {p99:.6g}): a "
+                             "calibration of another sensor or in other units?")
+
+
 @dataclass
 class RecognitionRun:
     """Everything ``kneectl recognize`` computed for one recording."""
@@ -102,7 +120,11 @@ def layout_calibration(rec: Recording, lay: SensorLayout, lp: LocalizedPressures
     unloads a foot in this recording): its zero values; the weight value from this
     recording's quiet stance when it has one (FIG. 17, method ``quiet_standing``), else the
     saved one (method ``saved``)."""
+    if lay.initial_range is not None:
+        ge = config.gait_events.model_copy(update={"initial_range": lay.initial_range})
+        config = config.model_copy(update={"gait_events": ge})
     if saved is not None:
+        _check_saved(rec, lp, saved)
         qcfg = config.calibration.model_copy(update={"method": "quiet_standing"})
         try:
             cal = calibrate(lp.raw, lp.available, rec.sampling_rate_hz, float(rec.t[0]), qcfg,
@@ -111,9 +133,6 @@ def layout_calibration(rec: Recording, lay: SensorLayout, lp: LocalizedPressures
             cal = Calibration(saved.zero, saved.weight, "saved",
                               (float(rec.t[0]), float(rec.t[-1])))
         return config, cal
-    if lay.initial_range is not None:
-        ge = config.gait_events.model_copy(update={"initial_range": lay.initial_range})
-        config = config.model_copy(update={"gait_events": ge})
     if lay.weight == "body_weight":
         if "body_weight_n" not in rec.meta:
             raise InputError(f"{rec.path}: no body weight for the plates' calibration (no "

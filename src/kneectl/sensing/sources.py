@@ -10,6 +10,7 @@ the ``wfdb`` package and Parquet uses ``pyarrow`` (analysis extras, imported laz
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
@@ -295,9 +296,13 @@ def read_pds(path: Path, nan_policy: str = "error", forward_sign: float = 1.0) -
     if missing:
         raise InputError(f"{path}: not a BMClab PDS force file (no column {', '.join(missing)})")
     try:
-        a = np.loadtxt(path, skiprows=1, ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # numpy's "no data": said below
+            a = np.loadtxt(path, skiprows=1, ndmin=2)
     except ValueError as exc:
         raise InputError(f"{path}: unreadable PDS row ({str(exc).splitlines()[0][:80]})") from None
+    if a.size == 0:
+        raise InputError(f"{path}: no data rows after the header")
     if a.shape[1] != len(head):
         raise InputError(f"{path}: {a.shape[1]} values per row, the header names {len(head)}")
     if a.shape[0] < 2:
@@ -308,8 +313,11 @@ def read_pds(path: Path, nan_policy: str = "error", forward_sign: float = 1.0) -
     for side in ("L", "R"):
         fz = col[f"{side}GRF_Y"]
         cop = forward_sign * col[f"{side}COP_X"]
-        finite = np.isfinite(cop)
-        mean = float(np.mean(cop[finite])) if finite.any() else 0.0
+        # where the foot stands: its COP while it carries load (a lifted foot's plate reads
+        # junk or 0 for its COP)
+        finite = np.isfinite(cop) & np.isfinite(fz)
+        loaded = finite & (fz > 0.05 * float(np.max(fz[finite]))) if finite.any() else finite
+        mean = float(np.mean(cop[loaded])) if loaded.any() else 0.0
         pos = PDS_STANDING_COP + (cop - mean) / foot_m
         w = np.clip((pos - PDS_HEEL_SITE) / (PDS_MP_SITE - PDS_HEEL_SITE), 0.0, 1.0)
         channels[f"{side}_heel"] = fz * (1.0 - w)
