@@ -16,14 +16,24 @@ configuration is ``kneectl/data/mujoco.toml`` (:class:`MuJoCoConfig`).
   this model at start (:class:`WalkPattern`: inverse kinematics of a heel-strike / foot-flat /
   heel-rise / swing foot path, ``[gait]``) by stiff, critically damped position servos
   (``[servo]``), after ``stand_s`` of standing and a ``ramp_s`` ramp of the cycle's rate; the
-  other human joints and the socket's piston and rotations are held at 0;
+  other human joints and the socket's piston and rotations are held at 0. Each servo's set
+  point is led by its kv / kp times the pattern's rate (``velocity_feedforward``): a
+  critically damped servo otherwise lags a moving target by kv / kp, 16-48 ms by joint;
 * the pelvis is guided forward (world -y) by ``[gait] stride_m`` a cycle and held sideways and
   in orientation by Cartesian position actuators (``[guide]``); its height is pulled towards
   the pattern's with at most 20 % of the body weight and damped: the legs carry the rest.
   Measured limit: the stiff sound leg then carries the body when the prosthetic knee does
   not, so a knee that gives way hardly drops the pelvis (tests/test_mujoco.py);
-* the OSL ankle follows an impedance about the pattern's ankle angle, switched by the load
-  cell (``[ankle]``).
+* the OSL ankle follows an OSL-FSM-like impedance (``[ankle] mode = "two_stage"``): in
+  stance (load cell above 10 % body weight, cycle phase before ``stance_until``) a
+  300 N·m/rad spring about 0 rad that blends by phase (0.35-0.60) into a push-off about
+  -0.25 rad (plantarflexion); in swing a spring about the pattern's ankle angle. With the
+  oracle knee (the nominal curve under a stiff PD) the prosthetic foot then touches down
+  once a stride (phase 0.99) and leaves once (0.68), its load moving from heel to MP; about
+  the pattern's angle (``mode = "pattern"``, the earlier scheme) it stayed on its heel and
+  unloaded at the sound heel strike. Measured limit: the sound foot still chatters around
+  its toe-off (phase 0.11-0.13) and leaves the floor briefly in its stance (0.61-0.64,
+  0.72-0.78: 5 % flight), the stiff sound leg's servos bouncing on its foot flat.
 
 **The sensor frame** carries what the real OSL with insoles gives (``[insoles]``, ``[sensors]``,
 noise from ``random.Random(seed)``): heel and MP pressures of both feet at 100 Hz (each foot
@@ -87,6 +97,7 @@ SNAPSHOTS = 64             # states kept for pictures of the run's end ...
 SNAPSHOT_EVERY_S = 0.025   # ... one every 25 ms (the last 1.6 s)
 INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT",
                "euler": "mjINT_EULER", "rk4": "mjINT_RK4"}
+ANKLE_MODES = ("two_stage", "pattern")
 TRUTH_COLUMNS = ("t", "pelvis_height_m", "knee_true_rad", "grf_left_n", "grf_right_n",
                  "knee_torque_applied_nm", "gait_cycles")
 
@@ -112,7 +123,7 @@ class GaitSection(StrictModel):
     foot_flat_at: float = Field(default=0.10, gt=0, lt=0.3)
     heel_rise_at: float = Field(default=0.45, gt=0.2, lt=0.6)
     toe_off_pitch_rad: float = Field(default=-0.2, ge=-1.0, le=0)
-    clearance_m: float = Field(default=0.04, ge=0.0, le=0.2)
+    clearance_m: float = Field(default=0.06, ge=0.0, le=0.2)
     swing_height_m: float = Field(default=0.90, gt=0.5, lt=1.2)
     swing_ankle_rad: float = Field(default=0.1, ge=-0.5, le=0.5)
     knee_knots: list[tuple[float, float]] = Field(
@@ -131,6 +142,7 @@ class ServoSection(StrictModel):
     mtp: float = Field(default=200.0, gt=0)
     socket_piston: float = Field(default=80000.0, gt=0)
     socket_rotation: float = Field(default=2000.0, gt=0)
+    velocity_feedforward: bool = True
 
 
 class GuideSection(StrictModel):
@@ -143,13 +155,23 @@ class GuideSection(StrictModel):
 
 
 class AnkleSection(StrictModel):
+    # "two_stage": an OSL-FSM-like stance (a spring about early_angle_rad blended by phase
+    # into a push-off about late_angle_rad); "pattern": about the walking pattern's angle
+    mode: str = "two_stage"
     stance_load_share: float = Field(default=0.1, gt=0, lt=1)
+    early_stiffness_nm_per_rad: float = Field(default=300.0, ge=0)
+    early_angle_rad: float = Field(default=0.0, ge=-0.5, le=0.5)
+    late_stiffness_nm_per_rad: float = Field(default=300.0, ge=0)
+    late_angle_rad: float = Field(default=-0.25, ge=-0.5, le=0.5)
+    late_from: float = Field(default=0.35, gt=0, lt=1)
+    late_until: float = Field(default=0.60, gt=0, lt=1)
+    stance_until: float = Field(default=0.67, gt=0, lt=1)
     stance_stiffness_nm_per_rad: float = Field(default=200.0, ge=0)
-    stance_damping_nms_per_rad: float = Field(default=3.0, ge=0)
+    stance_damping_nms_per_rad: float = Field(default=15.0, ge=0)
     # the stance impedance's angle: the walking pattern's (None) or this one (rad)
     stance_angle_rad: float | None = None
-    swing_stiffness_nm_per_rad: float = Field(default=20.0, ge=0)
-    swing_damping_nms_per_rad: float = Field(default=0.5, ge=0)
+    swing_stiffness_nm_per_rad: float = Field(default=80.0, ge=0)
+    swing_damping_nms_per_rad: float = Field(default=2.0, ge=0)
 
 
 class InsoleSection(StrictModel):
@@ -202,6 +224,11 @@ def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
          "gait.knee_knots", "phases must rise, from 0 up to below 1"),
         (all(-10.0 <= d <= 130.0 for _, d in g.knee_knots), "gait.knee_knots",
          "angles must lie within the knee's -10 to 130 deg"),
+        (cfg.ankle.mode in ANKLE_MODES, "ankle.mode", f"must be one of {', '.join(ANKLE_MODES)}"),
+        (cfg.ankle.late_from < cfg.ankle.late_until <= cfg.ankle.stance_until,
+         "ankle.late_until", "must lie between late_from and stance_until"),
+        (cfg.ankle.stance_until >= g.stance_share, "ankle.stance_until",
+         "must not come before gait.stance_share (the pattern's toe-off)"),
         (cfg.model.integrator in INTEGRATORS, "model.integrator",
          f"must be one of {', '.join(INTEGRATORS)}"),
         (abs(1000.0 / cfg.insoles.rate_hz - round(1000.0 / cfg.insoles.rate_hz)) < 1e-9,
@@ -313,6 +340,7 @@ class WalkPattern:
         self.lo = np.array([0.5] + [float(r[0]) for r in rng])
         self.hi = np.array([1.2] + [float(r[1]) for r in rng])
         self.table = np.empty((n, 1 + len(PATTERN_JOINTS)))
+        self._slope: np.ndarray | None = None
         self.residual_m = np.empty(n)
         x = np.array([g.swing_height_m, 0.0, 0.2, 0.0, 0.2, 0.0])
         for rep in range(2):  # the second lap starts from a converged cycle
@@ -378,6 +406,18 @@ class WalkPattern:
         i = int((phase % 1.0) * self.n)
         t = self.table
         return float(t[(i + 1) % self.n, 0] - t[i % self.n, 0]) * self.n
+
+    def slope(self, phase: float) -> np.ndarray:
+        """The rates of :meth:`at`'s columns (per cycle) at ``phase``: central differences
+        of the tables, interpolated linearly."""
+        if self._slope is None:
+            t = self.table
+            self._slope = (np.roll(t, -1, axis=0) - np.roll(t, 1, axis=0)) * (0.5 * self.n)
+        xk = (phase % 1.0) * self.n
+        i = int(xk)
+        f = xk - i
+        s = self._slope
+        return s[i % self.n] * (1.0 - f) + s[(i + 1) % self.n] * f
 
     def at(self, phase: float) -> np.ndarray:
         """Pelvis height (m) and :data:`PATTERN_JOINTS` angles (rad) at ``phase`` (cycles)."""
@@ -619,6 +659,11 @@ class OSLMuJoCo(Device):
         self._guide = [int(m.actuator("guide_" + a).id)
                        for a in ("x", "y", "rx", "ry", "rz", "z")]
         self._guide_vz = int(m.actuator("guide_vz").id)
+        # each position actuator's kv / kp (s): the lead of its velocity feed-forward
+        self._lead = np.zeros(m.nu)
+        for a in range(m.nu):
+            if m.actuator_gainprm[a, 0] > 0 and m.actuator_biasprm[a, 1] < 0:
+                self._lead[a] = -float(m.actuator_biasprm[a, 2]) / float(m.actuator_gainprm[a, 0])
         self._knee_q = int(m.joint(KNEE_JOINT).qposadr[0])
         self._knee_v = int(m.joint(KNEE_JOINT).dofadr[0])
         self._knee_j = int(m.joint(KNEE_JOINT).id)
@@ -853,21 +898,27 @@ class OSLMuJoCo(Device):
             ramp = 1.0 if gc.ramp_s <= 0 else min(1.0, (t - gc.stand_s) / gc.ramp_s)
             self._phase_cycles += dt / gc.cycle_s * ramp
         ph = self._phase_cycles
+        rate_cycles_s = (self._phase_cycles - self._last_phase) * self.rate
+        self._last_phase = self._phase_cycles
         d = self.data
         assert self.pattern is not None
         p = self.pattern.at(ph)
+        # velocity feed-forward: a servo's set point led by kv/kp times the pattern's rate, so
+        # that its damping acts on the tracking error's rate rather than on the joint's (a
+        # critically damped servo otherwise lags a moving target by kv/kp, 16-48 ms)
+        ff = self.cfg.servo.velocity_feedforward
+        dp = self.pattern.slope(ph) * rate_cycles_s if ff else None
         for a, col in self._servo:
             if col is not None:
-                d.ctrl[a] = p[col]
+                d.ctrl[a] = p[col] if dp is None else p[col] + self._lead[a] * dp[col]
         z = self._guide_zero
         d.ctrl[self._guide[0]] = z[0]
-        d.ctrl[self._guide[1]] = z[1] - gc.stride_m * ph
+        g1 = self._guide[1]
+        d.ctrl[g1] = z[1] - gc.stride_m * (ph + (self._lead[g1] * rate_cycles_s if ff else 0.0))
         for j in (2, 3, 4):
             d.ctrl[self._guide[j]] = z[j]
         d.ctrl[self._guide[5]] = p[0] - self._z_offset
         # the damper acts on the pelvis's vertical speed relative to the pattern's
-        rate_cycles_s = (self._phase_cycles - self._last_phase) * self.rate
-        self._last_phase = self._phase_cycles
         d.ctrl[self._guide_vz] = float(self.pattern.dz_dphase(ph)) * rate_cycles_s
         self._ankle_ref = float(p[5])
         return ph
@@ -879,7 +930,18 @@ class OSLMuJoCo(Device):
         th = float(self.data.qpos[self._ankle_q])
         dth = float(self.data.qvel[self._ankle_v])
         ref = self._ankle_ref  # the walking pattern's ankle angle
-        if self._grf[1] > a.stance_load_share * self.body_weight_n:
+        loaded = self._grf[1] > a.stance_load_share * self.body_weight_n
+        if a.mode == "two_stage":
+            u = self._phase_cycles % 1.0
+            if not loaded or u >= a.stance_until:
+                return (a.swing_stiffness_nm_per_rad * (ref - th)
+                        - a.swing_damping_nms_per_rad * dth)
+            w = _min_jerk(min(1.0, max(0.0, (u - a.late_from) / (a.late_until - a.late_from))))
+            k = a.early_stiffness_nm_per_rad + w * (a.late_stiffness_nm_per_rad
+                                                    - a.early_stiffness_nm_per_rad)
+            ref = a.early_angle_rad + w * (a.late_angle_rad - a.early_angle_rad)
+            return k * (ref - th) - a.stance_damping_nms_per_rad * dth
+        if loaded:
             if a.stance_angle_rad is not None:
                 ref = a.stance_angle_rad
             return (a.stance_stiffness_nm_per_rad * (ref - th)
