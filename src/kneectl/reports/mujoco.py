@@ -90,6 +90,7 @@ def row_figures(name: str, s: dict[str, Any]) -> dict[str, Any]:
             "knee_torque_peak_nm": b["knee_torque_peak_nm"],
             "knee_energy_per_stride_j": b["knee_energy_per_stride_j"],
             "compute_us_p50": s.get("compute_us_p50"),
+            "knee_rms_vs_setpoint_deg": s.get("knee_rms_error_deg"),
             "raw_threshold_recall": st.get("raw_threshold", {}).get("recall"),
             "raw_threshold_precision": st.get("raw_threshold", {}).get("precision")}
 
@@ -130,8 +131,9 @@ def render(res: dict[str, Any]) -> str:
         "",
         "| controller | fell | buckled | pelvis min (m) | strides | safe state (s) | "
         "prosthetic strikes: recall / precision (30 ms) | stance flexion (deg) | swing peak "
-        "(deg) | peak torque (N·m) | energy / stride (J, Eq. 17) | compute p50 (µs) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "(deg) | knee RMS vs set point (deg) | peak torque (N·m) | energy / stride (J, Eq. 17) "
+        "| compute p50 (µs) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["rows"]:
         strikes = (f"{_f(r['strike_recall'])} / {_f(r['strike_precision'])} "
@@ -141,7 +143,8 @@ def render(res: dict[str, Any]) -> str:
             f"| {r['controller']} | {_f(r['fell'])} | {_f(r['buckled'])} | "
             f"{_f(r['pelvis_min_height_m'], 3)} | {r['strides']} | {_f(r['safe_state_s'])} | "
             f"{strikes} | {_f(r['stance_flexion_deg'], 1)} | {_f(r['swing_peak_deg'], 1)} | "
-            f"{_f(r['knee_torque_peak_nm'], 1)} | {_f(r['knee_energy_per_stride_j'], 1)} | "
+            f"{_f(r.get('knee_rms_vs_setpoint_deg'), 2)} | {_f(r['knee_torque_peak_nm'], 1)} | "
+            f"{_f(r['knee_energy_per_stride_j'], 1)} | "
             f"{_f(r['compute_us_p50'], 1)} |")
     k = next((r for r in res["rows"] if r["controller"] == "kneectl"), None)
     out += [
@@ -162,7 +165,9 @@ def render(res: dict[str, Any]) -> str:
         "flexion under a quarter body weight and with the foot off the ground. **energy**: "
         "Popović Eq. 17, sum |M| |dθ| of the applied knee torque, median per stride. "
         "**compute**: the controller's own time per 1 ms period on the machine below "
-        "(kneectl: the whole supervised step; the FSM: its update and torques).",
+        "(kneectl: the whole supervised step; the FSM: its update and torques). **knee RMS**: "
+        "kneectl's measured knee against its own set point while it controls (the FSM has "
+        "no set point).",
     ]
     if k is not None and k.get("raw_threshold_recall") is not None:
         out += ["", f"The trivial strike detector on the same run (a plain 20 N threshold on "
@@ -171,35 +176,47 @@ def render(res: dict[str, Any]) -> str:
                     f"{_f(k['raw_threshold_precision'])}."]
     out += [
         "",
-        "**Reading it.** This is not yet the walk issue 19 asks for. Both controllers "
-        "spend most of the run with the knee flexed on a foot that drags; the human side's "
-        "servos, not the controllers, are the first thing to fix. In pre-swing the pattern "
-        "moves the hip and pelvis on while kneectl's TG, gated by contact, keeps the knee "
-        "near extension until the foot unloads. The knee is then forced into flexion under "
-        "load (`flexion_under_load`). The safe state then cannot straighten it: kneectl's "
-        "safe state counts on a passive stance brake (the simulated leg has one of 150 N·m, "
-        "`plant/leg.py`), which the OSL does not have, and the torque it commands (45-80 N·m "
-        "of extension) loses to the servos. The OSL FSM waits in late swing for a load or a "
-        "straight knee that never comes, and its prosthetic foot's contact flickers every "
-        "1-3 ms, so no stride is counted for it. The locked knee shows what the human side "
-        "does to a knee that never flexes: a foot that drags, no stride either.",
-        "",
-        "Two things this plant shows that the replayed-force leg could not. First, the "
-        "prosthetic foot's centre of pressure follows the ankle: with the ankle impedance "
-        "about the pattern's angle (the default) the load stays on the heel for the whole "
-        "stance, and the PRM never sees the MP phase a real foot gives. A fixed stance angle "
-        "moves the load forward to the MP, but its push-off flexes the knee under load in "
-        "pre-swing. Second, kneectl's TG holds the knee until the foot unloads, while a real "
-        "pre-swing flexes the knee with 0.2-0.5 body weights still on the forefoot. The "
-        "supervisor reads that as buckling (`flexion_under_load`, then `tracking_error` when "
-        "that rule is relaxed). What is left is work on the human side (a reactive hip, an "
-        "ankle push-off timed with the sound heel strike) and on the TG's pre-swing.",
+        _reading(res),
         "",
         f"Provenance: MuJoCo {p['mujoco']}, model sha256 {p['model'][:12]}…, mujoco.toml "
         f"{p['mujoco.toml'][:12]}…, osl_mujoco.py {p['osl_mujoco.py'][:12]}…; {p['machine']}.",
         "",
     ]
     return "\n".join(out)
+
+
+def _reading(res: dict[str, Any]) -> str:
+    """What the table says, from its own figures."""
+    rows = {r["controller"]: r for r in res["rows"]}
+    k, f, lk = rows.get("kneectl"), rows.get("osl-fsm"), rows.get("locked-knee")
+    if k is None:
+        return ""
+    bars = (not k["fell"] and not k["buckled"] and k["strides"] >= 15
+            and (k["strike_recall"] or 0) >= 0.99 and (k["strike_precision"] or 0) >= 0.99
+            and (k.get("knee_rms_vs_setpoint_deg") or 99) <= 2.0)
+    text = [f"**Reading it.** kneectl: {'no fall' if not k['fell'] else 'a fall'}, "
+            f"{'no buckle' if not k['buckled'] else 'a buckle'}, {k['strides']} strides, "
+            f"{_f(k['safe_state_s'])} s of {res['duration_s']:g} in the safe state, the PRM's "
+            f"prosthetic heel strikes {_f(k['strike_recall'])} / {_f(k['strike_precision'])} "
+            f"against the simulator's contacts, the knee {_f(k.get('knee_rms_vs_setpoint_deg'))}"
+            " deg RMS from its set point: "
+            + ("issue 19's bars (no fall or buckle, >= 15 strides, >= 0.99 recall and "
+               "precision, <= 2 deg) are met." if bars else
+               "not yet the walk issue 19 asks for (no fall or buckle, >= 15 strides, >= 0.99 "
+               "recall and precision within 30 ms, <= 2 deg).")]
+    if k.get("raw_threshold_recall") is not None:
+        text.append(f" The plain 20 N threshold on the same insole scores "
+                    f"{_f(k['raw_threshold_recall'])} / {_f(k['raw_threshold_precision'])} "
+                    "(it shares the reference's 0.2 s gap rule, which a foot touching the "
+                    "floor mid-swing does not pass; the PRM reports such a touch as a strike).")
+    if f is not None:
+        text.append(f" The OSL FSM: {'a buckle' if f['buckled'] else 'no buckle'}, "
+                    f"{f['strides']} strides.")
+    if lk is not None:
+        text.append(f" A knee locked straight: {lk['strides']} strides, pelvis down to "
+                    f"{_f(lk['pelvis_min_height_m'], 3)} m (what the human side does with a "
+                    "knee that never flexes).")
+    return "".join(text)
 
 
 def main() -> None:
