@@ -71,6 +71,8 @@ def test_bad_config_names_the_file_and_field(tmp_path: Path) -> None:
     for text, field in (("[insoles]\nheel_site = 0.8\nmp_site = 0.7\n", "insoles.heel_site"),
                         ("[gait]\nknee_knots = [[0.9, 3.0], [0.1, 80.0]]\n", "gait.knee_knots"),
                         ("[gait]\nknee_knots = [[0.0, 3.0], [0.5, 1e6]]\n", "gait.knee_knots"),
+                        ("[gait]\nsound_knee_knots = [[0.5, 3.0], [0.1, 5.0]]\n",
+                         "gait.sound_knee_knots"),
                         ("[gait]\nstance_share = 0.51\nheel_rise_at = 0.55\n",
                          "gait.heel_rise_at"),
                         ("[model]\nintegrator = \"rk5\"\n", "model.integrator"),

@@ -33,7 +33,13 @@ configuration is ``kneectl/data/mujoco.toml`` (:class:`MuJoCoConfig`).
   the pattern's angle (``mode = "pattern"``, the earlier scheme) it stayed on its heel and
   unloaded at the sound heel strike. Measured limit: the sound foot still chatters around
   its toe-off (phase 0.11-0.13) and leaves the floor briefly in its stance (0.61-0.64,
-  0.72-0.78: 5 % flight), the stiff sound leg's servos bouncing on its foot flat.
+  0.72-0.78: 5 % flight), the stiff sound leg's servos bouncing on its foot flat. The sound
+  foot's stance targets lie ``sound_stance_depth_m`` (3.5 cm) below the floor, so that its
+  leg takes the weight in double support and the prosthetic foot unloads before pre-swing
+  (kneectl's 30 s run: safe state 8.5 -> 2.9 s, PRM prosthetic strikes 0.60 -> 0.96); a
+  soft pull of the sound knee towards a human's stance curve (``sound_knee_*``) and a
+  periodic smoothing of the tables (``smooth_cycles``) exist, off: they calmed the sound
+  foot under the oracle knee but cost kneectl's strikes or safe state.
 
 **The sensor frame** carries what the real OSL with insoles gives (``[insoles]``, ``[sensors]``,
 noise from ``random.Random(seed)``): heel and MP pressures of both feet at 100 Hz (each foot
@@ -126,6 +132,19 @@ class GaitSection(StrictModel):
     clearance_m: float = Field(default=0.06, ge=0.0, le=0.2)
     swing_height_m: float = Field(default=0.90, gt=0.5, lt=1.2)
     swing_ankle_rad: float = Field(default=0.1, ge=-0.5, le=0.5)
+    swing_height_weight: float = Field(default=0.3, ge=0)
+    # the sound knee pulled softly (m of residual per rad) towards a curve by its own phase
+    # (0 = its heel strike; empty: no pull)
+    sound_knee_knots: list[tuple[float, float]] = Field(default=[])
+    sound_knee_weight: float = Field(default=0.0, ge=0)
+    sound_knee_stance_only: bool = True
+    # the solved tables smoothed periodically (a Gaussian of this width in cycles; 0: not)
+    smooth_cycles: float = Field(default=0.0, ge=0, le=0.1)
+    # the sound foot's stance targets this far below the floor (m; 0: on it), reached by
+    # sound_depth_in of the cycle after its heel strike: its leg pressed into the floor, it
+    # takes the load from the prosthetic one in double support
+    sound_stance_depth_m: float = Field(default=0.0, ge=0, le=0.1)
+    sound_depth_in: float = Field(default=0.05, ge=0, lt=0.3)
     knee_knots: list[tuple[float, float]] = Field(
         default=[(0.0, 3.0), (0.12, 12.0), (0.40, 5.0), (0.60, 8.0), (0.68, 40.0),
                  (0.75, 60.0), (0.86, 40.0), (0.97, 2.0)], min_length=2)
@@ -222,6 +241,10 @@ def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
         (all(0.0 <= u < 1.0 for u, _ in g.knee_knots)
          and all(a[0] < b[0] for a, b in itertools.pairwise(g.knee_knots)),
          "gait.knee_knots", "phases must rise, from 0 up to below 1"),
+        (all(0.0 <= u < 1.0 for u, _ in g.sound_knee_knots)
+         and all(a[0] < b[0] for a, b in itertools.pairwise(g.sound_knee_knots))
+         and all(-10.0 <= d <= 130.0 for _, d in g.sound_knee_knots),
+         "gait.sound_knee_knots", "phases must rise, from 0 up to below 1, angles -10 to 130 deg"),
         (all(-10.0 <= d <= 130.0 for _, d in g.knee_knots), "gait.knee_knots",
          "angles must lie within the knee's -10 to 130 deg"),
         (cfg.ankle.mode in ANKLE_MODES, "ankle.mode", f"must be one of {', '.join(ANKLE_MODES)}"),
@@ -296,6 +319,30 @@ def foot_targets(g: GaitSection, u: float, foot_m: float, heel_strike_s: float
     return (hs, hz), (hs + foot_m * math.cos(p), hz + foot_m * math.sin(p)), False
 
 
+def _smooth_periodic(table: np.ndarray, sigma: float) -> np.ndarray:
+    """Each column of ``table`` (rows one cycle, periodic) smoothed by a Gaussian of
+    ``sigma`` rows (circular convolution)."""
+    n = table.shape[0]
+    k = np.arange(n)
+    dist = np.minimum(k, n - k).astype(float)
+    w = np.exp(-0.5 * (dist / sigma) ** 2)
+    w /= w.sum()
+    spec = np.fft.rfft(w)
+    return np.fft.irfft(np.fft.rfft(table, axis=0) * spec[:, None], n=n, axis=0)
+
+
+def sound_depth_share(g: GaitSection, u: float) -> float:
+    """The share (0-1) of ``sound_stance_depth_m`` at the sound foot's phase ``u``: rising
+    from its heel strike to ``sound_depth_in`` (minimum jerk), falling from ``heel_rise_at``
+    to its toe-off."""
+    if u >= g.stance_share:
+        return 0.0
+    a = _min_jerk(min(1.0, u / g.sound_depth_in)) if g.sound_depth_in > 0 else 1.0
+    if u > g.heel_rise_at:
+        a *= 1.0 - _min_jerk((u - g.heel_rise_at) / (g.stance_share - g.heel_rise_at))
+    return a
+
+
 PATTERN_JOINTS = ("hip_flexion_l", "knee_angle_l", "ankle_angle_l", "hip_flexion_r",
                   ANKLE_JOINT)
 
@@ -349,6 +396,8 @@ class WalkPattern:
                 if rep:
                     self.table[k] = x
                     self.residual_m[k] = float(np.max(np.abs(r)))
+        if g.smooth_cycles > 0:
+            self.table = _smooth_periodic(self.table, g.smooth_cycles * n)
 
     def _couple(self) -> None:
         self._couple_into(self.d)
@@ -373,6 +422,9 @@ class WalkPattern:
         swing_r = False
         for f, u in ((0, (ph - 0.5) % 1.0), (1, ph % 1.0)):
             heel, toe, stance = foot_targets(g, u, self.foot_m[f], self.heel_strike_s)
+            if f == 0 and stance and g.sound_stance_depth_m > 0:
+                dz = g.sound_stance_depth_m * sound_depth_share(g, u)
+                heel, toe = (heel[0], heel[1] - dz), (toe[0], toe[1] - dz)
             soft = f == 1 and not stance
             swing_r = swing_r or soft
             for k, (site, tgt) in enumerate(zip(self.sites[f], (heel, toe), strict=True)):
@@ -381,7 +433,12 @@ class WalkPattern:
                 r.append((0.0 if k else 0.05) * (-float(d.site_xpos[site][1]) - tgt[0]) if soft
                          else -float(d.site_xpos[site][1]) - tgt[0])
                 r.append(float(d.site_xpos[site][2]) - tgt[1])
-        r.append(0.3 * (x[0] - g.swing_height_m) if swing_r else 0.0)
+        r.append(g.swing_height_weight * (x[0] - g.swing_height_m) if swing_r else 0.0)
+        if g.sound_knee_knots and g.sound_knee_weight > 0:
+            us = (ph - 0.5) % 1.0
+            w = g.sound_knee_weight if (us < g.stance_share or not g.sound_knee_stance_only) \
+                else 0.0
+            r.append(w * (x[2] - knee_nominal_rad(g.sound_knee_knots, us)))
         r.append(0.05 * (x[5] - g.swing_ankle_rad) if swing_r else 0.0)
         return np.array(r)
 
