@@ -33,10 +33,11 @@ configuration is ``kneectl/data/mujoco.toml`` (:class:`MuJoCoConfig`).
   the pattern's angle (``mode = "pattern"``, the earlier scheme) it stayed on its heel and
   unloaded at the sound heel strike. Measured limit: the sound foot still chatters around
   its toe-off (phase 0.11-0.13) and leaves the floor briefly in its stance (0.61-0.64,
-  0.72-0.78: 5 % flight), the stiff sound leg's servos bouncing on its foot flat. The sound
-  foot's stance targets lie ``sound_stance_depth_m`` (3.5 cm) below the floor, so that its
-  leg takes the weight in double support and the prosthetic foot unloads before pre-swing
-  (kneectl's 30 s run: safe state 8.5 -> 2.9 s, PRM prosthetic strikes 0.60 -> 0.96); a
+  0.72-0.78: 5 % flight), the stiff sound leg's servos bouncing on its foot flat. Placing the
+  sound foot's stance targets ``sound_stance_depth_m`` (3.5 cm) below the floor, so that its
+  leg takes the weight in double support and the prosthetic foot unloads before pre-swing,
+  gave kneectl's 30 s run a safe state of 2.9 s (8.5) and PRM prosthetic strikes 0.96 (0.60),
+  but the IK cannot reach such targets (residual 96 mm, the sound knee at its limit): off; a
   soft pull of the sound knee towards a human's stance curve (``sound_knee_*``) and a
   periodic smoothing of the tables (``smooth_cycles``) exist, off: they calmed the sound
   foot under the oracle knee but cost kneectl's strikes or safe state.
