@@ -245,6 +245,16 @@ class TrajectoryGenerator:
         self._off_frames = 0  # frames since the prosthetic foot's contact ended
         self._first_swing = False  # in a first swing from standing (before any strike)
 
+    def _count_load(self, load: float) -> None:
+        """A loaded-foot sample: the run of samples at or above ``landing_load``; a stance
+        has carried weight once it lasted ``landing_hold_s``."""
+        if load >= self.landing_load:
+            self._load_run += 1
+            if self._load_run >= self.hold_frames:
+                self._took_load = True
+        else:
+            self._load_run = 0
+
     def step(self, portion: Portion, heel_strike_prosthetic: bool,
              cadence_steps_per_min: float,
              pressures: tuple[float, float, float, float] | None = None,
@@ -315,12 +325,7 @@ class TrajectoryGenerator:
             # with the thigh still - a weight shift - the knee waits for a heel strike as
             # before): the swing starts at its toe-off
             if contact[0]:
-                if load_prosthetic >= self.landing_load:
-                    self._load_run += 1
-                    if self._load_run >= self.hold_frames:
-                        self._took_load = True
-                else:
-                    self._load_run = 0
+                self._count_load(load_prosthetic)
             elif (self._took_load and load_prosthetic <= self.toe_off_load and thr == thr
                   and not no_thigh_swing):
                 self._since = 0
@@ -374,12 +379,7 @@ class TrajectoryGenerator:
                     if load_prosthetic is not None:
                         if load_prosthetic > self._peak_load:
                             self._peak_load = load_prosthetic
-                        if load_prosthetic >= self.landing_load:
-                            self._load_run += 1
-                            if self._load_run >= self.hold_frames:
-                                self._took_load = True
-                        else:
-                            self._load_run = 0
+                        self._count_load(load_prosthetic)
                     if frac > hold:
                         # waiting in stance; from pre-swing back to terminal stance if the
                         # other foot lifts again (the weight came back)
