@@ -315,3 +315,20 @@ def test_osl_fsm_for_the_benchmark() -> None:
     for _ in range(10):
         fsm.update()
     assert fsm.current_state.name == "a"
+
+
+@pytest.mark.parametrize("extra, name", [
+    (["--inject", "motor_dead@8"], "--inject"), (["--inject-nan-at", "5"], "--inject-nan-at"),
+    (["--leg", "rig"], "--leg"), (["--window", "1:2"], "--window"),
+    (["--nan", "error"], "--nan"), (["--time-unit", "ms"], "--time-unit"),
+])
+def test_hardware_path_refuses_the_options_it_would_ignore(tmp_path: Path, extra: list[str],
+                                                           name: str) -> None:
+    """A fault injection the OSL/LSL path does not apply would read as a fault the supervisor
+    missed (red team: motor_dead@8 on --device osl --osl-offline ran to 0 hazards)."""
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "run", "--device", "osl",
+                        "--osl-offline", "--fast", "--duration", "1", "--out", str(out),
+                        *extra], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and name in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()

@@ -287,6 +287,17 @@ def run(
     if device in (DeviceKind.osl, DeviceKind.lsl) and (side is not None or config is not None):
         raise InputError("--side/--config: only with --device sim or replay (osl/lsl use the "
                          "packaged prm.toml)")
+    if device in (DeviceKind.osl, DeviceKind.lsl):
+        # the hardware path does not apply these: refused rather than silently ignored (a
+        # fault injection that never happens would read as a fault the supervisor missed)
+        unused = [n for n, on in (
+            ("--inject", bool(injections)), ("--inject-nan-at", inject_nan_at is not None),
+            ("--leg", leg != "walking"), ("--window", window is not None),
+            ("--nan", nan != NanPolicy.hold), ("--time-unit", time_unit != TimeUnit.s),
+            ("--format", format is not None), ("--layout", layout is not None)) if on]
+        if unused:
+            raise InputError(f"--device {device.value}: {', '.join(unused)}: only with --device "
+                             "sim, replay or mujoco (not applied on the hardware path)")
     from kneectl.recognition.config import load_prm_config
 
     prm = load_prm_config(config)

@@ -58,7 +58,7 @@ class OSLConfig(StrictModel):
     port: str = "/dev/ttyACM0"
     gear_ratio: float = Field(default=41.5, gt=0)
     frequency_hz: int = Field(default=500, gt=0)
-    flexion_sign: int = Field(default=1)
+    flexion_sign: Literal[1, -1] = 1
     joint_encoder: bool = True
 
 
