@@ -313,3 +313,38 @@ def test_sigterm_outside_the_loop_is_one_line_and_exit_143(
         signal.signal(signal.SIGTERM, old)
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["kneectl: stopped by SIGTERM"]
+
+
+@pytest.mark.parametrize("argv", [["run", "--out", "", "--duration", "0.5"],
+                                  ["run", "--out=", "--duration", "0.5"],
+                                  ["recognize", ""]])
+def test_an_empty_value_is_refused_not_read_as_the_current_folder(tmp_path: Path,
+                                                                  argv: list[str]) -> None:
+    """``--out ''`` became the path ``.``: the run wrote its outputs into the current folder,
+    after deleting the kneectl outputs already there (issue 21, item 10)."""
+    keep = tmp_path / "summary.json"
+    keep.write_text("{}")
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", *argv], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "empty value" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
+    assert keep.read_text() == "{}"
+
+
+def test_a_replayed_manifest_with_a_bad_rate_is_one_line(tmp_path: Path) -> None:
+    import json
+
+    run_dir = tmp_path / "r"
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "run", "--duration", "0.3",
+                        "--fast", "--no-status", "--out", str(run_dir)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((run_dir / "run.json").read_text())
+    m["rate_hz"] = -5
+    (run_dir / "run.json").write_text(json.dumps(m))
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "replay", str(run_dir),
+                        "--out", str(tmp_path / "r2")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 2 and "field 'rate_hz'" in r.stderr, r.stderr
+    assert "internal error" not in r.stderr

@@ -370,8 +370,25 @@ def run_app(app: typer.Typer, argv: list[str] | None = None, prog: str = "kneect
         signal.signal(signal.SIGTERM, old)
 
 
+def _empty_arg(args: list[str]) -> str | None:
+    """The option (or "an argument") given an empty string: click turns ``--out ''`` into
+    the path ``.``, the current folder, where the command would then write (issue 21)."""
+    for i, a in enumerate(args):
+        if a == "--":
+            return None
+        if a == "" or (a.startswith("--") and a.endswith("=") and "=" in a):
+            if a:
+                return a[:-1]
+            before = args[i - 1] if i > 0 else ""
+            return before if before.startswith("-") else "an argument"
+    return None
+
+
 def _run_app(app: typer.Typer, argv: list[str] | None, prog: str) -> int:
     args = sys.argv[1:] if argv is None else argv
+    empty = _empty_arg(list(args))
+    if empty is not None:
+        return _fail(f"{prog}: error: {empty}: empty value", 2)
     try:
         cmd = build_command(app)
         rv = cmd.main(args=args, prog_name=prog, standalone_mode=False)

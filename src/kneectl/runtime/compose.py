@@ -336,6 +336,11 @@ def controller_from_manifest(m: dict[str, Any], source: str = "run.json") -> Con
             raise InputError(f"{source}: the TG table {table} is missing or has changed")
         cal = m["calibration"]
         av = m["available"]
+        for name in ("rate_hz", "pressure_rate_hz", "mass_kg"):
+            v = m[name]
+            if not (isinstance(v, int | float) and not isinstance(v, bool)
+                    and math.isfinite(v) and v > 0):
+                raise InputError(f"{source}: field '{name}': {v!r} is not a positive number")
         return Controller(
             PRMConfig.model_validate(m["prm"]), CompiledTable(load_table(table)),
             RegulatorConfig.model_validate(m["regulator_config"]),
