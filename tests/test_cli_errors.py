@@ -348,3 +348,12 @@ def test_a_replayed_manifest_with_a_bad_rate_is_one_line(tmp_path: Path) -> None
                        timeout=300)
     assert r.returncode == 2 and "field 'rate_hz'" in r.stderr, r.stderr
     assert "internal error" not in r.stderr
+
+
+def test_a_duration_beyond_a_day_is_refused(tmp_path: Path) -> None:
+    """``--duration 1e30`` was accepted and ran until killed (issue 21, item 10)."""
+    r = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "run", "--duration", "1e30",
+                        "--fast", "--out", str(tmp_path / "o")], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "more than a day" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()

@@ -125,6 +125,7 @@ def _stopped(summary: dict[str, object], out: Path) -> None:
 
 
 MAX_RATE_HZ = 20000.0
+MAX_DURATION_S = 86400.0  # a day of logging (the longest session a board is used for)
 
 
 @app.command()
@@ -373,9 +374,16 @@ def run(
 
 
 def _check_periods(duration: float | None, rate: float | None) -> None:
-    """A --duration of at least one control period (a run of none writes no log)."""
+    """A --duration of at least one control period (a run of none writes no log) and at
+    most :data:`MAX_DURATION_S` (1e30 s had been accepted: a run that never ends)."""
     if duration is None:
         return
+    if duration > MAX_DURATION_S:
+        from kneectl.errors import InputError
+
+        raise InputError(f"--duration: {duration:g} s is more than a day ({MAX_DURATION_S:g} "
+                         "s); without it a recording plays once (sim, replay), hardware runs "
+                         "until Ctrl-C")
     hz = rate
     if hz is None:
         from kneectl.runtime.config import load_runtime_config
