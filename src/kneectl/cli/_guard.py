@@ -376,7 +376,7 @@ def _empty_arg(args: list[str]) -> str | None:
     for i, a in enumerate(args):
         if a == "--":
             return None
-        if a == "" or (a.startswith("--") and a.endswith("=") and "=" in a):
+        if a == "" or (a.startswith("--") and a.endswith("=")):
             if a:
                 return a[:-1]
             before = args[i - 1] if i > 0 else ""

@@ -65,6 +65,21 @@ class _RecordingClock:
         return int(math.floor(i * self.fs / self.rate + 1e-9))
 
 
+def knee_sensors(theta: float, dtheta: float, moment: float, quantum_rad: float,
+                 rate_noise_rad_s: float, moment_noise_nm: float, rng: random.Random
+                 ) -> tuple[float, float, float]:
+    """The knee's sensors on the simulated state: the joint encoder's angle quantized to
+    ``quantum_rad`` (0: exact), white noise on the rate and on the load cell's moment (in that
+    order from ``rng``; 0: none)."""
+    if quantum_rad:
+        theta = quantum_rad * round(theta / quantum_rad)
+    if rate_noise_rad_s:
+        dtheta += rng.gauss(0.0, rate_noise_rad_s)
+    if moment_noise_nm:
+        moment += rng.gauss(0.0, moment_noise_nm)
+    return theta, dtheta, moment
+
+
 class SimulatedLeg(Device):
     """A simulated leg driven by a recording's insoles (see the module docstring).
 
@@ -177,15 +192,9 @@ class SimulatedLeg(Device):
             self._k = k
             if self._walking:
                 self._world_sample(k % self._n)
-        theta, dtheta, moment = self.leg.sense()
-        q = self._q
-        if q:
-            theta = q * round(theta / q)
+        theta, dtheta, moment = knee_sensors(*self.leg.sense(), self._q, self._sv, self._sm,
+                                             self._rng)
         g = self._rng.gauss
-        if self._sv:
-            dtheta += g(0.0, self._sv)
-        if self._sm:
-            moment += g(0.0, self._sm)
         fz = self._fz
         if self._sf and fz > 0.0:
             fz += g(0.0, self._sf)
@@ -299,14 +308,8 @@ class SimulatedKnee:
     def read(self) -> tuple[float, float, float, float]:
         """(knee angle, knee rate, load-cell moment, delivered motor torque) as the sensors
         read them now (rad, rad/s, N·m, N·m)."""
-        theta, dtheta, moment = self.rig.sense()
-        q = self._q
-        if q:
-            theta = q * round(theta / q)
-        if self._sv:
-            dtheta += self._rng.gauss(0.0, self._sv)
-        if self._sm:
-            moment += self._rng.gauss(0.0, self._sm)
+        theta, dtheta, moment = knee_sensors(*self.rig.sense(), self._q, self._sv, self._sm,
+                                             self._rng)
         return theta, dtheta, moment, self.rig.measured_torque_nm
 
     def write(self, torque_nm: float, brake: bool = False) -> None:

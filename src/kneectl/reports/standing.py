@@ -35,7 +35,8 @@ from kneectl.errors import KneectlError
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.recognition.portion import Portion
 from kneectl.recognition.prm import recognize_batch
-from kneectl.sensing.calibration import calibrate
+from kneectl.runtime.recognition import layout_calibration
+from kneectl.sensing.calibration import hold_implausible
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.sources import read_pds
 
@@ -53,12 +54,14 @@ def trial_row(path: Path, variant: str, config: PRMConfig | None = None) -> dict
             update={"swing_max_share": 1.0})})
     rec = read_pds(path, "hold", -1.0 if variant == "reversed AP" else 1.0)
     _, lay = resolve_layout(rec)
+    if variant == "zero from recording":
+        lay = lay.model_copy(update={"zero": "recording"})
     lp = LocalizedPressures(rec, lay)
-    zero = None if variant == "zero from recording" else (0.0, 0.0, 0.0, 0.0)
+    lp.raw = hold_implausible(lp.raw, lp.available)[0]
     row: dict[str, Any] = {"trial": path.name.removesuffix("grf.txt"), "variant": variant}
     try:
-        cal = calibrate(lp.raw, lp.available, rec.sampling_rate_hz, float(rec.t[0]),
-                        cfg.calibration, zero=zero, source=str(path))
+        # the calibration kneectl recognize makes for the layout
+        cfg, cal = layout_calibration(rec, lay, lp, cfg)
     except KneectlError as exc:
         return row | {"refused": str(exc).split(": ", 1)[-1][:90], "sta_share": None,
                       "heel_strikes": None, "cadence": None}

@@ -40,7 +40,7 @@ from kneectl.runtime.config import (
     StartupConfig,
     load_runtime_config,
 )
-from kneectl.runtime.controller import Controller
+from kneectl.runtime.controller import PRM_AUX_CHANNELS, Controller
 from kneectl.runtime.faults import FaultInjector, Injection, check_injections
 from kneectl.runtime.safety import SafetyConfig, load_safety_config
 from kneectl.sensing.calibration import Calibration, calibrate, check_feet_loaded
@@ -360,10 +360,9 @@ def controller_from_manifest(m: dict[str, Any], source: str = "run.json") -> Con
 def _aux_of(m: dict[str, Any], source: str) -> frozenset[str]:
     """The manifest's PRM aux channels (runs from before the field had none)."""
     aux = m.get("aux_channels", [])
-    known = {"gyro_shank_sound"}
-    if not isinstance(aux, list) or not set(map(str, aux)) <= known:
+    if not isinstance(aux, list) or not set(map(str, aux)) <= PRM_AUX_CHANNELS:
         raise InputError(f"{source}: field 'aux_channels': {aux!r} is not a list of "
-                         f"{', '.join(sorted(known))}")
+                         f"{', '.join(sorted(PRM_AUX_CHANNELS))}")
     return frozenset(str(c) for c in aux)
 
 

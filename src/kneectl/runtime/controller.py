@@ -97,6 +97,10 @@ supervisor's checks of it and the load cell; the pieces of each later period, on
 period)."""
 
 
+PRM_AUX_CHANNELS = frozenset({"gyro_shank_sound"})
+"""The auxiliary channels the controller feeds its PRM from the sensor frame."""
+
+
 class Controller:
     """PRM -> TG -> REG -> safety supervisor.
 
@@ -166,7 +170,7 @@ class Controller:
         self.available = available
         # the PRM's auxiliary channels the device's frames carry (the sound shank's rate for
         # the BTW_SWING event of STA -> BTW); others are absent for the whole run
-        unknown = set(aux_channels) - {"gyro_shank_sound"}
+        unknown = set(aux_channels) - PRM_AUX_CHANNELS
         if unknown:
             raise ValueError(f"aux channels the controller does not feed: {sorted(unknown)}")
         self.aux_channels = frozenset(aux_channels)

@@ -317,6 +317,7 @@ class TrajectoryGenerator:
         else:
             no_thigh_swing = False
         self._prev_thigh = thr
+        started = False  # a first swing from standing starts in this frame
         if (self._since < 0 and contact is not None and load_prosthetic is not None
                 and not heel_strike_prosthetic):
             # before the first heel strike: a first step taken with the prosthesis from
@@ -333,6 +334,7 @@ class TrajectoryGenerator:
                 self._swing = self._loaded = self._first_swing = True
                 self._load_run = 0
                 self._took_load = False
+                started = True
                 flags |= SWING_FROM_STANDING
         if heel_strike_prosthetic:
             if cad == cad:
@@ -345,7 +347,7 @@ class TrajectoryGenerator:
             self._peak_load = 0.0
             self._load_run = 0
             self._took_load = False
-        elif self._since >= 0 and not flags & SWING_FROM_STANDING:
+        elif self._since >= 0 and not started:
             self._since += 1  # (a swing from standing starts at its toe-off, as a strike does)
         if self._since < 0:
             frac = 0.0

@@ -72,15 +72,14 @@ def _accepted_strikes(heel_rises: np.ndarray, foot_falls: np.ndarray,
     first = np.searchsorted(foot_falls, prev, side="left")
     n_falls = np.searchsorted(foot_falls, heel_rises, side="left") - first
     ok = n_falls > 0
-    # the swing began at the first of those falls (frame 0 for a foot in the air at the start)
-    start = foot_falls[np.minimum(first, max(foot_falls.size - 1, 0))] if foot_falls.size \
-        else np.zeros_like(heel_rises)
+    # the swing began at the first of those falls (frame 0 for a foot in the air at the
+    # start); the sentinel 0 stands for no fall at all, where the rise is rejected anyway
+    start = np.concatenate((foot_falls, [0]))[first]
     if swung_at_start:
-        start = start.copy()
         start[0] = 0
         ok[0] = True
     counts = np.concatenate(([0], np.cumsum(unloaded, dtype=np.int64)))
-    ok &= counts[heel_rises] - counts[np.minimum(start, heel_rises)] > 0
+    ok &= counts[heel_rises] - counts[start] > 0
     return heel_rises[ok]
 
 
