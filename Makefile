@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test mujoco-doc standing-doc clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test mujoco-doc standing-doc turns-doc clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -38,10 +38,11 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_tg.py
 	$(BIN)/python bench/bench_runtime.py
 
-## kneectl evaluate on all of ../shared/data, serial vs 2 Dask workers (writes docs/evaluate.md)
+## The stress variants of two gaitpdb walks in the closed loop (writes docs/stress.json/.md)
 stress: $(STAMP)
 	$(BIN)/python -m kneectl.reports.stress ../shared/data/physionet-gaitpdb
 
+## kneectl evaluate on all of ../shared/data, serial vs 2 Dask workers (writes docs/evaluate.md)
 bench-evaluate: $(STAMP)
 	$(BIN)/python bench/bench_evaluate.py
 
@@ -65,6 +66,10 @@ mujoco-doc: $(STAMP)
 standing-doc: $(STAMP)
 	$(BIN)/python -m kneectl.reports.standing ../shared/data
 
+## docs/turns.md: the curve portion on the biomechZoo turning trials (issue 20, item 2)
+turns-doc: $(STAMP)
+	$(BIN)/python -m kneectl.reports.turns ../shared/data
+
 ## docs/safety.md from data/safety.toml (the hazard table the supervisor loads)
 safety-doc: $(STAMP)
 	$(BIN)/python -m kneectl.reports.safety docs/safety.md
@@ -84,6 +89,13 @@ osl-test:
 	.venv-osl/bin/python -m pip install -q "pyarrow<18" "opensourceleg[dephy]==3.5.0" smbus2 \
 		-e '.[dev,lsl]'
 	.venv-osl/bin/python -m pytest -q tests/test_hardware.py
+## pip install kneectl as a new user meets it: a wheel of the tracked files into a fresh venv
+## per target (the core only, or one extra), then that target's commands; prints the times.
+## make install-test EXTRAS="core plots io analysis parallel lsl mujoco osl"
+EXTRAS ?= core
+install-test:
+	PY=$(PY) bash .ci/install-test $(EXTRAS)
+
 ## The CLI tests on the oldest typer declared (0.25, which still depends on click)
 compat-typer:
 	test -x .venv-typer/bin/python || $(PY) -m venv .venv-typer

@@ -10,7 +10,8 @@ import sys
 import time
 from pathlib import Path
 
-from kneectl.apps.evaluate import evaluate, find_recordings
+from kneectl.apps.evaluate import evaluate, find_recordings, group_lines, loop_group_lines
+from kneectl.evaluation.prm_tuning import BASELINE_THRESHOLD, MATCH_S
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
@@ -24,6 +25,7 @@ def main() -> int:
     files, skipped = find_recordings([SHARED])
     rows = []
     results = {}
+    tables: dict[str, list[str]] = {}
     for mode in ("recognize", "loop"):
         for workers in (0, 2):
             load = os.getloadavg()[0]
@@ -33,6 +35,9 @@ def main() -> int:
             ok = sum(bool(r["ok"]) for r in out)
             task = sum(float(r.get("wall_s") or 0.0) for r in out)
             results[(mode, workers)] = wall
+            if workers == 0:
+                tables[mode] = (group_lines(out) if mode == "recognize"
+                                else loop_group_lines(out))
             rows.append(f"| {mode} | {'serial' if workers == 0 else f'{workers} workers'} | "
                         f"{len(out)} | {ok} | {wall:.1f} | {task:.1f} | {load:.1f} |")
             print(rows[-1], flush=True)
@@ -59,6 +64,29 @@ def main() -> int:
         "(worker processes importing numpy/scipy/numba and compiling the fast path once per "
         "worker, a few seconds) and the cores taken by other jobs cost more than the "
         "recordings' own work, which is a fraction of a second to a few seconds each here.",
+        "",
+        "## Scores by group",
+        "",
+        "The recognize run's rows pooled per group (dataset folder / format, length class, "
+        "trial type: a 2-minute walk and a one-step C3D trial are not pooled), as "
+        "`summary.md` has them. Heel strikes matched one-to-one within "
+        f"{1000 * MATCH_S:.0f} ms (`kneectl.evaluation.events.match_events`, the function and "
+        "tolerance of docs/validation.md, whose per-record gaitndd figures these rows equal: "
+        "`tests/test_evaluate.py`) against the reference each file carries "
+        "(`kneectl.evaluation.references`: gaitndd `.ts`, gaitpdb's total-force columns, "
+        "a C3D's EVENT group, else its plates, \"(the PRM's input)\" where that reference is "
+        "also what the PRM reads). Baseline on the same records and feet: a fixed threshold "
+        f"({BASELINE_THRESHOLD:g} of the standing total) on the normalized heel pressure, "
+        "which needs a fall before each counted rise (a plate trial's single contact per "
+        "foot gives it nothing). Cadence error: the PRM's cadence minus the reference's "
+        "(gaitndd: the left strides, the only foot its `.ts` times).",
+        "",
+        *tables["recognize"],
+        "",
+        "The loop run's rows per group (walking leg where the file has both feet's total "
+        "force, else the knee rig; default body mass and side):",
+        "",
+        *tables["loop"],
         "",
         "## On a cluster",
         "",

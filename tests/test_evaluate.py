@@ -7,13 +7,15 @@ import contextlib
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from kneectl.apps.evaluate import evaluate, find_recordings
+from kneectl.apps.evaluate import evaluate, find_recordings, summary_markdown
 from kneectl.cli._guard import run_app
 from kneectl.cli.app import app
 from kneectl.resources import sample_path
+from kneectl.runtime.recognition import RecognitionRun
 
 KEYS = ("path", "ok", "error", "format", "cadence_steps_per_min", "heel_strikes_left",
         "stride_time_right_s", "seconds_per_portion")
@@ -73,6 +75,13 @@ def test_evaluate_doc_in_sync(shared_data: Path) -> None:
     for mode in ("recognize", "loop"):
         for sched in ("serial", "2 workers"):
             assert f"| {mode} | {sched} | {len(files)} |" in doc
+    # the scores by group: what a fresh recognize run gives (seconds, serial)
+    from kneectl.apps.evaluate import group_lines
+
+    fresh = group_lines(evaluate(files, workers=0))
+    lines = doc.splitlines()
+    i = lines.index(fresh[0])
+    assert lines[i:i + len(fresh)] == fresh, "docs/evaluate.md is stale: make bench-evaluate"
 
 
 def _peer(reply: bytes | None) -> tuple[str, object]:
@@ -142,3 +151,137 @@ def test_scheduler_of_a_running_cluster(tmp_path: Path) -> None:
         assert check_scheduler(cluster.scheduler_address)["type"] == "Scheduler"
         rows = evaluate([sample_path()], workers=1, scheduler=cluster.scheduler_address)
     assert rows[0]["ok"], rows
+
+
+# --- scores against the references the files carry (issue 23, item 4) ---------------------
+
+NDD_FIXTURE = Path(__file__).resolve().parent / "fixtures" / "gaitndd"
+
+
+def _ndd_folder(tmp_path: Path) -> Path:
+    """The gaitndd fixture in PhysioNet's layout: raw/NAME.hea, NAME.ts one folder up."""
+    d = tmp_path / "ndd"
+    (d / "raw").mkdir(parents=True)
+    for ext in ("hea", "let", "rit"):
+        shutil.copy(NDD_FIXTURE / f"control1_30s.{ext}", d / "raw")
+    shutil.copy(NDD_FIXTURE / "control1_30s.ts", d)
+    return d
+
+
+def test_scores_on_shipped_fixtures(tmp_path: Path) -> None:
+    from kneectl.evaluation.prm_tuning import BASELINE_THRESHOLD, evaluate_gaitndd, load_split
+    from kneectl.evaluation.references import SCORE_COLUMNS, match_from_json
+
+    ndd = _ndd_folder(tmp_path)
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    shutil.copy(sample_path(), lab / "walk.txt")  # gaitpdb: its total-force columns
+    pds = Path(__file__).resolve().parent / "fixtures" / "pds" / "PDS13CF2_25s_grf.txt"
+    shutil.copy(pds, lab / "standing.txt")  # quiet standing: no reference
+    bad = tmp_path / "badref"
+    bad.mkdir()
+    for ext in ("hea", "let", "rit"):
+        shutil.copy(NDD_FIXTURE / f"control1_30s.{ext}", bad)
+    (bad / "control1_30s.ts").write_text("not a stride table\n")
+    files = [ndd / "raw" / "control1_30s.hea", lab / "walk.txt", lab / "standing.txt",
+             bad / "control1_30s.hea"]
+    rows = evaluate(files, workers=0)
+    assert all(r["ok"] for r in rows), rows
+    r_ndd, r_walk, r_stand, r_bad = rows
+    # the validation's own function on the same record gives the same numbers, exactly
+    (v,) = evaluate_gaitndd(ndd, load_split(), BASELINE_THRESHOLD)
+    m = match_from_json(r_ndd["strike_match"])
+    assert m is not None and r_ndd["reference"] == "gaitndd .ts"
+    assert (m.n_reference, m.n_detected, m.tp) == (v.strikes.n_reference,
+                                                    v.strikes.n_detected, v.strikes.tp)
+    assert m.recall == v.strikes.recall and m.precision == v.strikes.precision
+    assert m.median_abs_dt_s == v.strikes.median_abs_dt_s
+    b = match_from_json(r_ndd["baseline_match"])
+    assert b is not None and (b.recall, b.precision) == (v.baseline.recall, v.baseline.precision)
+    assert r_ndd["recall"] == round(v.strikes.recall, 6)
+    assert r_walk["reference"] == "gaitpdb total force" and r_walk["reference_feet"] == \
+        "left/right"
+    assert r_walk["recall"] > 0.95 and abs(r_walk["cadence_error_steps_per_min"]) < 2
+    # no reference, or an unreadable one: empty score cells, the row still ok
+    assert all(r_stand[k] is None for k in SCORE_COLUMNS)
+    assert r_bad["reference"].startswith("unreadable") and r_bad["recall"] is None
+    md = summary_markdown(rows, [], "recognize", 1.0, 0, None)
+    assert "## By group" in md and "worst record" in md
+    assert "| ndd / wfdb, 15 s-1 min | 1 (1) | 1 | gaitndd .ts | 100.00 % |" in md, md
+    assert "| lab / pds, 15 s-1 min | 1 (1) | 0 |" in md
+
+
+def test_declared_reference_columns(tmp_path: Path) -> None:
+    """A frame table's L_ref_strike/R_ref_strike columns are its reference."""
+    from kneectl.evaluation.references import find_reference
+    from kneectl.runtime.recognition import run_recognition
+
+    run = run_recognition(sample_path())
+    hl, hr = run.heel_strike_times
+    t = run.recording.t
+    cols = {"L_ref_strike": np.isin(t, hl).astype(float),
+            "R_ref_strike": np.isin(t, hr).astype(float)}
+    ref = find_reference(tmp_path / "x.csv", _with_channels(run, cols))
+    assert ref is not None and ref.source == "columns L_ref_strike/R_ref_strike"
+    np.testing.assert_array_equal(ref.strikes["left"], hl)
+    np.testing.assert_array_equal(ref.strikes["right"], hr)
+
+
+def _with_channels(run: RecognitionRun, cols: dict[str, np.ndarray]) -> RecognitionRun:
+    import dataclasses
+
+    rec = dataclasses.replace(run.recording, channels={**run.recording.channels, **cols},
+                              source_format="csv")
+    return dataclasses.replace(run, recording=rec)
+
+
+def test_groups_keep_walks_and_trials_apart(tmp_path: Path) -> None:
+    from kneectl.apps.evaluate import groups
+
+    rows = [{"path": str(tmp_path / "a" / "GaCo01_01.txt"), "ok": True, "format": "gaitpdb",
+             "duration_s": 120.0, "cadence_steps_per_min": 110.0},
+            {"path": str(tmp_path / "a" / "Turn_X.c3d"), "ok": True, "format": "c3d",
+             "duration_s": 2.5, "cadence_steps_per_min": 130.0},
+            {"path": str(tmp_path / "a" / "Straight_X.c3d"), "ok": True, "format": "c3d",
+             "duration_s": 2.5, "cadence_steps_per_min": 125.0},
+            {"path": str(tmp_path / "a" / "bad.c3d"), "ok": False, "error": "x"}]
+    g = groups(rows)
+    assert len(g) == 4 and all(len(v) == 1 for v in g.values()), g
+    assert "a / gaitpdb, 1-3 min" in g and "a / c3d, trial < 15 s, Turn" in g
+
+
+def test_evaluate_gaitndd_agrees_with_validation(shared_data: Path, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """Done-when of issue 23: ``kneectl evaluate ../shared/data/physionet-gaitndd`` prints
+    recall and precision per record as docs/validation.md has them for the same records."""
+    import re
+
+    from kneectl.evaluation.prm import prm_heel_strikes_section
+    from kneectl.evaluation.prm_tuning import BASELINE_THRESHOLD
+    from kneectl.evaluation.references import match_from_json
+
+    folder = shared_data / "physionet-gaitndd"
+    out = tmp_path / "out"
+    assert run_app(app, ["evaluate", str(folder), "--workers", "0", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    printed = {m[1]: (m[2], m[3]) for m in re.finditer(
+        r"^(\w+)\.hea: recall ([\d.]+ %), precision ([\d.]+ %)", text, re.M)}
+    sec = prm_heel_strikes_section(shared_data)  # what docs/validation.md is rendered from
+    assert sec is not None
+    assert sec.results["baseline_threshold"] == BASELINE_THRESHOLD
+    val = {d["strikes"]["record"]: d for d in sec.results["records"]}
+    assert set(printed) == set(val) and len(val) == 16
+    rows = {Path(r["path"]).stem: r for r in pq.read_table(out / "evaluation.parquet")
+            .to_pylist()}
+    for name, d in val.items():
+        m = match_from_json(rows[name]["strike_match"], name)
+        b = match_from_json(rows[name]["baseline_match"], name)
+        assert m is not None and b is not None
+        assert m.as_dict() | {"event": ""} == d["strikes"] | {"event": ""}, name
+        assert (b.recall, b.precision) == (d["baseline"]["recall"], d["baseline"]["precision"])
+    # and the committed report's per-record table, cell for cell
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "validation.md").read_text()
+    for name, (rec, prec) in printed.items():
+        cells = [c.strip() for c in next(ln for ln in doc.splitlines()
+                                         if ln.startswith(f"| {name} | ")).split("|")[1:-1]]
+        assert (cells[5], cells[6]) == (rec, prec), name

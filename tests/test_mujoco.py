@@ -110,6 +110,24 @@ def test_pattern_reaches_its_targets(walked: om.OSLMuJoCo) -> None:
     assert float(walked.pattern.residual_m.max()) < 0.02
 
 
+def test_the_sound_leg_is_preloaded_in_its_stance_only(walked: om.OSLMuJoCo) -> None:
+    """The servos follow the pattern solved with the sound foot's stance targets
+    ``sound_stance_depth_m`` below the floor: the set points put the sound heel at least 1 cm
+    into the floor in its mid stance, and equal the pattern while the sound foot swings."""
+    pat = walked.pattern
+    assert pat is not None
+    g = walked.cfg.gait
+    assert g.sound_stance_depth_m > 0
+    for k in range(pat.n):
+        u = (k / pat.n - 0.5) % 1.0  # the sound foot's phase (its heel strike at 0.5)
+        if u >= g.stance_share + 0.02:
+            assert np.abs(pat.preload[k]).max() < 1e-3, k
+    k = int((0.5 + 0.3) * pat.n) % pat.n  # the sound foot's mid stance
+    r = pat._residual(pat.setpoints[k], k / pat.n)  # against the floor targets
+    assert r[1] < -0.01  # the sound heel's height error: below the floor
+    assert abs(pat._residual(pat.table[k], k / pat.n)[1]) < 0.02
+
+
 def test_walk_moves_forward_and_loads_both_feet(walked: om.OSLMuJoCo) -> None:
     tr = walked.truth()
     assert set(tr) == set(om.TRUTH_COLUMNS)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -404,3 +405,151 @@ def test_a_frozen_insole_is_caught_by_the_load_cell() -> None:
         assert bool(recs) is faults
         if faults:
             assert recs[0].channel == "insole" and recs[0].t <= TH.stuck_s + 0.03
+
+
+# -- issue 21: faults that end when they end -------------------------------------------------
+
+@lru_cache(maxsize=1)
+def _cycle() -> list[float]:
+    """Twelve instants spread over one gait cycle of the bundled walk, from a heel strike
+    once the TG drives the knee (it engages at ~7.1 s, after the online calibration)."""
+    b = _baseline()
+    assert b.engaged is not None and b.grf_vertical_n is not None
+    on = float(b.t[np.flatnonzero(b.engaged)[0]])
+    contact = np.asarray(b.grf_vertical_n > 20, dtype=int)
+    strikes = b.t[np.flatnonzero(np.diff(contact) == 1) + 1]
+    strikes = strikes[strikes > on + 1.0]
+    c0, c1 = float(strikes[0]), float(strikes[1])
+    return [round(c0 + (c1 - c0) * i / 12, 3) for i in range(12)]
+
+
+def test_a_short_encoder_loss_recovers_at_every_phase_of_a_cycle() -> None:
+    """Issue 21 item 1: a 50 ms encoder NaN is a transient loss, not a jump: the reading that
+    comes back (the knee moved meanwhile, up to 0.26 rad in swing) is re-acquired against the
+    knee dead-reckoned from the velocity sensor, sensor_nonfinite ends and normal control
+    resumes; before, encoder_jump fired at the return and stayed latched for the rest of the
+    walk."""
+    fk = FAULT_KINDS["encoder_nan"]
+    rec = CFG.hazards["sensor_nonfinite"].recovery_s
+    for t0 in _cycle():
+        res, s = run_closed_loop(None, None, None, max_duration_s=t0 + 2.5,
+                                 injections=[Injection("encoder_nan", t0, fk.duration_s,
+                                                       "knee_angle")])
+        assert "encoder_jump" not in s["hazard_codes"], (t0, s["faults"])
+        nf = [f for f in res.faults if f.code == "sensor_nonfinite"]
+        assert [f.event for f in nf] == ["start", "end"] and nf[0].t - t0 <= 2 * DT, t0
+        k = int(round((t0 + fk.duration_s) * 100))
+        back = np.flatnonzero(~res.safe_state[k:])
+        # the bound: the hazard's healthy time, then the resume band (within a stride)
+        assert back.size and back[0] / 100.0 <= rec + 0.5, (t0, back[:1])
+        assert not res.safe_state[-50:].any() and not s["buckled"], t0
+
+
+def test_a_broken_encoder_still_latches() -> None:
+    """A reading that stays lost beyond encoder_loss_max_s, or comes back elsewhere than the
+    knee went, or jumps without a gap: encoder_jump, latched, at three phases."""
+    lost = TH.encoder_loss_max_s
+    for t0 in _cycle()[::4]:
+        cases = [
+            ([Injection("encoder_nan", t0, 100.0, "knee_angle")], t0 + lost),
+            # lost for 50 ms and back 0.5 rad off (a magnet that slipped during the gap)
+            ([Injection("encoder_nan", t0, 0.05, "knee_angle"),
+              Injection("encoder_jump", t0, 0.2, "knee_angle")], t0 + 0.05),
+            ([Injection("encoder_jump", t0, 0.2, "knee_angle")], t0),
+        ]
+        for inj, when in cases:
+            res, s = run_closed_loop(None, None, None, max_duration_s=t0 + 2.0,
+                                     injections=inj)
+            jumps = [f for f in res.faults if f.code == "encoder_jump"]
+            assert jumps and jumps[0].event == "start", (t0, inj, s["hazard_codes"])
+            assert -DT - 1e-9 <= jumps[0].t - when <= 2 * DT + 1e-9, (t0, inj, jumps[0].t - when)
+            assert not [f for f in jumps if f.event == "end"] and res.safe_state[-1]
+            assert not s["buckled"], (t0, inj)
+
+
+def test_encoder_reacquisition_without_a_velocity_sensor_is_bounded_by_the_velocity_limit(
+        ) -> None:
+    """With the velocity lost too, the reading back after a gap is plausible when the knee
+    could have got there at the velocity limit in the elapsed time."""
+    gap = 0.02
+    for step, jumps in ((0.9 * TH.velocity_limit_rad_s * gap, False),
+                        (1.5 * TH.velocity_limit_rad_s * (gap + DT), True)):
+        sup = SafetySupervisor(CFG, DT)
+        sup.check(0.0, 0.3, 0.3, 0.0, 0.0)
+        n = int(round(gap / DT))
+        for k in range(1, n + 1):
+            sup.check(k * DT, 0.3, math.nan, math.nan, 0.0)
+        sup.check((n + 1) * DT, 0.3, 0.3 + step, 0.0, 0.0)
+        assert ("encoder_jump" in sup.active_codes) is jumps, step
+
+
+def test_overload_recovery_is_earned_under_load_at_every_phase_of_a_cycle() -> None:
+    """Issue 21 item 2: a tripled load (1 s) injected at twelve phases of a cycle: once
+    detected, the supervisor does not return to normal control while the overload lasts (a
+    foot in the air reads healthy; before, 13 of 30 phases resumed and the next landing at ~3
+    body weights came under normal control), and it does return after it, within the next
+    loaded stance."""
+    fk = FAULT_KINDS["overload"]
+    for t0 in _cycle():
+        res, s = run_closed_loop(None, None, None, max_duration_s=t0 + 4.0,
+                                 injections=[Injection("overload", t0, fk.duration_s, "")])
+        starts = [f for f in res.faults if f.code == "sensor_out_of_range"
+                  and f.event == "start"]
+        assert starts, t0
+        k0, k1 = int(round(starts[0].t * 100)), int(round((t0 + fk.duration_s) * 100))
+        assert res.safe_state[k0:k1].all(), (t0, "normal control under the overload")
+        back = np.flatnonzero(~res.safe_state[k1:])
+        assert back.size and back[0] / 100.0 <= 1.5, (t0, back[:1])
+        assert not s["buckled"], t0
+
+
+def test_a_load_fault_does_not_end_in_the_air() -> None:
+    """The supervisor alone: an overload on the prosthetic heel, then the foot in the air
+    with healthy frames for 2 s - still active; then a plausible stance - it ends after
+    load_fault_recovery_s."""
+    sup = SafetySupervisor(CFG, DT)
+    sup.calibrated((0.0, 0.0, 0.0, 0.0), 1.0)
+    t = 0.0
+    k = 0
+
+    def frames(raw: tuple[float, float, float, float], s: float) -> None:
+        nonlocal t, k
+        for _ in range(int(round(s / DT))):
+            if k % 10 == 0:
+                sup.frame(t, t, raw)
+            sup.check(t, 0.05, 0.05, 0.0, 0.0)
+            k += 1
+            t = k * DT
+
+    frames((0.3, 0.3, 0.5, 0.5), 0.2)
+    frames((0.3, 0.3, 3.5, 0.5), 0.05)  # above the range: a load fault
+    assert "sensor_out_of_range" in sup.active_codes
+    frames((0.6, 0.6, 0.0, 0.0), 2.0)    # the prosthetic foot in the air, healthy
+    assert "sensor_out_of_range" in sup.active_codes and sup.safe
+    frames((0.3, 0.3, 0.4, 0.4), TH.load_fault_recovery_s - 0.02)
+    assert "sensor_out_of_range" in sup.active_codes
+    frames((0.3, 0.3, 0.4, 0.4), 0.05)
+    assert "sensor_out_of_range" not in sup.active_codes
+
+
+def test_max_flexion_under_load_is_the_control_periods_maximum(tmp_path: Path) -> None:
+    """Issue 21 item 5: summary.json's knee_max_flexion_under_load_deg is the largest flexion
+    over the log's control periods (1 kHz), not over the pressure samples' last periods
+    (100 Hz, which miss what happens between two samples: a load that crosses the
+    threshold in the middle of one, a peak between two). Body masses that put the load
+    threshold at different instants of the loading and the unloading, and a dead motor at
+    three phases of a cycle (before: 0.75 deg under-reported at 45 kg, 0.51 at 95 kg)."""
+    from kneectl.evaluation.buckle import BUCKLE_LOAD_SHARE
+    from kneectl.runtime.log import read_log
+
+    runs: list[tuple[float, Injection | None]] = [(m, None) for m in (45.0, 65.0, 95.0)]
+    runs += [(83.0, Injection("motor_dead", t0, 1.0, "motor")) for t0 in _cycle()[::4]]
+    for i, (mass, inj) in enumerate(runs):
+        out = tmp_path / str(i)
+        _, s = run_closed_loop(None, mass, None, max_duration_s=14.0,
+                               injections=[inj] if inj else None, out=out)
+        tab = read_log(out)
+        knee = np.degrees(tab.column("knee_true_rad").to_numpy())
+        grf = tab.column("grf_vertical_n").to_numpy()
+        want = float(np.max(knee[np.nan_to_num(grf) >= BUCKLE_LOAD_SHARE * mass * 9.81]))
+        assert s["knee_max_flexion_under_load_deg"] == round(want, 2), (mass, inj, want)

@@ -105,8 +105,60 @@ def test_truncated_wfdb(tmp_path: Path, gaitndd_fixture: Path) -> None:
         if suffix == ".let":
             data = data[:3000]
         (tmp_path / src.name).write_bytes(data)
-    with pytest.raises(InputError, match="control1_30s.hea"):
+    # the file's size against its header (wfdb's own message was a numpy broadcast)
+    with pytest.raises(InputError, match=r"control1_30s.hea: signal file control1_30s.let has "
+                                         r"3000 bytes, .* need \d+ \(truncated\?\)"):
         read_recording(tmp_path / gaitndd_fixture.name)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("", "the WFDB header is empty"), ("# only a comment\n", "the WFDB header is empty"),
+    ("rec\n",
+     "the WFDB header's record line 'rec' needs a record name and a signal count"),
+    ("rec 2 300 9000\nrec.let 212 3000 12 0 0 0 0 left\n",
+     "the WFDB header declares 2 signals but describes 1"),
+])
+def test_malformed_wfdb_header(tmp_path: Path, text: str, message: str) -> None:
+    """An empty .hea had given "list index out of range" (issue 21, item 10)."""
+    p = tmp_path / "rec.hea"
+    p.write_text(text)
+    with pytest.raises(InputError, match=f"rec.hea: {message}"):
+        read_recording(p)
+
+
+def test_gaitpdb_time_in_milliseconds_is_refused(tmp_path: Path,
+                                                 sample_lines: list[str]) -> None:
+    """gaitpdb time in ms had been blamed on prm.toml's filter cut-off (issue 21, item 10)."""
+    lines = []
+    for ln in sample_lines[:1000]:
+        parts = ln.split()
+        parts[0] = repr(float(parts[0]) * 1000.0)
+        lines.append("\t".join(parts))
+    p = _write_lines(tmp_path / "ms.txt", lines)
+    with pytest.raises(InputError, match=r"ms.txt: column 'time \(column 1\)' steps by 10 per "
+                                         r"frame, which is not seconds"):
+        read_recording(p, "gaitpdb")
+
+
+@pytest.mark.parametrize(("value", "hint"), [(1e30, False), (60.0, True), (-5.0, True)])
+def test_an_implausible_knee_angle_is_refused(tmp_path: Path, value: float, hint: bool) -> None:
+    """A 1e30 knee_angle column had been ignored without a word (issue 21, item 10); one in
+    degrees is named as such."""
+    t = np.arange(1000) * 0.01
+    p = _frames_csv(tmp_path / "k.csv", t)
+    lines = p.read_text().splitlines()
+    lines[0] += ",knee_angle"
+    for i in range(1, len(lines)):
+        lines[i] += "," + (repr(value) if i > 300 else "0.1")
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"k.csv: channel 'knee_angle' is .* rad at frame 300 "
+                                         r"\(t = 3.0000 s; 700 in all\), outside the -0.7 to "
+                                         r"2.7 rad") as e:
+        read_recording(p)
+    assert ("in degrees?" in str(e.value)) is hint
+    lines = [ln.rsplit(",", 1)[0] + ",0.5" if i else ln for i, ln in enumerate(lines)]
+    p.write_text("\n".join(lines) + "\n")
+    assert read_recording(p).channel("knee_angle")[500] == 0.5  # a plausible one is read
 
 
 def _frames_csv(path: Path, t: np.ndarray, header_t: str = "t") -> Path:

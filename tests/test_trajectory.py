@@ -1047,13 +1047,43 @@ def test_a_first_step_with_the_prosthesis_from_standing_swings(table: CompiledTa
         return out
 
     fr = stand_then_lift(1.5)
-    lift = fr[10]
+    first = 10  # the contact's end
+    assert not fr[first - 1].flags & SWING_FROM_STANDING
+    lift = fr[first]
     assert lift.flags & SWING_FROM_STANDING and lift.cycle_fraction == pytest.approx(0.6)
-    swing = fr[10:40]
+    swing = fr[first:40]
     assert all(o.flags & SWING_FROM_STANDING for o in swing)
     assert swing[-1].cycle_fraction > 0.6  # the clock runs without a cadence
-    assert max(o.knee_angle_deg for o in swing) > fr[9].knee_angle_deg + 10.0
+    assert max(o.knee_angle_deg for o in swing) > fr[first - 1].knee_angle_deg + 10.0
     assert fr[40].flags & STRIKE_FROM_LOAD and fr[40].cycle_fraction == 0.0
     for rate in (0.0, -0.8, nan):
         fr = stand_then_lift(rate)
         assert all(o.flags & NO_GAIT_EVENT and o.cycle_fraction == 0.0 for o in fr), rate
+    # the PRM's contact still on (it may end 50-100 ms after the load after a long stance):
+    # the swing starts where the insole reads the foot all but unloaded (first_step_off_load)
+    # with the thigh swinging forward within toe_off_thigh_window_s of that; a foot resting on
+    # the floor lightly (asymmetric standing: 0.15 of the load) or unloaded for longer, with
+    # the thigh then moving forward (a lean, a reach), starts none (red team)
+    def lagging(loads: list[float], rates: list[float]) -> list[TGOutput]:
+        tg = _gate_tg(table)
+        for _ in range(50):
+            tg.step(por, False, nan, None, (True, True), 0.5, 0.0)
+        return [tg.step(por, False, nan, None, (True, True), ld, r)
+                for ld, r in zip(loads, rates, strict=True)]
+
+    fr = lagging([0.3, 0.1, 0.04, 0.0, 0.0], [1.5] * 5)
+    assert [bool(o.flags & SWING_FROM_STANDING) for o in fr] == [False, False, True, True, True]
+    for rest in (0.15, 0.0):
+        loads = [rest] * 300 + [rest] * 5
+        fr = lagging(loads, [0.0] * 300 + [0.5] * 5)  # a 3 s rest, then the thigh forward
+        assert not any(o.flags & SWING_FROM_STANDING for o in fr), rest
+    # a foot that leaves (the PRM's contact ends) still loaded above toe_off_load starts
+    # none, unloaded it starts at the contact's end
+    for load, swings in ((0.3, False), (0.15, True)):
+        tg = _gate_tg(table)
+        for _ in range(50):
+            tg.step(por, False, nan, None, (True, True), 0.5, 1.5)
+        fr = [tg.step(por, False, nan, None, (True, True), 0.5, 1.5) for _ in range(5)]
+        fr += [tg.step(por, False, nan, None, (False, True), load, 1.5) for _ in range(5)]
+        assert not any(o.flags & SWING_FROM_STANDING for o in fr[:5])
+        assert bool(fr[5].flags & SWING_FROM_STANDING) is swings, load

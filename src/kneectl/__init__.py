@@ -4,7 +4,8 @@ Layers, with imports pointing one way only (see ``docs/architecture.md``)::
 
     sensing -> recognition -> trajectory -> regulation -> plant (actuation)
 
-``runtime``, ``cli`` and ``analysis`` sit above and compose the layers.
+``runtime``, ``evaluation``, ``reports``, ``apps`` and ``cli`` sit above and compose the
+layers.
 """
 
 __version__ = "0.1.0"

@@ -3,5 +3,6 @@
 
 Imports everything below it (runtime, datasets, evaluation, reports); imported only by
 :mod:`kneectl.cli`, which parses the command line and calls one function here. May use the
-analysis extras (scipy, matplotlib, pyarrow, dask), imported lazily.
+extras' packages (matplotlib, scipy, wfdb, ezc3d, dask...; see :mod:`kneectl._extras`), imported
+lazily.
 """

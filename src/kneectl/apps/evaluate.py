@@ -25,9 +25,14 @@ from typing import Any
 import numpy as np
 
 from kneectl.errors import InputError, KneectlError
+from kneectl.evaluation.references import score_columns
 
 MODES = ("recognize", "trajectory", "loop")
 SUFFIXES = (".txt", ".hea", ".csv", ".parquet", ".pq", ".c3d")
+LOOP_COLUMNS = ("buckled", "knee_max_flexion_under_load_deg",
+                "knee_max_flexion_while_flexing_under_load_deg",
+                "knee_held_flexed_under_load_s", "swings",
+                "knee_swing_peak_flexion_median_deg")
 
 
 def _wfdb_signals_present(hea: Path) -> bool:
@@ -102,8 +107,11 @@ def _r(v: Any, nd: int = 3) -> float | None:
 
 
 def evaluate_one(path: str, mode: str = "recognize", nan_policy: str = "hold",
-                 time_unit: str = "s") -> dict[str, Any]:
-    """One recording's row (see the module docstring); never raises."""
+                 time_unit: str = "s", mass_kg: float | None = None,
+                 side: str | None = None) -> dict[str, Any]:
+    """One recording's row (see the module docstring); never raises. ``mass_kg``, ``side``:
+    the body mass and prosthetic side of the trajectory and loop modes (default: the file's
+    mass or 70 kg, prm.toml's side)."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {"path": str(path), "ok": False, "error": None}
     try:
@@ -134,20 +142,31 @@ def evaluate_one(path: str, mode: str = "recognize", nan_policy: str = "hold",
             "unavailable_events": len(s["unavailable_events"]),
             "warnings": " | ".join(s["warnings"]),
         })
+        row.update(score_columns(Path(path), run))
         if mode == "trajectory":
             from kneectl.apps.trajectory import run_trajectory
 
-            tr = run_trajectory(Path(path), None, "right", None, None, time_unit=time_unit)
+            tr = run_trajectory(Path(path), None, side or run.config.prosthetic_side, None,
+                                None, time_unit=time_unit)
             a = tr.out["knee_angle_deg"]
             row["tg_knee_angle_range_deg"] = _r(np.nanmax(a) - np.nanmin(a), 2)
         elif mode == "loop":
             from kneectl.evaluation.closed_loop import run_closed_loop
+            from kneectl.recognition.config import load_prm_config
 
             ch = run.recording.channels
             leg = "walking" if {"L_total", "R_total"} <= set(ch) else "rig"
-            _, ls = run_closed_loop(Path(path), None, None, leg=leg)
-            row.update({"loop_leg": leg, "knee_rms_error_deg": ls["knee_rms_error_deg"],
-                        "faults": len(ls["faults"]), "safe_state_s": ls["safe_state_s"]})
+            prm = load_prm_config()
+            if side is not None:
+                prm = prm.model_copy(update={"prosthetic_side": side})
+            _, ls = run_closed_loop(Path(path), mass_kg, None, leg=leg, prm=prm,
+                                    time_unit=time_unit,
+                                    nan_policy="error" if nan_policy == "error" else "hold")
+            row.update({"loop_leg": leg, "prosthetic_side": ls.get("prosthetic_side"),
+                        "body_mass_kg": ls.get("body_mass_kg"),
+                        "knee_rms_error_deg": ls["knee_rms_error_deg"],
+                        "faults": len(ls["faults"]), "safe_state_s": ls["safe_state_s"],
+                        **{k: ls[k] for k in LOOP_COLUMNS}})
         row["ok"] = True
     except KneectlError as exc:
         row["error"] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -161,21 +180,22 @@ def evaluate_one(path: str, mode: str = "recognize", nan_policy: str = "hold",
 def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
              scheduler: str | None = None,
              progress: Callable[[dict[str, Any]], None] | None = None,
-             nan_policy: str = "hold", time_unit: str = "s") -> list[dict[str, Any]]:
+             nan_policy: str = "hold", time_unit: str = "s", mass_kg: float | None = None,
+             side: str | None = None) -> list[dict[str, Any]]:
     """Rows for ``files`` in their order (see the module docstring for scheduling)."""
     if mode not in MODES:
         raise InputError(f"unknown mode '{mode}' (known: {', '.join(MODES)})")
     rows: dict[str, dict[str, Any]] = {}
     if workers == 0 and scheduler is None:
         for f in files:
-            rows[str(f)] = evaluate_one(str(f), mode, nan_policy, time_unit)
+            rows[str(f)] = evaluate_one(str(f), mode, nan_policy, time_unit, mass_kg, side)
             if progress is not None:
                 progress(rows[str(f)])
         return [rows[str(f)] for f in files]
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise InputError("parallel evaluation needs 'dask[distributed]' (pip install "
+        raise InputError("parallel evaluation needs dask and distributed (pip install "
                          "'kneectl[parallel]'), or use --workers 0") from None
     import logging
     import warnings
@@ -198,7 +218,7 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
             client = Client(cluster)
         with client:
             futures = {client.submit(evaluate_one, str(f), mode, nan_policy, time_unit,
-                                     pure=False): str(f) for f in files}
+                                     mass_kg, side, pure=False): str(f) for f in files}
             for fut in as_completed(futures):
                 p = futures[fut]
                 try:
@@ -273,8 +293,188 @@ def evaluation_table(rows: list[dict[str, Any]]) -> Any:
     return table.replace_schema_metadata(meta)
 
 
+LENGTH_CLASSES = ((15.0, "trial < 15 s"), (60.0, "15 s-1 min"), (180.0, "1-3 min"),
+                  (600.0, "3-10 min"), (float("inf"), "> 10 min"))
+
+
+def dataset_of(path: Path, root: Path) -> str:
+    """The dataset folder of ``path``: its first folder below ``root`` (the files' common
+    folder), else ``root`` itself; a PhysioNet ``raw`` folder stands for its parent."""
+    rel = path.relative_to(root).parts
+    folder = root / rel[0] if len(rel) > 1 else root
+    return folder.parent.name if folder.name.lower() == "raw" else folder.name
+
+
+def kind_of(row: dict[str, Any]) -> str:
+    """A row's kind: format, length class (:data:`LENGTH_CLASSES`) and trial type (a file name's
+    leading word before ``_``, biomechZoo's ``Turn_``/``Straight_``/``Static_``)."""
+    import re
+
+    dur = row.get("duration_s")
+    m = re.match(r"([A-Za-z]+)_", Path(str(row["path"])).name)
+    if dur is None or row.get("format") is None:
+        return ", ".join(["not read"] + ([m[1]] if m else []))
+    length = next(lab for lim, lab in LENGTH_CLASSES if dur < lim)
+    return ", ".join([str(row["format"]), length] + ([m[1]] if m else []))
+
+
+def groups(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Rows by group ``dataset / kind`` (one summary line each), in first-seen order."""
+    import os
+
+    paths = [Path(str(r["path"])).resolve() for r in rows]
+    if not paths:
+        return {}
+    root = Path(os.path.commonpath([p.parent for p in paths]))
+    out: dict[str, list[dict[str, Any]]] = {}
+    for r, p in zip(rows, paths, strict=True):
+        out.setdefault(f"{dataset_of(p, root)} / {kind_of(r)}", []).append(r)
+    return out
+
+
+def group_scores(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """A group's pooled figures (:func:`kneectl.evaluation.events.pool` over its scored rows'
+    matches), its worst record by recall and its cadence range."""
+    from kneectl.evaluation.events import pool, worst
+    from kneectl.evaluation.references import match_from_json
+
+    ok = [r for r in rows if r.get("ok")]
+    cad = [float(r["cadence_steps_per_min"]) for r in ok
+           if r.get("cadence_steps_per_min") is not None]
+    g: dict[str, Any] = {"recordings": len(rows), "ok": len(ok), "cadence": cad}
+    scored = [r for r in ok if r.get("strike_match")]
+    g["scored"] = len(scored)
+    if not scored:
+        return g
+    name = {id(r): Path(str(r["path"])).stem for r in scored}
+    prm = [m for r in scored if (m := match_from_json(r["strike_match"], name[id(r)]))]
+    base = [m for r in scored if (m := match_from_json(r["baseline_match"], name[id(r)]))]
+    g["references"] = sorted({str(r["reference"]) for r in scored})
+    g["prm"], g["baseline"] = pool(prm), pool(base)
+    scorable = [m for m in prm if m.n_reference and m.n_detected]
+    g["worst"] = worst(scorable, "recall") if scorable else None
+    err = [float(r["cadence_error_steps_per_min"]) for r in scored
+           if r.get("cadence_error_steps_per_min") is not None]
+    g["cadence_error"] = err
+    return g
+
+
+def _pct(x: float) -> str:
+    return "-" if x != x else f"{100 * x:.2f} %"
+
+
+def _ms(x: float) -> str:
+    return "-" if x != x else f"{1000 * x:.1f}"
+
+
+def group_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """One Markdown table row per group (see :func:`groups`)."""
+    out = ["| group | recordings (ok) | scored | reference | PRM recall | PRM precision | "
+           "median abs dt (ms) | worst record (recall) | baseline recall / precision | "
+           "cadence (steps/min), median (range) | cadence error, median abs / largest abs "
+           "(steps/min) |", "|" + "---|" * 11]
+    for key, rs in groups(rows).items():
+        g = group_scores(rs)
+        cad = g["cadence"]
+        cad_txt = (f"{np.median(cad):.1f} ({min(cad):.1f}-{max(cad):.1f})" if cad else "-")
+        if not g["scored"]:
+            out.append(f"| {key} | {g['recordings']} ({g['ok']}) | 0 | - | - | - | - | - | - | "
+                       f"{cad_txt} | - |")
+            continue
+        p, b, w = g["prm"], g["baseline"], g["worst"]
+        err = np.abs(g["cadence_error"])
+        err_txt = f"{np.median(err):.2f} / {np.max(err):.2f}" if err.size else "-"
+        w_txt = f"{w.record} ({_pct(w.recall)})" if w is not None else "-"
+        out.append(
+            f"| {key} | {g['recordings']} ({g['ok']}) | {g['scored']} | "
+            f"{', '.join(g['references'])} | {_pct(p.recall)} | {_pct(p.precision)} | "
+            f"{_ms(p.median_abs_dt_s)} | {w_txt} | {_pct(b.recall)} / {_pct(b.precision)} | "
+            f"{cad_txt} | {err_txt} |")
+    return out
+
+
+def loop_group_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The loop mode's figures, one Markdown table row per group."""
+    out = ["| group | runs | buckled | largest flexion while flexing under load (deg), record "
+           "| largest flexion under load (deg) | swing peak flexion, median of the runs' "
+           "medians (range) (deg) | knee RMS error, median (deg) |", "|" + "---|" * 7]
+
+    def vals(rs: list[dict[str, Any]], k: str) -> list[tuple[float, dict[str, Any]]]:
+        return [(float(r[k]), r) for r in rs if r.get(k) is not None]
+
+    for key, rs in groups(rows).items():
+        ok = [r for r in rs if r.get("ok")]
+        if not ok:
+            continue
+        flex = vals(ok, "knee_max_flexion_while_flexing_under_load_deg")
+        under = vals(ok, "knee_max_flexion_under_load_deg")
+        swing = [v for v, _ in vals(ok, "knee_swing_peak_flexion_median_deg")]
+        rms = [v for v, _ in vals(ok, "knee_rms_error_deg")]
+        fw = max(flex, key=lambda x: x[0]) if flex else None
+        out.append(
+            f"| {key} | {len(ok)} | {sum(bool(r.get('buckled')) for r in ok)} | "
+            + (f"{fw[0]:.1f}, {Path(str(fw[1]['path'])).stem}" if fw else "-") + " | "
+            + (f"{max(v for v, _ in under):.1f}" if under else "-") + " | "
+            + (f"{np.median(swing):.1f} ({min(swing):.1f}-{max(swing):.1f})" if swing else "-")
+            + " | " + (f"{np.median(rms):.2f}" if rms else "-") + " |")
+    return out
+
+
+def record_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """One Markdown table row per scored record."""
+    out = ["| record | reference | reference strikes | recall | precision | median abs dt (ms) "
+           "| cadence error (steps/min) | baseline recall / precision |", "|" + "---|" * 8]
+    for r in rows:
+        if not r.get("strike_match"):
+            continue
+        ind = "" if r.get("reference_independent") else " (PRM input)"
+
+        def f(k: str, spec: str = ".2f", scale: float = 1.0, r: dict[str, Any] = r) -> str:
+            v = r.get(k)
+            return "-" if v is None else format(scale * float(v), spec)
+
+        out.append(f"| {Path(str(r['path'])).name} | {r['reference']}{ind} | "
+                   f"{r['reference_strikes']} | {f('recall', '.2f', 100)} % | "
+                   f"{f('precision', '.2f', 100)} % | {f('median_abs_dt_ms', '.1f')} | "
+                   f"{f('cadence_error_steps_per_min', '+.2f')} | "
+                   f"{f('baseline_recall', '.2f', 100)} % / "
+                   f"{f('baseline_precision', '.2f', 100)} % |")
+    return out
+
+
+def score_text(rows: list[dict[str, Any]]) -> list[str]:
+    """The terminal's lines: each scored record, then each group's pooled figures."""
+    out = []
+    for r in rows:
+        if not r.get("strike_match"):
+            continue
+
+        def pc(k: str, r: dict[str, Any] = r) -> str:
+            return "-" if r.get(k) is None else f"{100 * float(r[k]):.2f} %"
+
+        err = r.get("cadence_error_steps_per_min")
+        dt = r.get("median_abs_dt_ms")
+        out.append(f"{Path(str(r['path'])).name}: recall {pc('recall')}, precision "
+                   f"{pc('precision')}, median |dt| {'-' if dt is None else f'{dt:.1f}'} ms, "
+                   f"cadence error {'-' if err is None else f'{err:+.2f}'} steps/min "
+                   f"({r['reference']}{'' if r.get('reference_independent') else ', PRM input'}"
+                   f"; baseline {pc('baseline_recall')} / {pc('baseline_precision')})")
+    for key, rs in groups(rows).items():
+        g = group_scores(rs)
+        if not g["scored"]:
+            continue
+        p, b, w = g["prm"], g["baseline"], g["worst"]
+        out.append(f"{key}: {g['scored']} scored, pooled recall {_pct(p.recall)}, precision "
+                   f"{_pct(p.precision)}, median |dt| {_ms(p.median_abs_dt_s)} ms; worst "
+                   + (f"{w.record} ({_pct(w.recall)})" if w is not None else "-")
+                   + f"; baseline {_pct(b.recall)} / {_pct(b.precision)}")
+    return out
+
+
 def summary_markdown(rows: list[dict[str, Any]], skipped: list[str], mode: str,
                      wall_s: float, workers: int, scheduler: str | None) -> str:
+    from kneectl.evaluation.prm_tuning import BASELINE_THRESHOLD, MATCH_S
+
     ok = [r for r in rows if r.get("ok")]
     bad = [r for r in rows if not r.get("ok")]
     where = f"scheduler {scheduler}" if scheduler else (
@@ -284,16 +484,33 @@ def summary_markdown(rows: list[dict[str, Any]], skipped: list[str], mode: str,
              f"time, {where}.", ""]
     if skipped:
         lines += [f"Skipped in folders: {', '.join(skipped)}.", ""]
-    cad = [r["cadence_steps_per_min"] for r in ok if r.get("cadence_steps_per_min") is not None]
-    if cad:
-        lines += [f"Cadence (steps/min): median {np.median(cad):.1f}, range "
-                  f"{min(cad):.1f}-{max(cad):.1f} over {len(cad)} recordings.", ""]
+    if ok:
+        lines += [
+            "## By group", "",
+            "Groups: dataset folder / format, length, trial type. Heel strikes matched "
+            f"one-to-one within {1000 * MATCH_S:.0f} ms (`kneectl.evaluation.events`, as in "
+            "docs/validation.md) against the reference each file carries "
+            "(`kneectl.evaluation.references`); pooled over the group's scored records. "
+            "Baseline: a fixed threshold on the normalized heel pressure "
+            f"({BASELINE_THRESHOLD:g} of the standing total) on the same records and feet. "
+            "Cadence error: the PRM's cadence minus the reference's.", ""]
+        lines += group_lines(rows) + [""]
+        rec = record_lines(rows)
+        if len(rec) > 2:
+            lines += ["## Scored records", ""] + rec + [""]
     by_fmt: dict[str, int] = {}
     for r in ok:
         by_fmt[str(r.get("format"))] = by_fmt.get(str(r.get("format")), 0) + 1
     if by_fmt:
         lines += ["| format | recordings |", "|---|---|"]
         lines += [f"| {k} | {v} |" for k, v in sorted(by_fmt.items())] + [""]
+    if mode == "loop" and ok:
+        from kneectl.evaluation.closed_loop import buckle_criterion
+
+        n_b = sum(bool(r.get("buckled")) for r in ok)
+        lines += ["## Closed loop by group", "",
+                  f"{n_b} of {len(ok)} runs buckled (a buckle: {buckle_criterion()}).", ""]
+        lines += loop_group_lines(rows) + [""]
     if bad:
         lines += ["## Failed", "", "| recording | error |", "|---|---|"]
         lines += [f"| {r['path']} | {str(r.get('error')).replace('|', '/')} |" for r in bad]

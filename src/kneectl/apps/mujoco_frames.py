@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kneectl._extras import have, install_hint
+
 FRAMES = 8            # frames in the strip
 WIDTH, HEIGHT = 320, 400
 
@@ -25,6 +27,8 @@ WIDTH, HEIGHT = 320, 400
 def render_strip(snapshots: Path, png: Path, timeout_s: float = 120.0) -> str | None:
     """Render ``snapshots`` into ``png`` in a child process; None on success, else the
     reason there are no pictures (one line)."""
+    if not have("matplotlib"):
+        return f"no pictures: they need matplotlib ({install_hint('matplotlib')})"
     env = dict(os.environ)
     if "MUJOCO_GL" not in env and not env.get("DISPLAY"):
         env["MUJOCO_GL"] = "osmesa"

@@ -13,29 +13,34 @@ from typing import Any
 
 import numpy as np
 
+from kneectl._extras import have
 from kneectl._io import atomic_write_bytes
 from kneectl.evaluation.closed_loop import LoopResult
 
-__all__ = ["write_run"]
+__all__ = ["FIGURES", "write_run"]
+
+FIGURES = ("loop.png", "report.html")  # drawn with matplotlib (kneectl[plots])
 
 
 def write_run(res: LoopResult, summary: dict[str, Any], out: Path,
               window: tuple[float, float] | None = None) -> list[Path]:
     """Add the tracking figures to ``out/summary.json``, draw ``out/loop.png`` and write the
     gait report ``out/report.html`` (zoom ``window`` in s; the log, ``faults.jsonl`` and
-    ``run.json`` are the runtime's)."""
+    ``run.json`` are the runtime's). Without matplotlib (``kneectl[plots]``) the figures are
+    not drawn: ``summary.json`` only (:data:`FIGURES` are then missing from the list)."""
+    written = [out / "loop.parquet", out / "faults.jsonl", out / "run.json"]
+    atomic_write_bytes(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    written.append(out / "summary.json")
+    if not have("matplotlib"):
+        return written
     from kneectl.apps.run_report import run_report_html
 
-    written = []
-    for name, data in (("summary.json", (json.dumps(summary, indent=2) + "\n").encode()),
-                       ("loop.png", _plot(res))):
-        path = out / name
-        atomic_write_bytes(path, data)
-        written.append(path)
+    atomic_write_bytes(out / "loop.png", _plot(res))
+    written.append(out / "loop.png")
     offset = float(res.t[0]) if res.t.size else 0.0
     atomic_write_bytes(out / "report.html", run_report_html(out, window, offset))
     written.append(out / "report.html")
-    return [out / "loop.parquet", out / "faults.jsonl", out / "run.json"] + written
+    return written
 
 
 def _plot(res: LoopResult) -> bytes:

@@ -1,1 +1,2 @@
-"""Command-line interface (``kneectl``); composes the layers, imports the analysis extras."""
+"""Command-line interface (``kneectl``); composes the layers (typer and rich are core
+dependencies; the extras' packages are imported lazily, a missing one named in one line)."""

@@ -11,6 +11,7 @@ usage error, bad option value (click)           ``kneectl CMD: error: <click's m
 bad option value caught by the guard            ``... Invalid value for '--out': ...``     2
 :class:`~kneectl.errors.KneectlError`           ``kneectl: error: <message>``              2
 ``OSError`` naming a file                       ``kneectl: error: FILE: <reason>``         2
+optional package missing (``_extras``)          ``kneectl: error: ... kneectl[EXTRA]``     2
 Ctrl-C (SIGINT)                                 ``kneectl: interrupted (Ctrl-C)``          130
 anything else (a bug)                           ``kneectl: internal error: ...``           1
 ==============================================  =========================================  ====
@@ -59,6 +60,7 @@ from typing import Any
 
 import typer
 
+from kneectl._extras import missing_message
 from kneectl.errors import KneectlError
 
 DEBUG_ENV = "KNEECTL_DEBUG"
@@ -427,6 +429,12 @@ def _run_app(app: typer.Typer, argv: list[str] | None, prog: str) -> int:
     except OSError as exc:
         if exc.filename is not None:
             return _fail(f"{prog}: error: {exc.filename}: {exc.strerror or exc}", 2)
+        return _fail(f"{prog}: internal error: {type(exc).__name__}: {_one_line(str(exc))} "
+                     f"(set {DEBUG_ENV}=1 for the traceback)", 1)
+    except ModuleNotFoundError as exc:
+        missing = missing_message(exc)
+        if missing is not None:  # an extra not installed: say which one brings it
+            return _fail(f"{prog}: error: {missing}", 2)
         return _fail(f"{prog}: internal error: {type(exc).__name__}: {_one_line(str(exc))} "
                      f"(set {DEBUG_ENV}=1 for the traceback)", 1)
     except Exception as exc:

@@ -324,7 +324,7 @@ def run(
         _thigh_note(summary)
         _stopped(summary, out)
         return
-    from kneectl.apps.run import write_run
+    from kneectl.apps.run import FIGURES, write_run
     from kneectl.evaluation.closed_loop import run_closed_loop
 
     with live_status(show) as cb:
@@ -339,8 +339,14 @@ def run(
         win = check_window(win, res.t)
     if device == DeviceKind.mujoco:
         summary["pictures"] = _mujoco_pictures(out)
-    for p in write_run(res, summary, out, win):
+    written = write_run(res, summary, out, win)
+    for p in written:
         typer.echo(f"  wrote {p}")
+    if out / "report.html" not in written:
+        from kneectl._extras import install_hint
+
+        typer.echo(f"kneectl run: note: {', '.join(FIGURES)} not drawn: they need matplotlib "
+                   f"({install_hint('matplotlib')})", err=True)
     if device == DeviceKind.mujoco:
         typer.echo(f"  wrote {out / 'truth.parquet'}")
         _mujoco_note(summary)
@@ -847,12 +853,24 @@ def evaluate(
     time_unit: Annotated[TimeUnit, typer.Option(
         "--time-unit", help="Unit of the CSV/Parquet frame tables' t column (the schema's is "
                             "s; ms is converted).")] = TimeUnit.s,
+    mass: Annotated[float | None, typer.Option(
+        help="Body mass (kg) of the loop mode's runs; default: the file's where it states "
+             "one, else 70 (83 for the bundled sample).", show_default=False)] = None,
+    side: Annotated[Side | None, typer.Option(
+        help="Prosthetic side of the trajectory and loop modes; default: prm.toml's (right).",
+        show_default=False)] = None,
 ) -> None:
     """Many recordings at once, in parallel with Dask.
 
     Writes DIR/evaluation.parquet (one row per recording: format, duration, cadence, strides,
     heel strikes, toe-offs, stride/stance times and symmetry, seconds per portion, the error
     of a file that failed, ...) and DIR/summary.md. One failing file never stops the others.
+    Where a file carries a reference (a gaitndd .ts, gaitpdb's total force, a C3D's EVENT
+    group or plates, a frame table's L_ref_strike/R_ref_strike columns) its row has the
+    PRM's heel-strike recall, precision, median |dt| and cadence error, beside a fixed-
+    threshold baseline; they are printed per record and pooled per group (dataset folder /
+    format, length, trial type) in summary.md. --mode loop adds the buckle, flexion-under-
+    load and swing-peak columns.
     """
     import time
 
@@ -861,11 +879,14 @@ def evaluate(
     )
     from kneectl.apps.evaluate import (
         find_recordings,
+        score_text,
         summary_markdown,
         write_evaluation,
     )
     from kneectl.cli.progress import progress
+    from kneectl.sensing.recording import check_body_mass
 
+    check_body_mass(mass)
     files, skipped = find_recordings(paths)
     if not files:
         raise typer.BadParameter("no recordings found", param_hint="'PATHS'")
@@ -874,9 +895,11 @@ def evaluate(
         step("starting")
         rows = run_eval(files, mode.value, workers, scheduler,
                         lambda row: step(Path(str(row.get("path", ""))).name), nan.value,
-                        time_unit.value)
+                        time_unit.value, mass, None if side is None else side.value)
     wall = time.perf_counter() - t0
     md = summary_markdown(rows, skipped, mode.value, wall, workers, scheduler)
+    for line in score_text(rows):
+        typer.echo(line)
     for p in write_evaluation(rows, md, out):
         typer.echo(f"  wrote {p}")
     n_bad = sum(not r.get("ok") for r in rows)

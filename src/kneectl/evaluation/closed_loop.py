@@ -81,6 +81,10 @@ class LoopResult:
     rate_hz: float = 100.0                       # samples per second
     stop_reason: str = "end_of_input"
     stop_detail: str = ""
+    # every control period (the log's rows): the knee where the period left it (deg) and
+    # the foot's vertical force (N), for the figures a pressure sample would under-report
+    period_knee_deg: np.ndarray | None = None
+    period_grf_n: np.ndarray | None = None
 
     @property
     def controlled(self) -> np.ndarray:
@@ -119,11 +123,16 @@ class LoopResult:
     def max_flexion_under_load_deg(self, body_weight_n: float, share: float = 0.5,
                                    flexing_only: bool = False) -> float:
         """The largest knee flexion (deg) while the foot carries at least ``share`` of the
-        body weight (NaN without a load or when never loaded); with ``flexing_only`` only
-        where the knee is flexing (a knee landing flexed and extending under the load is not
-        giving way)."""
+        body weight (NaN without a load or when never loaded), over every control period when
+        the log's are known (a pressure sample's last period misses the peaks between two
+        samples); with ``flexing_only`` only where the knee is flexing (a knee landing flexed
+        and extending under the load is not giving way), per pressure sample."""
         if self.grf_vertical_n is None or self.t.size < 2:
             return float("nan")
+        if not flexing_only and self.period_knee_deg is not None \
+                and self.period_grf_n is not None:
+            m = np.nan_to_num(self.period_grf_n) >= share * body_weight_n
+            return float(np.max(self.period_knee_deg[m])) if m.any() else float("nan")
         m = np.nan_to_num(self.grf_vertical_n) >= share * body_weight_n
         if flexing_only:
             m &= np.gradient(self.knee_deg) > 0
@@ -183,11 +192,15 @@ def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = 
     # faulty), else the reading at the next period
     true = np.degrees(c["knee_true_rad"][last])
     knee = np.where(np.isfinite(true), true, c["knee_deg"][after])
+    # the same per control period: the simulation's knee, else the next period's reading
+    p_true = np.degrees(c["knee_true_rad"])
+    p_next = np.append(c["knee_deg"][1:], c["knee_deg"][-1:])
+    p_knee = np.where(np.isfinite(p_true), p_true, p_next)
     return LoopResult(c["t"][first], c["portion_code"][last], c["knee_desired_deg"][last],
                       knee, c["knee_torque_flexion_nm"][last], c["safe"][last],
                       step, recs, c["tg_knee_angle_deg"][last], c["thigh_deg"][last],
                       c["grf_vertical_n"][last], c["engaged"][last], c["safe_mode"][last], rate,
-                      stop_reason, stop_detail)
+                      stop_reason, stop_detail, p_knee, c["grf_vertical_n"])
 
 
 

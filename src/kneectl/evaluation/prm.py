@@ -34,11 +34,11 @@ from typing import Any
 import numpy as np
 
 from kneectl.evaluation.events import EventMatch, match_events, pool
+from kneectl.evaluation.prm_tuning import MATCH_S
 from kneectl.recognition.gait_events import MIN_STEP_S, cadence_steps_per_min
 from kneectl.recognition.portion import WALKING_PORTIONS, Portion
 from kneectl.runtime.recognition import RecognitionRun, run_recognition
 
-MATCH_S = 0.05
 MAX_STRIDE_S = 2.0
 
 

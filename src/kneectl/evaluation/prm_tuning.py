@@ -48,6 +48,10 @@ GRID = {"rate_fraction": (0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
 # What the first run of the protocol, without the latency constraint, chose (reported).
 FIRST_RUN_CHOICE = {"rate_fraction": 0.1, "rise_fraction": 0.1, "slope_fraction": 0.03}
 BASELINE_GRID = tuple(round(0.02 * i, 2) for i in range(1, 16))
+BASELINE_THRESHOLD = 0.08
+"""The baseline's threshold as :func:`tune_baseline` chooses it on the tune records (checked
+by a test on ../shared/data), for scoring where the tune records are not at hand
+(``kneectl evaluate``)."""
 
 
 @dataclass(frozen=True)
@@ -90,12 +94,18 @@ class NddRecord:
         return self.run.recording.t
 
 
+def ts_events(ts: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A gaitndd ``.ts`` file's left heel strikes (column 1, elapsed time) and toe-offs (each
+    stride's start, end - stride interval, + its stance time: columns 1, 2 and 8), in s."""
+    table = np.atleast_2d(np.loadtxt(ts))
+    return table[:, 0], table[:, 0] - table[:, 1] + table[:, 7]
+
+
 @cache
 def ndd_record(folder: Path, name: str) -> NddRecord:
-    table = np.loadtxt(folder / f"{name}.ts")
+    strikes, toe_offs = ts_events(folder / f"{name}.ts")
     run = run_recognition(folder / "raw" / f"{name}.hea")
-    # toe-off of each stride: its start (end - stride interval) + its stance time
-    return NddRecord(name, run, table[:, 0], table[:, 0] - table[:, 1] + table[:, 7])
+    return NddRecord(name, run, strikes, toe_offs)
 
 
 def ndd_names(folder: Path) -> list[str]:

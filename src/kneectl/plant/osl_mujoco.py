@@ -32,15 +32,20 @@ configuration is ``kneectl/data/mujoco.toml`` (:class:`MuJoCoConfig`).
   once a stride (phase 0.99) and leaves once (0.68), its load moving from heel to MP; about
   the pattern's angle (``mode = "pattern"``, the earlier scheme) it stayed on its heel and
   unloaded at the sound heel strike. Measured limit: the sound foot still chatters around
-  its toe-off (phase 0.11-0.13) and leaves the floor briefly in its stance (0.61-0.64,
-  0.72-0.78: 5 % flight), the stiff sound leg's servos bouncing on its foot flat. Placing the
-  sound foot's stance targets ``sound_stance_depth_m`` (3.5 cm) below the floor, so that its
-  leg takes the weight in double support and the prosthetic foot unloads before pre-swing,
-  gave kneectl's 30 s run a safe state of 2.9 s (8.5) and PRM prosthetic strikes 0.96 (0.60),
-  but the IK cannot reach such targets (residual 96 mm, the sound knee at its limit): off; a
-  soft pull of the sound knee towards a human's stance curve (``sound_knee_*``) and a
-  periodic smoothing of the tables (``smooth_cycles``) exist, off: they calmed the sound
-  foot under the oracle knee but cost kneectl's strikes or safe state.
+  its toe-off (phase 0.11-0.13). The sound leg is preloaded (``sound_stance_depth_m``,
+  3.5 cm): its servos' set points are the pattern solved again with the sound foot's stance
+  targets that far below the floor (:attr:`WalkPattern.setpoints`; the pattern itself keeps
+  them on the floor, which the feet reach within 2 cm), so that the sound leg presses into
+  the floor and takes the weight in double support and the prosthetic foot unloads before
+  pre-swing. Without it the sound foot bounced at some of its strikes, the prosthetic foot
+  still carried ~1 body weight into pre-swing, the human's hip flexed the knee under load and
+  the safe state that followed landed the swinging foot mid-swing (kneectl's 30 s run: safe
+  state 8.5 s, PRM prosthetic strikes 0.60; with it, mujoco.toml's comments). Measured limit:
+  the preloaded sound knee is straight through its stance (a vaulting sound leg, which
+  transfemoral walkers do use, but not the 15 deg loading response of a human knee); a soft
+  pull of the sound knee towards a human's stance curve (``sound_knee_*``) and a periodic
+  smoothing of the tables (``smooth_cycles``) exist, off: they calmed the sound foot under
+  the oracle knee but cost kneectl's strikes or safe state.
 
 **The sensor frame** carries what the real OSL with insoles gives (``[insoles]``, ``[sensors]``,
 noise from ``random.Random(seed)``): heel and MP pressures of both feet at 100 Hz (each foot
@@ -114,7 +119,7 @@ class ModelSection(StrictModel):
     path: str = "models/legacy/osl/myolegs_osl.xml"
     timestep_s: float = Field(default=0.001, gt=0, le=0.01)
     integrator: str = "implicitfast"
-    foot_contact_timeconst_s: float = Field(default=0.02, ge=0.002, le=0.2)
+    foot_contact_timeconst_s: float = Field(default=0.04, ge=0.002, le=0.2)
     settle_s: float = Field(default=0.3, ge=0.0, le=5.0)
 
 
@@ -144,11 +149,11 @@ class GaitSection(StrictModel):
     # the sound foot's stance targets this far below the floor (m; 0: on it), reached by
     # sound_depth_in of the cycle after its heel strike: its leg pressed into the floor, it
     # takes the load from the prosthetic one in double support
-    sound_stance_depth_m: float = Field(default=0.0, ge=0, le=0.1)
+    sound_stance_depth_m: float = Field(default=0.035, ge=0, le=0.1)
     sound_depth_in: float = Field(default=0.05, ge=0, lt=0.3)
     knee_knots: list[tuple[float, float]] = Field(
-        default=[(0.0, 3.0), (0.12, 12.0), (0.40, 5.0), (0.60, 8.0), (0.68, 40.0),
-                 (0.75, 60.0), (0.86, 40.0), (0.97, 2.0)], min_length=2)
+        default=[(0.0, 3.0), (0.12, 12.0), (0.40, 5.0), (0.62, 9.0), (0.70, 40.0),
+                 (0.77, 60.0), (0.88, 40.0), (0.98, 2.0)], min_length=2)
 
 
 class ServoSection(StrictModel):
@@ -362,7 +367,10 @@ class WalkPattern:
     prosthetic foot swings, only its heel's forward position is a target and the pelvis is
     pulled softly to ``swing_height_m``.
 
-    The result is kept as tables; :meth:`at` interpolates them linearly (O(1)).
+    The result is kept as tables (``table``, its reach ``residual_m``); the servos follow
+    ``setpoints``, the same pattern preloaded (``sound_stance_depth_m``: solved again with the
+    sound foot's stance targets below the floor; ``preload`` the difference), which :meth:`at`
+    and :meth:`slope` interpolate linearly (O(1)).
     """
 
     def __init__(self, model: Any, qpos: np.ndarray, g: GaitSection, n: int = 100) -> None:
@@ -390,15 +398,38 @@ class WalkPattern:
         self.table = np.empty((n, 1 + len(PATTERN_JOINTS)))
         self._slope: np.ndarray | None = None
         self.residual_m = np.empty(n)
-        x = np.array([g.swing_height_m, 0.0, 0.2, 0.0, 0.2, 0.0])
-        for rep in range(2):  # the second lap starts from a converged cycle
-            for k in range(n):
-                x, r = self._solve(k / n, x)
-                if rep:
-                    self.table[k] = x
-                    self.residual_m[k] = float(np.max(np.abs(r)))
+        self._depth_m = 0.0  # the sound foot's stance targets on the floor
+        self._solve_table(self.table, self.residual_m)
         if g.smooth_cycles > 0:
             self.table = _smooth_periodic(self.table, g.smooth_cycles * n)
+        # what the servos and the pelvis guide follow (at, slope, dz_dphase): the pattern, or
+        # with sound_stance_depth_m the same pattern solved for the sound foot's stance
+        # targets that far below the floor - a position servo presses its foot into a
+        # surface only with a set point beyond it. The pattern (table, residual_m) keeps the
+        # targets on the floor, which its feet can reach (preload: the difference)
+        self.setpoints = self.table
+        if g.sound_stance_depth_m > 0:
+            self._depth_m = g.sound_stance_depth_m
+            self.setpoints = np.empty_like(self.table)
+            self._solve_table(self.setpoints, np.empty(n))
+            self._depth_m = 0.0
+            if g.smooth_cycles > 0:
+                self.setpoints = _smooth_periodic(self.setpoints, g.smooth_cycles * n)
+
+    @property
+    def preload(self) -> np.ndarray:
+        """The set points' offset from the pattern (:meth:`at`'s columns; 0 without
+        ``sound_stance_depth_m``)."""
+        return self.setpoints - self.table
+
+    def _solve_table(self, table: np.ndarray, residual_m: np.ndarray) -> None:
+        x = np.array([self.g.swing_height_m, 0.0, 0.2, 0.0, 0.2, 0.0])
+        for rep in range(2):  # the second lap starts from a converged cycle
+            for k in range(self.n):
+                x, r = self._solve(k / self.n, x)
+                if rep:
+                    table[k] = x
+                    residual_m[k] = float(np.max(np.abs(r)))
 
     def _couple(self) -> None:
         self._couple_into(self.d)
@@ -423,8 +454,8 @@ class WalkPattern:
         swing_r = False
         for f, u in ((0, (ph - 0.5) % 1.0), (1, ph % 1.0)):
             heel, toe, stance = foot_targets(g, u, self.foot_m[f], self.heel_strike_s)
-            if f == 0 and stance and g.sound_stance_depth_m > 0:
-                dz = g.sound_stance_depth_m * sound_depth_share(g, u)
+            if f == 0 and stance and self._depth_m > 0:
+                dz = self._depth_m * sound_depth_share(g, u)
                 heel, toe = (heel[0], heel[1] - dz), (toe[0], toe[1] - dz)
             soft = f == 1 and not stance
             swing_r = swing_r or soft
@@ -462,14 +493,14 @@ class WalkPattern:
     def dz_dphase(self, phase: float) -> float:
         """The pattern's pelvis height's slope (m per cycle) at ``phase``."""
         i = int((phase % 1.0) * self.n)
-        t = self.table
+        t = self.setpoints
         return float(t[(i + 1) % self.n, 0] - t[i % self.n, 0]) * self.n
 
     def slope(self, phase: float) -> np.ndarray:
         """The rates of :meth:`at`'s columns (per cycle) at ``phase``: central differences
         of the tables, interpolated linearly."""
         if self._slope is None:
-            t = self.table
+            t = self.setpoints
             self._slope = (np.roll(t, -1, axis=0) - np.roll(t, 1, axis=0)) * (0.5 * self.n)
         xk = (phase % 1.0) * self.n
         i = int(xk)
@@ -482,7 +513,7 @@ class WalkPattern:
         xk = (phase % 1.0) * self.n
         i = int(xk)
         f = xk - i
-        t = self.table
+        t = self.setpoints
         return t[i % self.n] * (1.0 - f) + t[(i + 1) % self.n] * f
 
 

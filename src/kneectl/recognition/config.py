@@ -37,6 +37,10 @@ class PortionParams(StrictModel):
 class PRMConfig(StrictModel):
     prosthetic_side: Literal["left", "right"] = "right"
     enable_experimental: bool = False
+    enable_curve: bool = False
+    """The curve-walking rules (``curve = true`` in portions.toml: CTW <-> ECW on the pelvis's
+    turning rate). Off unless the TOML says so; the packaged prm.toml turns them on (validated on
+    the biomechZoo turning trials, docs/turns.md)."""
     calibration: CalibrationConfig
     preprocess: PreprocessConfig
     gait_events: ContactParams

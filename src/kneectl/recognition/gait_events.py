@@ -271,7 +271,8 @@ def detect_contacts(params: ContactParams, sampling_rate_hz: float, s: FloatArra
 
         kernel = contact_kernel()
         if kernel is None and fast:
-            raise RuntimeError("the compiled fast path needs numba (pip install numba)")
+            raise RuntimeError("the compiled fast path needs numba "
+                               "(pip install 'kneectl[analysis]')")
     if kernel is not None:
         rbuf = np.empty(n, dtype=np.int64)
         fbuf = np.empty(n, dtype=np.int64)

@@ -17,7 +17,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from kneectl._config import StrictModel, load_model, package_data_path
 from kneectl.errors import ConfigError
@@ -134,6 +134,15 @@ class PortionRule(StrictModel):
     corroborating: list[str] = Field(default_factory=list)
     min_time_in_portion_s: float = Field(default=0.0, ge=0.0)
     experimental: bool = False
+    curve: bool = False
+    """A curve-walking rule: compiled when the PRM's ``enable_curve`` is on (not with
+    ``enable_experimental``)."""
+
+    @model_validator(mode="after")
+    def _one_switch(self) -> PortionRule:
+        if self.experimental and self.curve:
+            raise ValueError("a rule is either experimental or curve, not both")
+        return self
 
     @field_validator("from_", "to")
     @classmethod
@@ -194,9 +203,10 @@ class AvailabilityReport:
 
 
 def compile_rules(table: PortionTable, available_inputs: set[str], sampling_rate_hz: float,
-                  enable_experimental: bool = False,
+                  enable_experimental: bool = False, enable_curve: bool = False,
                   ) -> tuple[list[CompiledRule], AvailabilityReport]:
-    """Resolve each rule's events against the inputs a recording has."""
+    """Resolve each rule's events against the inputs a recording has (``experimental`` rules
+    only with ``enable_experimental``, ``curve`` rules only with ``enable_curve``)."""
     report = AvailabilityReport()
     unavailable = sorted(e for e, need in EVENT_INPUTS.items() if not need <= available_inputs)
     report.unavailable_events = [e for e in unavailable if e not in
@@ -204,7 +214,7 @@ def compile_rules(table: PortionTable, available_inputs: set[str], sampling_rate
     out: list[CompiledRule] = []
     for r in table.rules:
         text = f"{r.from_}->{r.to} [{' '.join(r.when)}]"
-        if r.experimental and not enable_experimental:
+        if (r.experimental and not enable_experimental) or (r.curve and not enable_curve):
             continue
         pos = neg = 0
         ok = True

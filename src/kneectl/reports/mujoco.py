@@ -63,10 +63,18 @@ def run_row(name: str, out: Path, duration_s: float = DURATION_S) -> dict[str, A
 
     if name == "kneectl":
         from kneectl.evaluation.closed_loop import run_closed_loop
+        from kneectl.runtime.replay import replay_run
 
         _res, s = run_closed_loop(None, None, None, device="mujoco", duration_s=duration_s,
                                   out=out)
         s["body"]["safe_state_s"] = s["safe_state_s"]
+        # the run's loop time includes MuJoCo's physics (the device's write steps it); the
+        # controller's own is measured on the run's replay (the logged frames read back, the
+        # same decisions: replay_identical)
+        rep = replay_run(out, out / "replay")
+        rs = json.loads((out / "replay" / "summary.json").read_text())
+        s["compute_us_p50"] = rs["compute_us_p50"]
+        s["replay_identical"] = rep["identical"]
         return s
     if name == "osl-fsm":
         return run_osl_fsm(out, duration_s)
@@ -90,6 +98,7 @@ def row_figures(name: str, s: dict[str, Any]) -> dict[str, Any]:
             "knee_torque_peak_nm": b["knee_torque_peak_nm"],
             "knee_energy_per_stride_j": b["knee_energy_per_stride_j"],
             "compute_us_p50": s.get("compute_us_p50"),
+            "replay_identical": s.get("replay_identical"),
             "knee_rms_vs_setpoint_deg": s.get("knee_rms_error_deg"),
             "raw_threshold_recall": st.get("raw_threshold", {}).get("recall"),
             "raw_threshold_precision": st.get("raw_threshold", {}).get("precision")}
@@ -165,7 +174,10 @@ def render(res: dict[str, Any]) -> str:
         "flexion under a quarter body weight and with the foot off the ground. **energy**: "
         "Popović Eq. 17, sum |M| |dθ| of the applied knee torque, median per stride. "
         "**compute**: the controller's own time per 1 ms period on the machine below "
-        "(kneectl: the whole supervised step; the FSM: its update and torques). **knee RMS**: "
+        "(kneectl: the whole supervised period - a logged frame read, the PRM, TG, regulator "
+        "and supervisor, the command written and logged - measured on the run's bit-exact "
+        "replay, as the run's own loop time includes MuJoCo's physics; the FSM: its update "
+        "and torques). **knee RMS**: "
         "kneectl's measured knee against its own set point while it controls (the FSM has "
         "no set point).",
     ]
@@ -191,9 +203,12 @@ def _reading(res: dict[str, Any]) -> str:
     k, f, lk = rows.get("kneectl"), rows.get("osl-fsm"), rows.get("locked-knee")
     if k is None:
         return ""
-    bars = (not k["fell"] and not k["buckled"] and k["strides"] >= 15
-            and (k["strike_recall"] or 0) >= 0.99 and (k["strike_precision"] or 0) >= 0.99
-            and (k.get("knee_rms_vs_setpoint_deg") or 99) <= 2.0)
+    unmet = [name for name, ok in (
+        ("no fall", not k["fell"]), ("no buckle", not k["buckled"]),
+        (">= 15 strides", k["strides"] >= 15),
+        (">= 0.99 recall and precision within 30 ms",
+         (k["strike_recall"] or 0) >= 0.99 and (k["strike_precision"] or 0) >= 0.99),
+        ("<= 2 deg RMS", (k.get("knee_rms_vs_setpoint_deg") or 99) <= 2.0)) if not ok]
     text = [f"**Reading it.** kneectl: {'no fall' if not k['fell'] else 'a fall'}, "
             f"{'no buckle' if not k['buckled'] else 'a buckle'}, {k['strides']} strides, "
             f"{_f(k['safe_state_s'])} s of {res['duration_s']:g} in the safe state, the PRM's "
@@ -201,14 +216,20 @@ def _reading(res: dict[str, Any]) -> str:
             f"against the simulator's contacts, the knee {_f(k.get('knee_rms_vs_setpoint_deg'))}"
             " deg RMS from its set point: "
             + ("issue 19's bars (no fall or buckle, >= 15 strides, >= 0.99 recall and "
-               "precision, <= 2 deg) are met." if bars else
-               "not yet the walk issue 19 asks for (no fall or buckle, >= 15 strides, >= 0.99 "
-               "recall and precision within 30 ms, <= 2 deg).")]
+               "precision, <= 2 deg) are met." if not unmet else
+               "issue 19's bars are met but for " + ", ".join(unmet) + ".")]
+    raw_p = k.get("raw_threshold_precision")
     if k.get("raw_threshold_recall") is not None:
         text.append(f" The plain 20 N threshold on the same insole scores "
-                    f"{_f(k['raw_threshold_recall'])} / {_f(k['raw_threshold_precision'])} "
-                    "(it shares the reference's 0.2 s gap rule, which a foot touching the "
-                    "floor mid-swing does not pass; the PRM reports such a touch as a strike).")
+                    f"{_f(k['raw_threshold_recall'])} / {_f(raw_p)} (it shares the "
+                    "reference's 0.2 s gap rule, which a foot touching the floor mid-swing "
+                    "does not pass" + ("; the PRM reports such a touch as a strike)."
+                                       if (k["strike_precision"] or 0) < (raw_p or 0)
+                                       else ")."))
+    if k.get("replay_identical") is not None:
+        text.append(" Replayed from its log (kneectl replay), every decision of the run is "
+                    + ("reproduced bit for bit." if k["replay_identical"]
+                       else "not reproduced: the replay differs."))
     if f is not None:
         text.append(f" The OSL FSM: {'a buckle' if f['buckled'] else 'no buckle'}, "
                     f"{f['strides']} strides.")

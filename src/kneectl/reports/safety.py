@@ -55,6 +55,7 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
     cfg = cfg or load_safety_config()
     ss = cfg.safe_state
     lim = cfg.limits
+    th = cfg.thresholds
     gate = load_tg_config().gate
     act = KneeActuator()
     body = AKPModel().body
@@ -107,12 +108,59 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         if code == "motor_thermal":
             rec += (f" and the I²t below {cfg.thresholds.thermal_recover_fraction:g} of its "
                     "budget")
+        if code == "sensor_out_of_range":
+            rec += ("; a load fault (a prosthetic pressure above its range, the load cell's "
+                    "overload; not a biased insole, which the load cell contradicts) only once "
+                    "the foot then carried a plausible "
+                    f"load for {th.load_fault_recovery_s:g} s in a row (earned under load)")
         test = _TESTS.get(code, "test_safety.py::test_injected_fault_is_detected_within_two_"
                                 "periods_held_and_recovered")
         out.append(f"| `{code}` | {_cell(h.cause)} | {_cell(cfg.detection_text(code))} | "
                    f"{_cell(st.format(**fmt))} | {_cell(sw.format(**fmt))} | {rec} | "
                    f"{', '.join(kinds.get(code, [])) or '-'} | {test} |")
+    nf_rec = cfg.hazards["sensor_nonfinite"].recovery_s
     out += [
+        "",
+        "## Faults that end when they end",
+        "",
+        "A fault that is over ends its hazard; one that is still there, or a sensor that is "
+        "broken rather than interrupted, does not (issue 21):",
+        "",
+        f"- **A knee-angle reading lost for a moment** (non-finite for up to "
+        f"{th.encoder_loss_max_s:g} s: a dropped packet, a glitch) is `sensor_nonfinite`, "
+        "not a broken encoder: meanwhile the knee is dead-reckoned from the velocity sensor, "
+        "and the first reading back is re-acquired when it is within "
+        f"{th.encoder_reacquire_rad:g} rad of that estimate (with the velocity lost too: "
+        f"when the knee could have got there at {th.velocity_limit_rad_s:g} rad/s in the "
+        f"elapsed time). The hazard then ends after {nf_rec:g} s of healthy signals and "
+        "normal control resumes in the resume band: the safe state ends at most "
+        f"{nf_rec + 0.5:g} s after the reading is back "
+        "(test_safety.py::test_a_short_encoder_loss_recovers_at_every_phase_of_a_cycle, "
+        "twelve phases of a cycle; before, the reading back after 50 ms in swing, 0.06-0.26 "
+        "rad from the last one, was an `encoder_jump`, latched for the rest of the walk). A "
+        "reading back elsewhere, a gap longer than "
+        f"{th.encoder_loss_max_s:g} s or a step without a gap is `encoder_jump`, latched "
+        "(test_safety.py::test_a_broken_encoder_still_latches).",
+        "- **A load fault is not over in the air**: an overload or a short on the prosthetic "
+        "foot's insole reads healthy once the foot leaves the ground; its "
+        "`sensor_out_of_range` ends only after the healthy time *and* a plausible loaded "
+        f"stance of {th.load_fault_recovery_s:g} s (the load above "
+        f"{lim.loaded_fraction:g}, fresh, every reading in range), so the next landing under "
+        "the fault is met in the safe state (stance lock) and raises it again. Bound: no "
+        "return to normal control while the fault lasts, and back within 1.5 s of its end "
+        "(test_safety.py::test_overload_recovery_is_earned_under_load_at_every_phase_of_a_"
+        "cycle, twelve phases of a cycle; before, 13 of 30 phases resumed during a 1 s "
+        "tripled load). The cost: a user who stays off the foot after a load fault (sitting "
+        "down) keeps the knee locked in extension until the next stance.",
+        "- **Figures over the control periods**: `summary.json`'s "
+        "`knee_max_flexion_under_load_deg` is the largest knee flexion over every control "
+        "period with the foot under load, not over the pressure samples' last periods, which "
+        "missed the periods between two samples (a landing whose load crosses the threshold "
+        "while the knee is still extending from swing: several degrees on the gaitpdb walks, "
+        "docs/validation.md) "
+        "(test_safety.py::test_max_flexion_under_load_is_the_control_periods_maximum). It "
+        "counts a knee extending under load too; the buckle verdict uses the figure while "
+        "flexing, per pressure sample as before.",
         "",
         "## Stance is sacred: the rules that keep a loaded knee straight",
         "",
@@ -203,9 +251,13 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "body (the closed-loop reports count 40 deg or more of it as a buckle: the user "
         "falls); beyond, it collapses onto the flexion stop. docs/stress.md (`make stress`) "
         "shows where the altered recordings get there.",
-        "- **Encoder faults are latched**: after a jump or a freeze the encoder is not trusted "
-        "again until a reset (service); the knee stays locked, its angle dead-reckoned from the "
-        "velocity sensor.",
+        "- **Encoder faults are latched**: after a jump, a freeze or a loss longer than "
+        f"{th.encoder_loss_max_s:g} s the encoder is not trusted again until a reset "
+        "(service); the knee stays locked, its angle dead-reckoned from the velocity sensor. "
+        "A shorter loss is re-acquired against that estimate: a velocity sensor biased by "
+        f"more than {th.encoder_reacquire_rad:g} rad over the gap makes a good reading a jump "
+        "(latched, safe); an encoder that slipped by less than that during a gap is accepted "
+        "with its offset.",
         "- **Loads beyond motor + brake**: a flexed knee under several body weights cannot be "
         "held by any setting here; the stance envelope keeps the knee straight enough under "
         "load that the extension stop, not the actuator, carries the body.",

@@ -24,7 +24,6 @@ minute, no cadence.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -35,6 +34,7 @@ from kneectl.errors import KneectlError
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.recognition.portion import Portion
 from kneectl.recognition.prm import recognize_batch
+from kneectl.reports._docfile import write_doc
 from kneectl.runtime.recognition import layout_calibration
 from kneectl.sensing.calibration import hold_implausible
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
@@ -157,11 +157,7 @@ def render(res: dict[str, Any]) -> str:
 
 
 def write(data: Path, docs: Path) -> dict[str, Any]:
-    res = results(data)
-    docs.mkdir(parents=True, exist_ok=True)
-    (docs / "standing.json").write_text(json.dumps(res, indent=1) + "\n")
-    (docs / "standing.md").write_text(render(res))
-    return res
+    return write_doc(docs, "standing", results(data), render)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -105,6 +105,7 @@ class SafetyThresholds(StrictModel):
     pressure_min: float = -0.5
     pressure_max: float = 3.0
     overload_body_weights: float = 2.5
+    load_fault_recovery_s: float = 0.2
     insole_excess: float = 1.0
     insole_excess_s: float = 0.2
     spike_per_frame: float = 1.5
@@ -124,6 +125,8 @@ class SafetyThresholds(StrictModel):
     disagreement_fraction: float = 0.3
     disagreement_s: float = 0.004
     encoder_step_rate_rad_s: float = 50.0
+    encoder_reacquire_rad: float = 0.05
+    encoder_loss_max_s: float = 0.25
     encoder_frozen_s: float = 0.01
     encoder_frozen_velocity_rad_s: float = 1.0
     velocity_limit_rad_s: float = 25.0
@@ -316,6 +319,8 @@ class SafetySupervisor:
         self._off_from = 0.0
         self._off_t = 0.0
         self._prev_theta = math.nan
+        self._gap_s = 0.0  # the knee angle non-finite since (s) ...
+        self._gap_reckoned = True  # ... with the velocity sensor valid all that time
         self._frozen_s = 0.0
         self._err_s = 0.0
         self._buckle_s = 0.0
@@ -333,6 +338,8 @@ class SafetySupervisor:
         self._insole = 0.0
         self._insole_t = -math.inf
         self._bias_s = 0.0
+        self._load_fault = False  # the active sensor_out_of_range is a load fault ...
+        self._load_ok_s = 0.0  # ... and the foot has carried a plausible load since (s)
         self._frame_t = math.nan  # the last frame's own timestamp
         self._frame_arrival = math.nan  # control time it arrived at
         self._prev_norm = [math.nan] * 4
@@ -396,6 +403,8 @@ class SafetySupervisor:
     def _end(self, i: int, t: float) -> None:
         self._active[i] = False
         self._any -= 1
+        if i == RANGE:
+            self._load_fault = False
         self.log.append(FaultRecord(t, HAZARDS[i], "healthy for "
                                     f"{self._recovery[i]:g} s", self._channel[i], "end"))
         if self._action[i] in ("lock", "torque_off"):
@@ -546,6 +555,7 @@ class SafetySupervisor:
                     # conservative reading for the stance brake
                     self.loaded = True
                     self._load_t = t
+                    self._load_fault_at()
             p = prev_norm[j]
             if x != p:
                 same = False
@@ -612,6 +622,7 @@ class SafetySupervisor:
             return
         if load_body_weights > self._th.overload_body_weights:
             self._raise(RANGE, t, f"pylon load {load_body_weights:.2f} body weights", "load_cell")
+            self._load_fault_at()
         if self._insole_t == t:
             # an insole reading far more than the leg carries (a bias, a stuck-high sensor,
             # a constant offset after a spike) is not trusted
@@ -619,6 +630,9 @@ class SafetySupervisor:
             if excess > self._th.insole_excess:
                 self._bias_s += self._frame_dt
                 if self._bias_s >= self._th.insole_excess_s:
+                    # (not a load fault: the load cell, which reads the leg's true load, says
+                    # the body is not overloaded; a biased insole re-raises it every stance,
+                    # so recovery under load would hold the safe state for the whole walk)
                     self._raise(RANGE, t, f"insole {self._insole:.2f} standing totals, load "
                                 f"cell {load_body_weights:.2f} body weights", "insole")
             else:
@@ -627,6 +641,12 @@ class SafetySupervisor:
         self._axial = load_body_weights
         self._axial_t = t
         self._set_load(t, load)
+
+    def _load_fault_at(self) -> None:
+        """The sensor_out_of_range just raised is a load fault (the prosthetic foot's load
+        above its range): its recovery must be earned under load (see :meth:`check`)."""
+        self._load_fault = True
+        self._load_ok_s = 0.0
 
     def _set_load(self, t: float, load: float) -> None:
         self.load = load
@@ -674,6 +694,15 @@ class SafetySupervisor:
         if not ang_ok:
             self._raise(NONFINITE, t, f"knee angle {angle_rad}", "knee_angle")
             enc_bad = True
+            # a lost reading: how long (the gap), and whether the velocity sensor carried the
+            # dead reckoning through all of it; lost for longer than encoder_loss_max_s, the
+            # encoder is broken, not interrupted (latched)
+            self._gap_s += dt
+            if not vel_ok:
+                self._gap_reckoned = False
+            if self._gap_s > th.encoder_loss_max_s and not self._active[ENC_JUMP]:
+                self._raise(ENC_JUMP, t, f"knee angle lost for {self._gap_s:.3f} s",
+                            "knee_angle")
         if not vel_ok:
             self._raise(NONFINITE, t, f"knee velocity {velocity_rad_s}", "knee_velocity")
         if ang_ok:
@@ -681,7 +710,23 @@ class SafetySupervisor:
                 self._raise(RANGE, t, f"knee at {math.degrees(angle_rad):.1f} deg", "knee_angle")
             p = self._prev_theta
             if p == p:
-                if abs(angle_rad - p) > self._enc_step:
+                gap = self._gap_s
+                if gap > 0.0:
+                    # the first reading after a gap: re-acquired when it agrees with the knee
+                    # dead-reckoned from the velocity sensor through the gap, or (without one)
+                    # when the knee could have got there at the velocity limit in the time
+                    if self._gap_reckoned and vel_ok:
+                        ref = self._theta_est + velocity_rad_s * dt
+                        bound = th.encoder_reacquire_rad
+                    else:
+                        ref = p
+                        bound = th.velocity_limit_rad_s * (gap + dt)
+                    if abs(angle_rad - ref) > bound:
+                        self._raise(ENC_JUMP, t, f"knee angle back after {gap:.3f} s "
+                                    f"{angle_rad - ref:+.3f} rad from the expected "
+                                    f"{ref:.3f} rad", "knee_angle")
+                        enc_bad = True
+                elif abs(angle_rad - p) > self._enc_step:
                     self._raise(ENC_JUMP, t, f"knee angle stepped {angle_rad - p:+.3f} rad",
                                 "knee_angle")
                     enc_bad = True
@@ -695,6 +740,8 @@ class SafetySupervisor:
                 else:
                     self._frozen_s = 0.0
             self._prev_theta = angle_rad
+            self._gap_s = 0.0
+            self._gap_reckoned = True
         if vel_ok and abs(velocity_rad_s) > th.velocity_limit_rad_s:
             self._raise(VELOCITY, t, f"knee rate {velocity_rad_s:.1f} rad/s", "knee_velocity")
         # -- tracking, saturation, buckling (meaningful only with valid readings)
@@ -757,9 +804,21 @@ class SafetySupervisor:
                 self._raise(OVERRUN, t, f"{len(self._misses)} steps above {th.max_step_s:g} s "
                             f"within {t - oldest:.3f} s", "loop")
         # -- recovery (only while something is active: the common step does not loop)
+        if self._load_fault:
+            # a load fault (an overload, a short on the prosthetic insole) is not over because the
+            # foot left the ground and its signals look healthy: it ends only once the foot
+            # has then carried a plausible load - loaded, fresh, every reading in range - for
+            # load_fault_recovery_s in a row (a stance under the fault raises it again)
+            if (t > self._last_bad[RANGE] and t - self._load_t <= self._max_age
+                    and self.load >= lim.loaded_fraction):
+                self._load_ok_s += dt
+            else:
+                self._load_ok_s = 0.0
         for i in (range(len(HAZARDS)) if self._any else ()):
             if (self._active[i] and t > self._last_bad[i]
-                    and t - self._last_bad[i] >= self._recovery[i]):
+                    and t - self._last_bad[i] >= self._recovery[i]
+                    and (i != RANGE or not self._load_fault
+                         or self._load_ok_s >= th.load_fault_recovery_s)):
                 self._end(i, t)
         # -- the torque that leaves
         if enc_bad or self._enc_bad:

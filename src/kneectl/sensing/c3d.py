@@ -1,4 +1,4 @@
-"""C3D files from any gait-lab vendor, read with ezc3d (an analysis extra, imported lazily).
+"""C3D files from any gait-lab vendor, read with ezc3d (extra ``kneectl[io]``, imported lazily).
 
 One reader, :func:`read_c3d`, turns a C3D file into a :class:`C3DData` on two clocks that both
 honour the file's first frame:
@@ -47,6 +47,12 @@ Events outside the trial (a trimmed export keeping the session's events) are dro
 warning; a foot with strikes but no foot-offs is not turned into contacts (it would be one long
 contact).
 
+Pelvis turning rate
+-------------------
+Where the trial has pelvis markers (ASIS/PSIS pairs, a sacrum marker or a pelvis segment, any
+naming), the channel ``gyro_yaw_pelvis`` (rad/s, positive counter-clockwise seen from above) is
+their heading's rate, as a pelvis IMU would give it (:mod:`kneectl.sensing.pelvis`).
+
 Body mass
 ---------
 ``PROCESSING:Bodymass`` (Vicon), else ``SUBJECTS:WEIGHT``/``SUBJECT:WEIGHT``/``PROCESSING:MASS``
@@ -68,6 +74,12 @@ from typing import Any
 import numpy as np
 
 from kneectl.errors import InputError
+from kneectl.sensing.pelvis import (
+    PELVIS_MARKERS,
+    YAW_WINDOW_S,
+    pelvis_heading_rad,
+    yaw_rate_rad_s,
+)
 from kneectl.sensing.recording import BODY_MASS_RANGE_KG, FloatArray, Recording
 
 FOOT_MARKER_ALIASES: dict[str, tuple[str, ...]] = {
@@ -298,7 +310,7 @@ def read_c3d(path: str | Path) -> C3DData:
         import ezc3d
     except ImportError:  # pragma: no cover - depends on installed extras
         raise InputError(f"{p}: reading C3D needs the 'ezc3d' package "
-                         "(pip install 'kneectl[analysis]')") from None
+                         "(pip install 'kneectl[io]')") from None
     plate_note = ""
     try:
         c = ezc3d.c3d(str(p), extract_forceplat_data=True)
@@ -546,6 +558,35 @@ def _event_contact(d: C3DData, side: str) -> FloatArray | None:
     return x
 
 
+def pelvis_markers(labels: list[str]) -> dict[str, int]:
+    """The index of each pelvis marker role of :data:`~kneectl.sensing.pelvis.PELVIS_MARKERS`
+    found in ``labels`` (the first match, any vendor's naming: see :func:`split_side`)."""
+    out: dict[str, int] = {}
+    for role, (aliases, side) in PELVIS_MARKERS.items():
+        for i, lab in enumerate(labels):
+            s, rest = split_side(lab) if side is not None else (None, _norm(lab))
+            if s == side and rest in aliases:
+                out[role] = i
+                break
+    return out
+
+
+def pelvis_yaw_channel(d: C3DData) -> tuple[FloatArray, str] | None:
+    """``gyro_yaw_pelvis`` (rad/s, + = counter-clockwise seen from above) from the trial's pelvis
+    markers (:mod:`kneectl.sensing.pelvis`: heading from the ASIS/PSIS pairs, sacrum or pelvis
+    segment; rate by :func:`~kneectl.sensing.pelvis.yaw_rate_rad_s`, a centred one-stride
+    window) and a note for the meta; ``None`` without pelvis markers."""
+    got = pelvis_heading_rad(d.points, d.labels, pelvis_markers(d.labels))
+    if got is None:
+        return None
+    heading, how = got
+    rate = yaw_rate_rad_s(heading, d.t)
+    missing = int((~np.isfinite(heading)).sum())
+    note = (f"from {how}; centred {YAW_WINDOW_S:g} s window mean of the heading rate"
+            + (f"; {missing} frame(s) without the markers" if missing else ""))
+    return rate, note
+
+
 def c3d_channels(d: C3DData) -> tuple[dict[str, FloatArray], dict[str, str]]:
     """The channels of a C3D trial on its point clock and notes for the recording's meta.
 
@@ -555,6 +596,8 @@ def c3d_channels(d: C3DData) -> tuple[dict[str, FloatArray], dict[str, str]]:
     its last; the COP runs heel -> toe in walking); zero off the plates.
     ``L_contact``/``R_contact`` (0/1): from the EVENT group. ``L_footswitch``/``R_footswitch``
     (the channel's unit): footswitch analog channels, averaged over each frame.
+    ``gyro_yaw_pelvis`` (rad/s): the pelvis's turning rate from its markers, where it has them
+    (:func:`pelvis_yaw_channel`).
     """
     n = d.n_frames
     ch: dict[str, FloatArray] = {}
@@ -617,6 +660,9 @@ def c3d_channels(d: C3DData) -> tuple[dict[str, FloatArray], dict[str, str]]:
     meta["events"] = (f"{len(d.events)} understood"
                       + (f", ignored: {', '.join(sorted(set(d.ignored_events)))}"
                          if d.ignored_events else ""))
+    yaw = pelvis_yaw_channel(d)
+    if yaw is not None:
+        ch["gyro_yaw_pelvis"], meta["gyro_yaw_pelvis"] = yaw
     fsw = footswitch_channels(d)
     good_fsw = False
     if set(fsw) == set(SIDES):

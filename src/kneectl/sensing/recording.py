@@ -50,6 +50,16 @@ SLOWEST_RATE_HZ = 2.0
 
 AUX_CHANNELS = ("gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle", "knee_moment",
                 "gyro_yaw_pelvis")
+AUX_RANGES: dict[str, tuple[float, float]] = {
+    "gyro_shank_sound": (-40.0, 40.0), "gyro_thigh_prosthetic": (-40.0, 40.0),
+    "knee_angle": (-0.7, 2.7), "knee_moment": (-2000.0, 2000.0),
+    "gyro_yaw_pelvis": (-40.0, 40.0),
+}
+"""The values an auxiliary channel can take (its unit in :data:`FRAME_SCHEMA_UNITS`): a knee
+from 40 deg of hyperextension to 155 deg of flexion, a body-worn gyro's +/- 2000 deg/s
+(35 rad/s) and a margin, a knee moment of 2.5 body weights at a 0.8 m lever. A recording with
+a value beyond is refused (a unit mistake, a sentinel, a corrupt file), not used or dropped
+without a word."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,6 +141,19 @@ class Recording:
                     f"{self.path}: channel '{name}' has a non-finite sample at frame {bad[0]} "
                     f"(t = {self.t[bad[0]]:.4f} s; {bad.size} in all)"
                 )
+        for name, (lo, hi) in AUX_RANGES.items():
+            col = fixed.get(name, self.channels.get(name))
+            if col is None:
+                continue
+            out = np.flatnonzero(np.isfinite(col) & ((col < lo) | (col > hi)))
+            if out.size:
+                unit = FRAME_SCHEMA_UNITS[name]
+                hint = (" (in degrees? give radians)" if unit == "rad"
+                        and float(np.nanmax(np.abs(col[np.isfinite(col)]))) <= 200.0 else "")
+                raise InputError(
+                    f"{self.path}: channel '{name}' is {col[out[0]]:g} {unit} at frame {out[0]} "
+                    f"(t = {self.t[out[0]]:.4f} s; {out.size} in all), outside the "
+                    f"{lo:g} to {hi:g} {unit} a {name.replace('_', ' ')} can take{hint}")
         dt = np.diff(self.t)
         if not np.all(np.isfinite(self.t)):
             raise InputError(f"{self.path}: time column has non-finite values")

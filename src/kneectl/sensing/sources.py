@@ -5,11 +5,14 @@ vendor (:mod:`kneectl.sensing.c3d`, ezc3d), and BMClab PDS force-plate standing 
 
 Every reader returns a validated :class:`~kneectl.sensing.recording.Recording` or raises a
 one-line :class:`~kneectl.errors.InputError` naming the file and the problem. WFDB decoding uses
-the ``wfdb`` package and Parquet uses ``pyarrow`` (analysis extras, imported lazily).
+the ``wfdb`` package (extra ``kneectl[io]``) and Parquet ``pyarrow`` (a core dependency), both
+imported lazily.
 """
 
 from __future__ import annotations
 
+import math
+import re
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -90,6 +93,11 @@ def read_gaitpdb(path: Path, nan_policy: str = "error") -> Recording:
             raise InputError(f"{path}: line {i + 1} has a non-numeric value") from None
     data = np.asarray(rows, dtype=np.float64)
     t = data[:, 0].copy()
+    # gaitpdb's first column is time in seconds (0.01 s steps at 100 Hz); one in ms would
+    # otherwise read as a 0.1 Hz recording and be blamed on the filters' cut-offs
+    check_time_unit(path, t, "time (column 1)",
+                    "gaitpdb gives it in seconds (0.01 s steps at 100 Hz): divide it by 1000 "
+                    "if it is in milliseconds")
     channels = {name: data[:, j].copy() for j, name in enumerate(GAITPDB_COLUMNS) if j > 0}
     rec = Recording(path, t, _uniform_rate(path, t), channels, "gaitpdb",
                     {"record": path.stem, "units": "N"})
@@ -103,7 +111,8 @@ def read_wfdb(path: Path, nan_policy: str = "error") -> Recording:
         import wfdb
     except ImportError:  # pragma: no cover - depends on installed extras
         raise InputError(f"{path}: reading WFDB needs the 'wfdb' package "
-                         "(pip install 'kneectl[analysis]')") from None
+                         "(pip install 'kneectl[io]')") from None
+    _check_wfdb_header(path)
     record_name = str(path.with_suffix(""))
     try:
         rec = wfdb.rdrecord(record_name)
@@ -124,8 +133,67 @@ def read_wfdb(path: Path, nan_policy: str = "error") -> Recording:
     return out.validate(nan_policy=nan_policy)
 
 
-def check_time_unit(path: Path, t: FloatArray, column: str = "t") -> None:
-    """Refuse a time column that is not in seconds (see :mod:`kneectl.sensing.recording`)."""
+# bytes per sample of the WFDB storage formats (the signal files' sizes checked against them)
+_WFDB_SAMPLE_BYTES = {8: 1.0, 16: 2.0, 24: 3.0, 32: 4.0, 61: 2.0, 80: 1.0, 160: 2.0,
+                      212: 1.5, 310: 4.0 / 3.0, 311: 4.0 / 3.0}
+
+
+def _check_wfdb_header(path: Path) -> None:
+    """One-line errors for an empty or malformed WFDB header and for a signal file shorter than
+    the header says (the wfdb package's own messages for these are a list index or a numpy
+    broadcast)."""
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the header ({exc.strerror or exc})") from None
+    lines = [ln.split() for ln in text.splitlines()
+             if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputError(f"{path}: the WFDB header is empty")
+    head = lines[0]
+    try:
+        n_sig = int(head[1].split("/")[0]) if len(head) > 1 else -1
+    except ValueError:
+        n_sig = -1
+    if n_sig < 0:
+        raise InputError(f"{path}: the WFDB header's record line '{' '.join(head)}' needs a "
+                         "record name and a signal count")
+    if len(lines) - 1 < n_sig:
+        raise InputError(f"{path}: the WFDB header declares {n_sig} signals but describes "
+                         f"{len(lines) - 1}")
+    try:
+        n_samples = int(head[3]) if len(head) > 3 else 0
+    except ValueError:
+        n_samples = 0
+    if n_samples <= 0:
+        return  # the length is not declared: the wfdb package reads what there is
+    need: dict[str, float] = {}
+    offset: dict[str, int] = {}
+    for sig in lines[1:1 + n_sig]:
+        if len(sig) < 2:
+            raise InputError(f"{path}: the WFDB header's signal line '{' '.join(sig)}' needs a "
+                             "file name and a format")
+        m = re.match(r"(\d+)(?:x(\d+))?(?::\d+)?(?:\+(\d+))?$", sig[1])
+        if m is None or int(m.group(1)) not in _WFDB_SAMPLE_BYTES:
+            return  # a format not checked here: left to the wfdb package
+        spf = int(m.group(2) or 1)
+        need[sig[0]] = need.get(sig[0], 0.0) + _WFDB_SAMPLE_BYTES[int(m.group(1))] * spf
+        offset[sig[0]] = int(m.group(3) or 0)
+    for name, per_sample in need.items():
+        f = path.parent / name
+        if not f.is_file():
+            continue  # reported by the reader as a missing signal file
+        want = offset[name] + int(math.floor(per_sample * n_samples))
+        have = f.stat().st_size
+        if have < want:
+            raise InputError(f"{path}: signal file {name} has {have} bytes, the header's "
+                             f"{n_samples} samples need {want} (truncated?)")
+
+
+def check_time_unit(path: Path, t: FloatArray, column: str = "t",
+                    remedy: str | None = None) -> None:
+    """Refuse a time column that is not in seconds (see :mod:`kneectl.sensing.recording`);
+    ``remedy``: what the message tells the user to do (default: the frame table's options)."""
     d = np.diff(t)
     d = d[np.isfinite(d)]
     if d.size == 0:
@@ -133,6 +201,9 @@ def check_time_unit(path: Path, t: FloatArray, column: str = "t") -> None:
     dt = float(np.median(d))
     if not dt >= 1.0 / SLOWEST_RATE_HZ:
         return
+    if remedy is not None:
+        raise InputError(f"{path}: column '{column}' steps by {dt:g} per frame, which is not "
+                         f"seconds; {remedy}")
     integral = bool(np.all(np.isfinite(t)) and np.all(t == np.round(t)))
     if integral and dt == 1.0:
         what = ("sample numbers (0, 1, 2, ...), or milliseconds at 1000 Hz; give t in "

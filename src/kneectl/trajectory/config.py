@@ -24,6 +24,7 @@ class GateConfig(StrictModel):
     landing_hold_s: float = Field(default=0.05, ge=0.0, le=0.5)
     toe_off_thigh_rate_rad_s: float = Field(default=0.3, ge=-10.0, le=5.0)
     toe_off_thigh_window_s: float = Field(default=0.1, ge=0.0, le=1.0)
+    first_step_off_load: float = Field(default=0.05, gt=0)
 
     @model_validator(mode="after")
     def _ordered(self) -> GateConfig:
@@ -32,6 +33,8 @@ class GateConfig(StrictModel):
                              "landing_fraction")
         if not self.cadence_min_steps_per_min < self.cadence_max_steps_per_min:
             raise ValueError("need cadence_min_steps_per_min < cadence_max_steps_per_min")
+        if not self.first_step_off_load <= self.toe_off_load:
+            raise ValueError("need first_step_off_load <= toe_off_load")
         return self
 
 

@@ -22,8 +22,10 @@ The clock still moves the cycle fraction, but
 * at toe-off (the contact ends after it began) it starts the swing there, jumping ahead if
   the foot leaves early (flag ``swing_early``);
 * before any heel strike (standing), a first step taken with the prosthesis: a foot that
-  carried weight, unloads to ``toe_off_load`` and leaves with a thigh gyro saying the thigh
-  swings forward (the toe-off rule below) starts the swing at its toe-off (flag
+  carried weight, unloads to ``toe_off_load`` and leaves (the PRM's contact ends; or, as after
+  a long stance that may come 50-100 ms after the load, the insole reads at most
+  ``first_step_off_load``) with a thigh gyro saying the thigh swings forward within
+  ``toe_off_thigh_window_s`` of leaving (the toe-off rule below) starts the swing there (flag
   ``swing_from_standing``), evaluated as the walk's beginning (BTW) while the PRM still says
   STA, on the clock of the table's middle cadence until one is measured; without a gyro, or
   with the thigh still (a weight shift), the knee waits for a heel strike;
@@ -152,6 +154,9 @@ class TrajectoryGenerator:
         unknown, the rule is off), only while it is at least this (in two samples in a row).
     toe_off_thigh_window_s : float
         ... and no later than this (s) after the contact ended.
+    first_step_off_load : float
+        Before any heel strike, with the PRM's contact still on, a foot whose load (standing
+        totals) is at most this has left (a first step from standing).
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
@@ -159,7 +164,8 @@ class TrajectoryGenerator:
                  "_peak_load", "_prev_own", "landing", "max_cadence_change",
                  "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames",
                  "hold_frames", "_load_run", "_took_load", "toe_off_thigh_rate", "_prev_thigh",
-                 "thigh_window_frames", "_off_frames", "_first_swing", "_default_cadence")
+                 "thigh_window_frames", "_off_frames", "_first_swing", "_default_cadence",
+                 "first_step_off_load", "_unloaded_frames")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -172,7 +178,8 @@ class TrajectoryGenerator:
                    (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min),
                    g.landing_fraction, g.max_cadence_change_per_step, g.landing_load,
                    g.toe_off_load, g.min_stance_s, g.landing_hold_s,
-                   g.toe_off_thigh_rate_rad_s, g.toe_off_thigh_window_s)
+                   g.toe_off_thigh_rate_rad_s, g.toe_off_thigh_window_s,
+                   g.first_step_off_load)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
@@ -182,7 +189,8 @@ class TrajectoryGenerator:
                  landing_load: float = 0.25, toe_off_load: float = 0.2,
                  min_stance_s: float = 0.25, landing_hold_s: float = 0.05,
                  toe_off_thigh_rate_rad_s: float = 0.3,
-                 toe_off_thigh_window_s: float = 0.1) -> None:
+                 toe_off_thigh_window_s: float = 0.1,
+                 first_step_off_load: float = 0.05) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
@@ -216,6 +224,10 @@ class TrajectoryGenerator:
             raise ValueError(f"toe_off_thigh_window_s must be >= 0 and finite, got "
                              f"{toe_off_thigh_window_s}")
         self.thigh_window_frames = float(toe_off_thigh_window_s) * float(sampling_rate_hz)
+        if not 0.0 < first_step_off_load <= toe_off_load:
+            raise ValueError(f"first_step_off_load must be in (0, toe_off_load], got "
+                             f"{first_step_off_load}")
+        self.first_step_off_load = float(first_step_off_load)
         self.cadence_range = (float(cadence_range_steps_per_min[0]),
                               float(cadence_range_steps_per_min[1]))
         self.table = table
@@ -244,6 +256,7 @@ class TrajectoryGenerator:
         self._prev_thigh = math.nan  # the previous sample's thigh rate (rad/s)
         self._off_frames = 0  # frames since the prosthetic foot's contact ended
         self._first_swing = False  # in a first swing from standing (before any strike)
+        self._unloaded_frames = -1  # frames since the load fell to first_step_off_load
 
     def _count_load(self, load: float) -> None:
         """A loaded-foot sample: the run of samples at or above ``landing_load``; a stance
@@ -325,10 +338,20 @@ class TrajectoryGenerator:
             # toe_off_load, and a thigh gyro says the thigh swings forward (without one, or
             # with the thigh still - a weight shift - the knee waits for a heel strike as
             # before): the swing starts at its toe-off
-            if contact[0]:
+            # the foot has left once the PRM's contact ends or, as that may lag the load by
+            # 50-100 ms after a long stance, once the insole reads it all but unloaded
+            # (first_step_off_load) - with the thigh's swing within toe_off_thigh_window_s of
+            # that, as of a contact's end (a foot resting unloaded is not leaving)
+            if load_prosthetic > self.first_step_off_load:
+                self._unloaded_frames = -1
+            else:
+                self._unloaded_frames += 1
+            off = not contact[0] or (self._took_load and self._unloaded_frames >= 0)
+            if not off:
                 self._count_load(load_prosthetic)
             elif (self._took_load and load_prosthetic <= self.toe_off_load and thr == thr
-                  and not no_thigh_swing):
+                  and not no_thigh_swing
+                  and (not contact[0] or self._unloaded_frames <= self.thigh_window_frames)):
                 self._since = 0
                 self._frac = self.stance
                 self._swing = self._loaded = self._first_swing = True

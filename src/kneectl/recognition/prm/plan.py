@@ -54,7 +54,7 @@ class Plan:
         self.inputs = inputs
         table = portions or load_portion_table()
         self.rules, self.report = compile_rules(table, inputs, self.fs,
-                                                config.enable_experimental)
+                                                config.enable_experimental, config.enable_curve)
         self.initial_portion = Portion[table.initial]
         self.all_sensors = all(available)
         self.dcoef = filter_coefficients(config.preprocess.derivative_filter, self.fs,
