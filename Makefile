@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test mujoco-doc standing-doc turns-doc clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -37,10 +37,15 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_control.py
 	$(BIN)/python bench/bench_tg.py
 	$(BIN)/python bench/bench_runtime.py
+	$(BIN)/python bench/bench_dashboard.py
 
 ## The stress variants of two gaitpdb walks in the closed loop (writes docs/stress.json/.md)
 stress: $(STAMP)
 	$(BIN)/python -m kneectl.reports.stress ../shared/data/physionet-gaitpdb
+
+## The dashboard's cost to the loop and its screenshot (docs/dashboard.md, docs/dashboard.png)
+bench-dashboard: $(STAMP)
+	$(BIN)/python bench/bench_dashboard.py
 
 ## kneectl evaluate on all of ../shared/data, serial vs 2 Dask workers (writes docs/evaluate.md)
 bench-evaluate: $(STAMP)
@@ -91,7 +96,7 @@ osl-test:
 	.venv-osl/bin/python -m pytest -q tests/test_hardware.py
 ## pip install kneectl as a new user meets it: a wheel of the tracked files into a fresh venv
 ## per target (the core only, or one extra), then that target's commands; prints the times.
-## make install-test EXTRAS="core plots io analysis parallel lsl mujoco osl"
+## make install-test EXTRAS="core plots io analysis parallel lsl mujoco osl dashboard"
 EXTRAS ?= core
 install-test:
 	PY=$(PY) bash .ci/install-test $(EXTRAS)

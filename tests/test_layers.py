@@ -5,7 +5,7 @@ The control layers form a chain, ``sensing -> recognition -> trajectory -> regul
 it (an arrow ``a <- b``: ``b`` may import ``a``)::
 
     sensing <- recognition <- trajectory <- regulation <- plant      (the control layers)
-    plant <- runtime <- datasets <- evaluation <- reports <- apps <- cli
+    plant <- runtime <- datasets <- evaluation <- reports <- apps, dashboard <- cli
 
 The root modules (``kneectl.errors``, ``kneectl._config``, ``kneectl.resources``,
 ``kneectl._io``) are leaves every package may import; they import no package. The check runs
@@ -27,7 +27,8 @@ CONTROL = ["sensing", "recognition", "trajectory", "regulation", "plant"]
 # "sensing -> recognition -> ...": recognition builds on sensing, plant on all of them.
 RANK = {
     "sensing": 0, "recognition": 1, "trajectory": 2, "regulation": 3, "plant": 4,
-    "runtime": 10, "datasets": 11, "evaluation": 12, "reports": 13, "apps": 14, "cli": 15,
+    "runtime": 10, "datasets": 11, "evaluation": 12, "reports": 13, "apps": 14,
+    "dashboard": 14, "cli": 15,
 }
 CONTROL_PATH_FORBIDDEN = {"scipy", "matplotlib", "typer", "rich", "pyarrow", "wfdb", "ezc3d"}
 

@@ -38,6 +38,8 @@ OPTIONAL: dict[str, tuple[str, str, str]] = {
     "opensourceleg": ("opensourceleg", "osl", "--device osl"),
     "mujoco": ("mujoco", "mujoco", "--device mujoco"),
     "myo_sim": ("myo-sim", "mujoco", "--device mujoco"),
+    "starlette": ("starlette", "dashboard", "the live dashboard (--dashboard)"),
+    "uvicorn": ("uvicorn", "dashboard", "the live dashboard (--dashboard)"),
 }
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -124,6 +126,26 @@ def _stopped(summary: dict[str, object], out: Path) -> None:
         raise typer.Exit(130 if reason == "SIGINT" else 143)
 
 
+@contextmanager
+def _dashboard(enabled: bool, address: str | None) -> Iterator[Any]:
+    """The live dashboard's feed while the block runs (None when not asked for); its
+    address is printed on stdout before the run starts."""
+    if not enabled:
+        yield None
+        return
+    from kneectl.dashboard.feed import LogFeed
+    from kneectl.dashboard.server import DashboardServer, parse_address
+
+    feed = LogFeed()
+    server = DashboardServer(feed, *parse_address(address)).start()
+    typer.echo(f"kneectl run: dashboard at {server.url}")
+    sys.stdout.flush()
+    try:
+        yield feed
+    finally:
+        server.stop(linger_s=0.3)  # open pages get the run's end
+
+
 MAX_RATE_HZ = 20000.0
 MAX_DURATION_S = 86400.0  # a day of logging (the longest session a board is used for)
 
@@ -189,6 +211,15 @@ def run(
     status: Annotated[bool | None, typer.Option(
         "--status/--no-status", help="Live status in the terminal (default: when stdout and "
         "stderr are terminals).", show_default=False)] = None,
+    dashboard: Annotated[bool, typer.Option(
+        "--dashboard", help="Serve a live dashboard of the run in the browser at "
+        "--dashboard-address (kneectl[dashboard]): portion, phase, knee, torque, foot loads, "
+        "cadence, hazards, safe state, loop rate and lateness, at 25 Hz. Implies --realtime "
+        "unless --fast is given.")] = False,
+    dashboard_address: Annotated[str | None, typer.Option(
+        "--dashboard-address", metavar="HOST:PORT", help="Where --dashboard listens "
+        "(default 127.0.0.1:8765; port 0: a free one, printed).", show_default=False)
+    ] = None,
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
     layout: Annotated[str | None, typer.Option(help="Sensor layout.")] = None,
     table: Annotated[Path | None, typer.Option(help="TG table (default: packaged).")] = None,
@@ -241,7 +272,8 @@ def run(
         given += [n for n, on in (("--regulator", regulator != "pid"),
                                   ("--tg-mode", tg_mode != "time"), ("--leg", leg != "walking"),
                                   ("--osl-offline", osl_offline), ("--realtime", bool(realtime)),
-                                  ("--nan", nan != NanPolicy.hold)) if on]
+                                  ("--nan", nan != NanPolicy.hold),
+                                  ("--dashboard", dashboard)) if on]
         if given:
             raise InputError(f"--controller osl-fsm: {', '.join(given)}: kneectl's controller's "
                              "options (the FSM runs as published)")
@@ -285,6 +317,10 @@ def run(
 
     check_body_mass(mass)
     win = parse_window(window) if window is not None else None
+    if dashboard_address is not None and not dashboard:
+        raise InputError("--dashboard-address: only with --dashboard")
+    if dashboard and realtime is None and device != DeviceKind.mujoco:
+        realtime = True  # a live view of a run paced on the clock (--fast: as it comes)
     if device in (DeviceKind.osl, DeviceKind.lsl) and (side is not None or config is not None):
         raise InputError("--side/--config: only with --device sim or replay (osl/lsl use the "
                          "packaged prm.toml)")
@@ -311,11 +347,11 @@ def run(
     if device in (DeviceKind.osl, DeviceKind.lsl):
         from kneectl.runtime.hardware import run_hardware
 
-        with live_status(show) as cb:
+        with _dashboard(dashboard, dashboard_address) as feed, live_status(show) as cb:
             summary = run_hardware(device.value, out, duration, rate,
                                    True if realtime is None else realtime, calibration, mass,
                                    regulator, tg_mode, table, cb, input, lsl_stream,
-                                   osl_offline)
+                                   osl_offline, monitor=feed)
         typer.echo(f"{summary['device']}: {summary['frames']} control periods at "
                    f"{summary['rate_hz']:g} Hz, {summary['deadline_misses']} deadline misses, "
                    f"{summary['hazards_started']} hazard(s); wrote {out}")
@@ -327,14 +363,14 @@ def run(
     from kneectl.apps.run import FIGURES, write_run
     from kneectl.evaluation.closed_loop import run_closed_loop
 
-    with live_status(show) as cb:
+    with _dashboard(dashboard, dashboard_address) as feed, live_status(show) as cb:
         res, summary = run_closed_loop(input, mass, inject_nan_at, format, layout, table, leg,
                                        regulator, tg_mode, injections, out=out,
                                        device=device.value,
                                        calibration=calibration, rate_hz=rate,
                                        duration_s=duration, realtime=bool(realtime),
                                        status=cb, prm=prm, time_unit=time_unit.value,
-                                       nan_policy=nan.value)
+                                       nan_policy=nan.value, monitor=feed)
     if win is not None and res.t.size:
         win = check_window(win, res.t)
     if device == DeviceKind.mujoco:
@@ -905,6 +941,41 @@ def evaluate(
     n_bad = sum(not r.get("ok") for r in rows)
     typer.echo(f"{len(rows)} recordings, {len(rows) - n_bad} ok, {n_bad} failed, "
                f"{wall:.1f} s")
+
+
+@app.command()
+def dashboard(
+    lsl: Annotated[str, typer.Option(
+        "--lsl", help="Name of the LSL outlet of a running `kneectl run --device lsl` "
+        "(runtime.toml [lsl] outlet_stream: kneectl-state).")] = "kneectl-state",
+    address: Annotated[str | None, typer.Option(
+        "--address", metavar="HOST:PORT", help="Where the page is served (default "
+        "127.0.0.1:8765; port 0: a free one, printed).", show_default=False)] = None,
+    duration: Annotated[float | None, typer.Option(
+        help="Seconds to serve; default: until Ctrl-C.", show_default=False)] = None,
+    timeout: Annotated[float, typer.Option(
+        help="Seconds to look for the stream before giving up.")] = 5.0,
+) -> None:
+    """The live dashboard of `kneectl run --dashboard`, attached to the LSL state stream of a
+    running kneectl instead (kneectl[dashboard] and kneectl[lsl]): portion, phase, knee,
+    set point, torque, cadence and the safe state, as the outlet carries them."""
+    import time
+
+    from kneectl.dashboard.feed import LslFeed
+    from kneectl.dashboard.server import DashboardServer, parse_address
+    from kneectl.errors import InputError
+
+    for name, v in (("--duration", duration), ("--timeout", timeout)):
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise InputError(f"{name}: need a positive number, got {v}")
+    host, port = parse_address(address)
+    feed = LslFeed(lsl, timeout)
+    with DashboardServer(feed, host, port) as server:
+        typer.echo(f"kneectl dashboard: {lsl} at {server.url}")
+        sys.stdout.flush()
+        end = None if duration is None else time.monotonic() + duration
+        while end is None or time.monotonic() < end:
+            time.sleep(0.1)
 
 
 @app.command()

@@ -40,7 +40,7 @@ from kneectl.runtime.faults import Injection
 from kneectl.runtime.log import read_log
 from kneectl.runtime.loop import LoopStats
 from kneectl.runtime.safety import FaultRecord
-from kneectl.runtime.session import run_session
+from kneectl.runtime.session import Monitor, run_session
 
 __all__ = ["DEFAULT_MASS_KG", "SAMPLE_MASS_KG", "ClosedLoopRecord", "LoopResult",
            "closed_loop_results", "closed_loop_results_own_mass", "gaitpdb_body_masses_kg",
@@ -217,13 +217,14 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                     runtime: RuntimeConfig | None = None, stance_envelope: bool = True,
                     prm: PRMConfig | None = None, time_unit: str = "s",
                     nan_policy: Literal["error", "hold"] = "hold",
+                    monitor: Monitor | None = None,
                     ) -> tuple[LoopResult, dict[str, Any]]:
     """Run the controller on a recording and judge it: the run composed by
     :func:`kneectl.runtime.compose.plan_run` (every argument but ``out``, ``realtime`` and
     ``status`` is its), run by :func:`kneectl.runtime.session.run_session`, its log read back
     per pressure sample (:class:`LoopResult`) and the tracking and buckling figures added to
     the summary. ``out``: where the run's outputs go (``None``: a temporary directory,
-    removed)."""
+    removed); ``monitor``: watches it live (:class:`kneectl.runtime.session.Monitor`)."""
     if device == "mujoco":
         if path is not None or inject_nan_at_s is not None:
             raise InputError("--device mujoco: the simulator makes its own sensor frames "
@@ -255,7 +256,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         tmp = out = Path(tempfile.mkdtemp(prefix="kneectl-run-"))
     try:
         summary = run_session(plan.controller, plan.device, out, plan.manifest, plan.n_periods,
-                              realtime, plan.loop, status, extra=plan.extra)
+                              realtime, plan.loop, status, extra=plan.extra, monitor=monitor)
         res = result_from_log(out, summary["faults"], summary["stop_reason"],
                               summary["stop_detail"], plan.device.pressure_rate_hz)
         if device == "mujoco":

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import time
 from typing import Any
 
@@ -48,11 +49,18 @@ OUTLET_CHANNELS = ("pressure_seq", "torque_nm", "setpoint_rad", "tg_angle_rad", 
 KNEE_MODES = ("auto", "stream", "simulated")
 
 
+_LSL_QUIET = "[log]\nlevel = -2\n"  # liblsl's warnings and errors, not its INFO lines
+
+
 def _pylsl() -> Any:
     try:
         import pylsl
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise InputError(f"--device lsl needs pylsl (pip install 'kneectl[lsl]'): {exc}") from None
+    # liblsl prints "Loaded default config" (INFO) on stderr at its first call, which breaks
+    # the one-line errors of the CLI; a lab's own lsl_api.cfg (LSLAPICFG) still rules
+    if "LSLAPICFG" not in os.environ and hasattr(pylsl, "set_config_content"):
+        pylsl.set_config_content(_LSL_QUIET)
     return pylsl
 
 

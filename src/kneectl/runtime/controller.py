@@ -283,6 +283,11 @@ class Controller:
         return self._given is None
 
     @property
+    def prosthetic_side(self) -> str:
+        """``"left"`` or ``"right"``: the side the knee is on."""
+        return "right" if self._side == 1 else "left"
+
+    @property
     def faults(self) -> list[FaultRecord]:
         return self.supervisor.log
 

@@ -39,7 +39,7 @@ from kneectl.runtime.compose import (
 )
 from kneectl.runtime.config import RuntimeConfig, load_runtime_config
 from kneectl.runtime.loop import LoopStats
-from kneectl.runtime.session import run_session
+from kneectl.runtime.session import Monitor, run_session
 
 
 def simulated_knee(rt: RuntimeConfig, rate_hz: float, brake: bool = True) -> SimulatedKnee:
@@ -153,7 +153,7 @@ def run_hardware(kind: str, out: Path, duration_s: float | None, rate_hz: float 
                  regulator: str, tg_mode: str, table: Path | None,
                  status: Callable[[SensorFrame, Command, LoopStats], None] | None,
                  input: Path | None = None, lsl_stream: str | None = None,
-                 osl_offline: bool = False) -> dict[str, Any]:
+                 osl_offline: bool = False, monitor: Monitor | None = None) -> dict[str, Any]:
     rt = load_runtime_config()
     rate = float(rate_hz or rt.loop.rate_hz)
     if mass_kg is not None and not mass_kg > 0:
@@ -177,6 +177,7 @@ def run_hardware(kind: str, out: Path, duration_s: float | None, rate_hz: float 
                                           not _on_knee_rig(dev), cal, table, rt)
         n = None if duration_s is None else int(round(duration_s * rate))
         return run_session(ctrl, dev, out, manifest, n, realtime, rt.loop, status,
-                           extra={"body_mass_kg": mass, "tg_mode": tg_mode, **src})
+                           extra={"body_mass_kg": mass, "tg_mode": tg_mode, **src},
+                           monitor=monitor)
     finally:
         dev.stop()

@@ -115,6 +115,16 @@ def _write_options() -> Any:
     return pa.ipc.IpcWriteOptions(compression="zstd" if pa.Codec.is_available("zstd") else None)
 
 
+class TailState:
+    """Where :meth:`RunLog.tail` last read: the block object and its first row index."""
+
+    __slots__ = ("block", "start")
+
+    def __init__(self, block: np.ndarray, start: int) -> None:
+        self.block = block
+        self.start = start
+
+
 class RunLog:
     """Incremental log of a run in ``out_dir`` (see the module docstring).
 
@@ -148,6 +158,12 @@ class RunLog:
         self._block = np.empty((batch_rows, _NCOL))
         self._bytes = self._block.data.cast("B")
         self._n = 0
+        # the row index of the block's first row, and a generation count that a flush makes
+        # odd while it swaps the block and even again after: :meth:`tail` reads the block
+        # from another thread without a lock (the loop pays two additions per flush)
+        self._block_start = 0
+        self._gen = 0
+        self._last_block: tuple[np.ndarray, int, int] | None = None
         self._last_flush = time.perf_counter()
         # bounded: when the disk falls behind (a --fast run makes rows faster than they can be
         # written), the loop waits for it instead of holding the log in memory
@@ -188,11 +204,49 @@ class RunLog:
         if self._error is not None:
             raise OSError(f"{self.stream_path}: writing the log failed: {self._error}")
         if self._n:
+            self._gen += 1
             self._q.put(self._block[:self._n])
+            self._last_block = (self._block, self._block_start, self._n)
+            self._block_start += self._n
+            self._n = 0
             self._block = np.empty((self.batch_rows, _NCOL))
             self._bytes = self._block.data.cast("B")
-            self._n = 0
+            self._gen += 1
         self._last_flush = time.perf_counter() if now is None else now
+
+    def tail(self, since: int, previous: TailState | None = None
+             ) -> tuple[int, np.ndarray, TailState | None]:
+        """The rows from row index ``since`` on that are still in memory, read from another
+        thread while the loop runs (a live view: :mod:`kneectl.dashboard`).
+
+        Returns ``(first, rows, state)``: the index of the first row returned (> ``since``
+        when rows were flushed before they were read: a gap), a copy of the rows (the order
+        of :data:`COLUMNS`) and the state to pass as ``previous`` next time. With
+        ``previous``, the rows of the block that a single flush handed to the writer since
+        the last call are returned too, so a reader polling faster than the log flushes
+        sees every row. No lock: the loop thread only writes a row before it counts it, and
+        the block swap of :meth:`flush` is bracketed by a generation count (a seqlock).
+        """
+        for _ in range(100):
+            g = self._gen
+            if g & 1:
+                time.sleep(0)
+                continue
+            block, start, n, last = self._block, self._block_start, self._n, self._last_block
+            if self._gen == g:
+                break
+        else:  # pragma: no cover - a flush cannot take 100 switches
+            return since, np.empty((0, _NCOL)), previous
+        parts = []
+        first = max(since, start)
+        if (since < start and previous is not None and last is not None
+                and last[0] is previous.block and since >= last[1]):
+            # the block read last time was flushed since, and it was the only one: its rest
+            parts.append(last[0][since - last[1]:last[2]])
+            first = since
+        parts.append(block[first - start if first >= start else 0:n])
+        rows = parts[0].copy() if len(parts) == 1 else np.concatenate(parts)
+        return first, rows, TailState(block, start)
 
     def _work(self) -> None:
         import pyarrow as pa

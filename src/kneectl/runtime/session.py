@@ -19,7 +19,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from kneectl.plant.device import Command, Device, SensorFrame
 from kneectl.runtime.compose import atomic_write
@@ -31,6 +31,17 @@ from kneectl.sensing.thigh import SOURCE_NAMES
 
 OUTPUTS = ("loop.parquet", "loop.arrows", "faults.jsonl", "summary.json", "run.json",
            "loop.png", "replay.json")
+
+
+class Monitor(Protocol):
+    """Something that watches a run live from its own thread (the dashboard,
+    :mod:`kneectl.dashboard`): given the log, the controller and the loop's counters before
+    the first period, the summary after the last output is written. It must not call into
+    the loop; it reads (:meth:`RunLog.tail`, the supervisor's active codes)."""
+
+    def attach(self, log: RunLog, controller: Controller, stats: LoopStats) -> None: ...
+
+    def detach(self, summary: dict[str, Any]) -> None: ...
 
 
 @contextmanager
@@ -60,8 +71,10 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
                 cfg: LoopConfig, status: Callable[[SensorFrame, Command, LoopStats], None]
                 | None = None, compute_feed: Sequence[float] | None = None,
                 extra: dict[str, Any] | None = None,
-                status_every: int = 100) -> dict[str, Any]:
-    """Run ``controller`` on ``device`` into ``out_dir``; the summary (also ``summary.json``)."""
+                status_every: int = 100, monitor: Monitor | None = None) -> dict[str, Any]:
+    """Run ``controller`` on ``device`` into ``out_dir``; the summary (also ``summary.json``).
+    ``monitor``: watches the run live (attached before the first period, detached at the
+    end, whatever stops the run)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in OUTPUTS:
         (out_dir / name).unlink(missing_ok=True)
@@ -70,6 +83,8 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
     stop = StopRequest()
     stats = LoopStats(controller.control_rate_hz, realtime)
     error: BaseException | None = None
+    if monitor is not None:
+        monitor.attach(log, controller, stats)
     # the signal handler stays until the last output is written: a SIGINT/SIGTERM while the
     # log is converted or the summary written only sets the (already decided) stop reason
     with stop_on_signals(stop):
@@ -92,6 +107,8 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
         faults = "".join(json.dumps(f) + "\n" for f in summary["faults"])
         atomic_write(out_dir / "faults.jsonl", faults.encode())
         atomic_write(out_dir / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+        if monitor is not None:
+            monitor.detach(summary)
     if error is not None:
         raise error
     return summary
