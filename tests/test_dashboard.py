@@ -314,12 +314,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_dashboard_doc_states_the_codes_constants() -> None:
-    from kneectl.dashboard.feed import PLOT_RATE_HZ
+    from kneectl.dashboard.feed import PLOT_RATE_HZ, RATE_WINDOW_S
     from kneectl.dashboard.server import POLL_S
 
     text = (ROOT / "docs" / "dashboard.md").read_text()
     assert f"({round(1 / POLL_S)} messages a second)" in text
-    assert f"last {round(POLL_S * 1000)} ms" in text
+    assert f"over the last {RATE_WINDOW_S:g} s" in text
     assert f"at {PLOT_RATE_HZ:g} points a second" in text
     js = (ROOT / "src" / "kneectl" / "dashboard" / "static" / "dashboard.js").read_text()
     window_s = re.search(r"const WINDOW_S = (\d+);", js)

@@ -13,7 +13,8 @@ latest period:
 * ``state``: portion (the patent's three-letter name, ``start-up`` until the controller
   engages), phase word (hex), TG phase and cycle fraction, cadence (steps/min), the safe
   state and the supervisor's mode, the hazards active now and the codes of those started so
-  far, the loop's measured rate (periods per wall-clock second over the last poll),
+  far, the loop's measured rate (periods per wall-clock second over the last
+  :data:`RATE_WINDOW_S`),
   lateness p99 (us) and deadline misses.
 
 :class:`LogFeed` is a :class:`kneectl.runtime.session.Monitor`: it reads the log's block
@@ -26,6 +27,7 @@ fields are ``None``).
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -42,6 +44,7 @@ from kneectl.runtime.loop import LoopStats
 __all__ = ["PLOT_RATE_HZ", "LogFeed", "LslFeed", "decimate"]
 
 PLOT_RATE_HZ = 100.0  # the plotted traces: at most this many points a second
+RATE_WINDOW_S = 1.0  # the loop rate shown: periods per wall-clock second over this span
 _MODES = ("ok", "lock", "torque_off", "recovering")  # runtime.controller.MODES
 _PORTIONS = {int(p): p.name for p in Portion}
 _COL = {n: i for i, n in enumerate(NAMES)}
@@ -85,7 +88,7 @@ class LogFeed:
         self._next = 0
         self._tail: TailState | None = None
         self._phase = 0
-        self._last_poll: tuple[float, int] | None = None
+        self._polls: collections.deque[tuple[float, int]] = collections.deque(maxlen=256)
         self.rows_seen = 0
         self.rows_skipped = 0  # rows flushed before a poll read them (a --fast run)
         self.end: dict[str, Any] | None = None
@@ -99,6 +102,7 @@ class LogFeed:
             self._next = 0
             self._tail = None
             self._phase = 0
+            self._polls.clear()
             self.end = None
             self.hello = {"type": "hello", "source": self.source, "running": True,
                           "rate_hz": controller.control_rate_hz,
@@ -131,10 +135,13 @@ class LogFeed:
                 return None
             now = time.perf_counter()
             rate = ctrl.control_rate_hz
-            measured = None
-            if self._last_poll is not None and now > self._last_poll[0]:
-                measured = (self._next - self._last_poll[1]) / (now - self._last_poll[0])
-            self._last_poll = (now, self._next)
+            # the loop's rate over the last RATE_WINDOW_S of polls (one poll's 40 ms of rows
+            # jitters by a flush's worth)
+            self._polls.append((now, self._next))
+            while len(self._polls) > 2 and now - self._polls[0][0] > RATE_WINDOW_S:
+                self._polls.popleft()
+            t_a, n_a = self._polls[0]
+            measured = (self._next - n_a) / (now - t_a) if now > t_a else None
             plot, self._phase = decimate(rows, rate, self.plot_rate_hz, self._phase)
             return self._message(plot, rows[-1], ctrl, stats, measured)
 

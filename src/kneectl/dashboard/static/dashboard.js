@@ -11,9 +11,10 @@
 
   const series = { t: [], setpoint_deg: [], knee_deg: [], torque_nm: [],
                    load_prosthetic_bw: [], load_sound_bw: [], late_us: [] };
-  function width() { return Math.max(320, Math.floor(($("plots").clientWidth - 20) / 2)); }
+  // each plot fills its grid cell (the cell's inner width, borders excluded)
+  function width(el) { return Math.max(320, el.clientWidth - 4); }
   function makePlot(el, title, ylabel, lines) {
-    const opts = { title: title, width: width(), height: 210,
+    const opts = { title: title, width: width(el), height: 210,
                    scales: { x: { time: false } },
                    axes: [{ label: "t (s)" }, { label: ylabel }],
                    series: [{}].concat(lines.map(([label, color, dash]) =>
@@ -33,7 +34,8 @@
            ["late_us"]],
   };
   window.addEventListener("resize", () => {
-    for (const k in plots) plots[k][0].setSize({ width: width(), height: 210 });
+    for (const k in plots) plots[k][0].setSize({ width: width(plots[k][0].root.parentNode),
+                                                 height: 210 });
   });
 
   function append(msg) {
