@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kneectl.recognition.portion import Portion
 from kneectl.recognition.states import HeelState, MPState
 from kneectl.reports.gait import PORTION_COLORS, shade_portions
 
@@ -36,10 +35,13 @@ DEFAULT_WINDOW_S = 8.0
 
 def default_window(run: RecognitionRun, window_s: float = DEFAULT_WINDOW_S) -> tuple[float,
                                                                                      float]:
-    """The first ``window_s`` seconds of walking (CTW), else of the recording."""
+    """The first ``window_s`` seconds of walking (the first stretch of walking portions,
+    :func:`kneectl.reports.gait.walking_start`), else of the recording."""
+    from kneectl.reports.gait import walking_start
+
     t = run.recording.t
-    walking = np.flatnonzero(run.result.portion == Portion.CTW)
-    t0 = float(t[walking[0]]) if walking.size else float(t[0])
+    start = walking_start(t, run.result.portion)
+    t0 = float(t[0]) if start is None else start
     return t0, min(t0 + window_s, float(t[-1]))
 
 
@@ -206,18 +208,90 @@ def gait_series(run: RecognitionRun, summary: dict[str, Any]) -> Any:
                       not_computed=list(s.get("not_computed", [])))
 
 
+def recognition_cycles(run: RecognitionRun) -> tuple[list[Any], list[str], str]:
+    """Each foot's knee flexion (deg; and the knee moment in N·m where the recording has one)
+    per % gait cycle, cut at the PRM's heel strikes of that foot; what is missing; where the
+    angles come from. Knee angles: a C3D trial's Plug-in-Gait ``LKneeAngles``/``RKneeAngles``
+    (both sides, on the file's clock as the PRM's events), else the recording's
+    ``knee_angle`` channel (frame schema, rad), taken as the prosthetic side's."""
+    from kneectl.errors import InputError
+    from kneectl.reports.gait_cycle import cut_cycles
+
+    rec = run.recording
+    (hl, hr), (tl, tr) = run.heel_strike_times, run.toe_off_times
+    strikes, offs = {"left": hl, "right": hr}, {"left": tl, "right": tr}
+    knee: dict[str, tuple[np.ndarray, dict[str, np.ndarray], dict[str, str]]] = {}
+    source = ""
+    if rec.source_format == "c3d":
+        from kneectl.datasets.c3d import read_c3d_trial
+
+        for side in ("left", "right"):
+            try:
+                trial = read_c3d_trial(rec.path, side)
+            except InputError:
+                continue
+            if trial.knee_angle_deg is not None:
+                knee[side] = (np.asarray(trial.t, dtype=float),
+                              {"knee": np.asarray(trial.knee_angle_deg, dtype=float)},
+                              {"knee": "deg"})
+        source = "the C3D's Plug-in-Gait knee angles (LKneeAngles, RKneeAngles)"
+    if not knee and "knee_angle" in rec.channels:
+        side = run.config.prosthetic_side
+        curves = {"knee": np.degrees(np.asarray(rec.channels["knee_angle"], dtype=float))}
+        units = {"knee": "deg"}
+        if "knee_moment" in rec.channels:
+            curves["moment"] = np.asarray(rec.channels["knee_moment"], dtype=float)
+            units["moment"] = "N·m"
+        knee[side] = (rec.t, curves, units)
+        source = ("the recording's knee_angle channel, taken as the prosthetic "
+                  f"({side}) side's")
+    sets = [cut_cycles(side, t, curves, units, strikes[side], offs[side])
+            for side, (t, curves, units) in sorted(knee.items())]
+    missing = [f"{side} knee angle per % gait cycle: the input has none"
+               for side in ("left", "right") if side not in knee]
+    if not any("moment" in s.cycles for s in sets):
+        missing.append("knee moment per % gait cycle: the input has none")
+    return sets, missing, source
+
+
 def report_html(run: RecognitionRun, summary: dict[str, Any],
                 window: tuple[float, float] | None = None,
-                timeline: bytes | None = None) -> bytes:
+                timeline: bytes | None = None, band: Any = None,
+                gait: tuple[tuple[bytes, str] | None, list[str]] | None = None) -> bytes:
     """A self-contained gait report (:func:`kneectl.reports.gait.report_html`) with
-    the PRM timeline (its zoom ``window`` in s)."""
+    the PRM timeline (its zoom ``window`` in s) and, when the input has knee angles, the
+    gait-cycle figure (``gait``: :func:`gait_cycle_png`'s result, else drawn here with
+    ``band``)."""
     from kneectl.reports.gait import Figure
     from kneectl.reports.gait import report_html as render
 
     series = gait_series(run, summary)
     tl_png = timeline if timeline is not None else timeline_png(run, window)
-    series.figures = [Figure("Timeline", tl_png, "Whole recording on top (portions shaded, "
-                             "cadence, heel strikes); the zoom window below, one panel per "
-                             "sensor, with the phase words.")]
+    figures = []
+    cycles, missing = gait if gait is not None else gait_cycle_png(run, band)
+    series.not_computed += missing
+    if cycles is not None:
+        figures.append(Figure("Gait cycle: knee angle per % gait cycle", *cycles))
+    series.figures = [*figures, Figure("Timeline", tl_png, "Whole recording on top (portions "
+                                       "shaded, cadence, heel strikes); the zoom window below, "
+                                       "one panel per sensor, with the phase words.")]
     return render(series, window if window is not None else default_window(run),
                   with_window_figure=False)
+
+
+def gait_cycle_png(run: RecognitionRun, band: Any = None
+                   ) -> tuple[tuple[bytes, str] | None, list[str]]:
+    """The gait-cycle figure (PNG, caption) of a recognition run, None when the input has no
+    knee angle; and what is missing. ``band``: the normative band (default: the packaged)."""
+    from kneectl.reports.gait_cycle_plot import gait_cycle_figure
+    from kneectl.reports.normative_band import load_band
+
+    sets, missing, source = recognition_cycles(run)
+    if not sets:
+        return None, ["gait-cycle figure (knee angle per % gait cycle): the input has no knee "
+                      "angle (a C3D trial's Plug-in-Gait angles, or a knee_angle column)"]
+    png, caption = gait_cycle_figure(sets, band if band is not None else load_band(),
+                                     missing=missing, title=f"{run.recording.path.name}: "
+                                     "knee flexion per % gait cycle")
+    return (png, f"Knee angles: {source}; strides cut at the PRM's heel strikes. {caption}"), \
+        missing

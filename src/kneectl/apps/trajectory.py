@@ -445,7 +445,7 @@ def trajectory_report_html(tr: TrajectoryRun, mass_kg: float | None, mass_note: 
     """``report.html`` of ``kneectl trajectory``: the gait, the TG's knee angle and moment
     over the window (measured beside them where the input has them)."""
     series = trajectory_series(tr, mass_note)
-    win, _ = clip_window(window, series.t)
+    win, _ = clip_window(window, series.t, portion=series.portion)
     traces: list[tuple[str, str, np.ndarray]] = [
         ("TG knee angle", "deg", np.asarray(tr.out["knee_angle_deg"], dtype=float))]
     if tr.measured_angle_deg is not None:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from kneectl.recognition.gait_events import cadence_steps_per_min
-from kneectl.recognition.portion import Portion
+from kneectl.recognition.portion import WALKING_PORTIONS, Portion
 
 MAX_STRIDE_S = 4.0
 MAX_EVENT_ROWS = 400
@@ -149,13 +149,37 @@ def stride_stats(strikes: dict[str, np.ndarray], toe_offs: dict[str, np.ndarray]
     return out
 
 
+MIN_WALKING_STRETCH_S = 2.0
+
+
+def walking_start(t: np.ndarray, portion: np.ndarray,
+                  min_stretch_s: float = MIN_WALKING_STRETCH_S) -> float | None:
+    """Start (s) of the first stretch of walking portions
+    (:data:`~kneectl.recognition.portion.WALKING_PORTIONS`) lasting at least ``min_stretch_s``
+    (else of the first walking sample; None: no walking at all)."""
+    walk = np.isin(np.asarray(portion, dtype=np.int64), [int(p) for p in WALKING_PORTIONS])
+    if t.size == 0 or not walk.any():
+        return None
+    d = np.diff(walk.astype(np.int8))
+    starts = np.concatenate((([0] if walk[0] else []), np.flatnonzero(d > 0) + 1)).astype(int)
+    ends = np.concatenate((np.flatnonzero(d < 0) + 1, ([walk.size] if walk[-1] else [])))
+    for a, b in zip(starts, ends.astype(int), strict=True):
+        if float(t[b - 1] - t[a]) >= min_stretch_s:
+            return float(t[a])
+    return float(t[starts[0]])
+
+
 def clip_window(window: tuple[float, float] | None, t: np.ndarray,
-                default_s: float = 8.0) -> tuple[tuple[float, float], str]:
+                default_s: float = 8.0, portion: np.ndarray | None = None
+                ) -> tuple[tuple[float, float], str]:
     """The zoom window clipped to the recording, and a note when it was clipped ("" if not);
-    default: the first ``default_s`` seconds."""
+    default: ``default_s`` seconds from the start of walking (:func:`walking_start`, given the
+    ``portion`` per sample of ``t``), else from the start of the recording."""
     t0, t1 = float(t[0]), float(t[-1])
     if window is None:
-        return (t0, min(t0 + default_s, t1)), ""
+        start = walking_start(t, portion) if portion is not None else None
+        a = t0 if start is None else start
+        return (a, min(a + default_s, t1)), ""
     a, b = max(window[0], t0), min(window[1], t1)
     note = ""
     if (a, b) != window:
@@ -294,7 +318,7 @@ def report_html(series: GaitSeries, window: tuple[float, float] | None = None,
     esc = html.escape
     st = stride_stats(series.strikes, series.toe_offs)
     cad, n_steps = steady_cadence(series)
-    win, clip_note = clip_window(window, series.t)
+    win, clip_note = clip_window(window, series.t, portion=series.portion)
     rows = []
     for k in ("stride", "stance", "swing"):
         left, right = st["left"][k], st["right"][k]
