@@ -41,7 +41,11 @@ def test_run_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _self_contained(doc)
     _sections(doc)
     assert "Knee set point, angle and torque, 6.00-13.99 s" in doc
-    assert doc.count("data:image/png;base64,") == 3  # cadence, window, whole run
+    # cadence, gait cycle, window, whole run
+    assert doc.count("data:image/png;base64,") == 4
+    assert "Gait cycle: knee angle, torque and moment per % gait cycle" in doc
+    assert "left side:" in doc and "safe state" in doc  # the NaN's safe state drops a stride
+    assert (out / "gait_cycle.png").read_bytes().startswith(b"\x89PNG")
     s = json.loads((out / "summary.json").read_text())
     assert s["prosthetic_side"] == "left"
     assert json.loads((out / "run.json").read_text())["prm"]["prosthetic_side"] == "left"

@@ -145,9 +145,10 @@ def frames_table(run: RecognitionRun) -> Any:
 
 
 def write_outputs(run: RecognitionRun, out_dir: str | Path, plot: bool = True,
-                  window: tuple[float, float] | None = None) -> list[Path]:
+                  window: tuple[float, float] | None = None, band: Any = None) -> list[Path]:
     """Write frames.parquet, events.csv, summary.json (and timeline.png, report.html: the
-    zoom ``window`` in s); each file atomically."""
+    zoom ``window`` in s; gait_cycle.png when the input has knee angles, ``band`` its
+    normative band, default the packaged one); each file atomically."""
     import pyarrow.parquet as pq
 
     out = Path(out_dir)
@@ -164,11 +165,17 @@ def write_outputs(run: RecognitionRun, out_dir: str | Path, plot: bool = True,
                         (json.dumps(summ, indent=2, allow_nan=False) + "\n").encode())
     written.append(out / "summary.json")
     if plot:
-        from kneectl.apps.plots import report_html, timeline_png
+        from kneectl.apps.plots import gait_cycle_png, report_html, timeline_png
 
         png = timeline_png(run, window)
         atomic_write_bytes(out / "timeline.png", png)
         written.append(out / "timeline.png")
-        atomic_write_bytes(out / "report.html", report_html(run, summ, window, png))
+        gait = gait_cycle_png(run, band)
+        cycles = gait[0]
+        atomic_write_bytes(out / "report.html", report_html(run, summ, window, png, band,
+                                                            gait))
         written.append(out / "report.html")
+        if cycles is not None:
+            atomic_write_bytes(out / "gait_cycle.png", cycles[0])
+            written.append(out / "gait_cycle.png")
     return written

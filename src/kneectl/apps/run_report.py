@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,9 +25,13 @@ from kneectl.reports.gait import (
     report_html,
     window_png,
 )
+from kneectl.reports.gait_cycle import CycleCurves, cut_cycles
+from kneectl.reports.gait_cycle_plot import gait_cycle_figure
+from kneectl.reports.normative_band import NormativeBand, load_band
 
 LOG_COLUMNS = ("t", "contact", "contact_other", "cadence_steps_per_min", "portion_code",
-               "phase", "knee_deg", "knee_desired_deg", "knee_torque_flexion_nm", "safe")
+               "phase", "knee_deg", "knee_desired_deg", "knee_torque_flexion_nm", "safe",
+               "knee_moment_nm")
 
 
 def _edges(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -35,19 +40,36 @@ def _edges(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t[1:][d > 0], t[1:][d < 0]
 
 
-def run_series(out: Path, t_offset_s: float = 0.0) -> tuple[GaitSeries, dict[str, np.ndarray]]:
-    """The gait of a run and its knee traces (deg, N·m) per pressure sample, from its outputs
-    (``t_offset_s``: the recording's first time, the log counting from 0)."""
+def _read_log(out: Path, t_offset_s: float) -> tuple[dict[str, np.ndarray], dict[str, Any],
+                                                    dict[str, Any], np.ndarray]:
+    """The log's :data:`LOG_COLUMNS` at the control rate, ``summary.json``, ``run.json`` and
+    the time (s) on the recording's clock."""
     import pyarrow.parquet as pq
 
     tab = pq.read_table(out / "loop.parquet", columns=list(LOG_COLUMNS))
     c = {n: tab.column(n).to_numpy(zero_copy_only=False) for n in LOG_COLUMNS}
     summary = json.loads((out / "summary.json").read_text())
     manifest = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
-    side = str(manifest.get("prm", {}).get("prosthetic_side", "right"))
-    other = "left" if side == "right" else "right"
     t = np.asarray(c["t"], dtype=float)
     t = t - (t[0] if t.size else 0.0) + t_offset_s
+    return c, summary, manifest, t
+
+
+def run_series(out: Path, t_offset_s: float = 0.0) -> tuple[GaitSeries, dict[str, np.ndarray]]:
+    """The gait of a run and its knee traces (deg, N·m) per pressure sample, from its outputs
+    (``t_offset_s``: the recording's first time, the log counting from 0)."""
+    return _series(*_read_log(out, t_offset_s), out)
+
+
+def _side(manifest: dict[str, Any]) -> tuple[str, str]:
+    side = str(manifest.get("prm", {}).get("prosthetic_side", "right"))
+    return side, ("left" if side == "right" else "right")
+
+
+def _series(c: dict[str, np.ndarray], summary: dict[str, Any], manifest: dict[str, Any],
+            t: np.ndarray, out: Path) -> tuple[GaitSeries, dict[str, np.ndarray]]:
+    t_offset_s = float(t[0]) if t.size else 0.0
+    side, other = _side(manifest)
     strikes, offs = {}, {}
     for col, foot in (("contact", side), ("contact_other", other)):
         strikes[foot], offs[foot] = _edges(t, c[col])
@@ -120,12 +142,57 @@ def _knee_overview_png(series: GaitSeries, traces: dict[str, np.ndarray]) -> byt
     return buf.getvalue()
 
 
-def run_report_html(out: Path, window: tuple[float, float] | None = None,
-                    t_offset_s: float = 0.0) -> bytes:
-    """``report.html`` of a run from its outputs in ``out``."""
-    series, traces = run_series(out, t_offset_s)
-    win, _ = clip_window(window, series.t)
+def run_cycles(c: dict[str, np.ndarray], t: np.ndarray, summary: dict[str, Any],
+               manifest: dict[str, Any]) -> tuple[list[CycleCurves], list[str]]:
+    """The prosthetic side's strides per % gait cycle (knee angle and TG set point in deg,
+    knee torque in N·m and N·m/kg, the device's knee moment when it measured one throughout)
+    at the control rate, and what could not be drawn."""
+    side, other = _side(manifest)
+    strikes, offs = _edges(t, c["contact"])
+    curves = {"knee": np.asarray(c["knee_deg"], dtype=float),
+              "set point": np.asarray(c["knee_desired_deg"], dtype=float),
+              "torque": np.asarray(c["knee_torque_flexion_nm"], dtype=float)}
+    units = {"knee": "deg", "set point": "deg", "torque": "N·m"}
+    missing = []
+    moment = np.asarray(c["knee_moment_nm"], dtype=float)
+    if moment.size and np.isfinite(moment).all():
+        curves["moment"] = moment
+        units["moment"] = "N·m"
+    else:
+        missing.append("measured knee moment per % gait cycle: the device logged none "
+                       "(knee_moment_nm is NaN: no load cell)")
+    cs = cut_cycles(side, t, curves, units, strikes, offs, np.asarray(c["safe"], dtype=bool))
+    other_strikes, _ = _edges(t, c["contact_other"])
+    missing.append(f"{other} (sound) side per % gait cycle: the run logs its heel strikes "
+                   f"({other_strikes.size}) but no knee angle or torque (only the prosthetic "
+                   "side is controlled and measured)")
+    return [cs], missing
+
+
+def run_report_files(out: Path, window: tuple[float, float] | None = None,
+                     t_offset_s: float = 0.0, band: NormativeBand | None = None
+                     ) -> dict[str, bytes]:
+    """``report.html`` and ``gait_cycle.png`` of a run from its outputs in ``out`` (``band``:
+    the normative knee-flexion band, default the packaged one)."""
+    c, summary, manifest, t = _read_log(out, t_offset_s)
+    series, traces = _series(c, summary, manifest, t, out)
+    win, _ = clip_window(window, series.t, portion=series.portion)
+    band = band if band is not None else load_band()
+    sets, missing = run_cycles(c, t, summary, manifest)
+    mass = summary.get("body_mass_kg")
+    device = str(summary.get("device", ""))
+    note = ("Knee torque: the regulator's command (knee_torque_flexion_nm). "
+            + ("Knee moment: the device's load cell (knee_moment_nm; on a simulated device the "
+               "simulation's ideal pylon load cell, not a measurement)."
+               if "moment" in sets[0].cycles else ""))
+    gc_png, gc_caption = gait_cycle_figure(sets, band, body_mass_kg=mass, missing=missing,
+                                           title=f"kneectl run ({out.name}, {device}): the "
+                                                 f"prosthetic ({sets[0].side}) side per % gait "
+                                                 "cycle", note=note)
+    series.not_computed += missing
     series.figures = [
+        Figure("Gait cycle: knee angle, torque and moment per % gait cycle", gc_png,
+               gc_caption),
         Figure(f"Knee set point, angle and torque, {win[0]:.2f}-{win[1]:.2f} s",
                window_png(series, win, [("knee set point", "deg", traces["set point"]),
                                         ("knee angle", "deg", traces["knee"]),
@@ -140,4 +207,11 @@ def run_report_html(out: Path, window: tuple[float, float] | None = None,
             "Rendered by MuJoCo from the simulator's states; each frame's border and title: "
             "the knee's state then (red: safe state; blue: stance; green: swing; the TG's "
             "cycle fraction)."))
-    return report_html(series, window, with_window_figure=False)
+    return {"report.html": report_html(series, window, with_window_figure=False),
+            "gait_cycle.png": gc_png}
+
+
+def run_report_html(out: Path, window: tuple[float, float] | None = None,
+                    t_offset_s: float = 0.0) -> bytes:
+    """``report.html`` of a run from its outputs in ``out``."""
+    return run_report_files(out, window, t_offset_s)["report.html"]

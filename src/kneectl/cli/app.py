@@ -115,6 +115,16 @@ class DeviceKind(StrEnum):
     mujoco = "mujoco"
 
 
+def _normative(path: Path | None) -> Any:
+    """The ``--normative`` band, validated before any work (a one-line error naming the file
+    and the field); None: the packaged one."""
+    if path is None:
+        return None
+    from kneectl.reports.normative_band import load_band
+
+    return load_band(path)
+
+
 def _stopped(summary: dict[str, object], out: Path) -> None:
     """Exit 130/143 after a SIGINT/SIGTERM (outputs already written), with one line."""
     reason = str(summary.get("stop_reason", ""))
@@ -200,13 +210,18 @@ def run(
     ] = None,
     window: Annotated[str | None, typer.Option(
         "--window", help="Zoom window of report.html, START:END in s on the recording's clock "
-                         "(default: the first 8 s; clipped to the run).", show_default=False)
+                         "(default: the first 8 s of walking; clipped to the run).",
+        show_default=False)
     ] = None,
     time_unit: TimeUnitOption = TimeUnit.s,
     nan: Annotated[NanPolicy, typer.Option(
         "--nan", help="The recording's non-finite samples (sim, replay): 'hold' (default) "
         "repeats the previous value, flags it on stderr and in summary.json; 'error' stops "
         "(strict).")] = NanPolicy.hold,
+    normative: Annotated[Path | None, typer.Option(
+        "--normative", help="Normative knee-flexion band of report.html's gait-cycle figure: "
+        "a CSV (columns percent, mean, sd; deg) or JSON (lists percent, mean, sd); default: "
+        "the packaged BMClab + biomechZoo band.", show_default=False)] = None,
 ) -> None:
     """The main job: the controller (PRM -> TG -> REG -> safety supervisor) on a device.
 
@@ -236,7 +251,8 @@ def run(
             ("INPUT", input), ("--inject", inject), ("--mass", mass),
             ("--calibration", calibration), ("--table", table), ("--config", config),
             ("--side", side), ("--inject-nan-at", inject_nan_at), ("--window", window),
-            ("--format", format), ("--layout", layout), ("--lsl-stream", lsl_stream))
+            ("--format", format), ("--layout", layout), ("--lsl-stream", lsl_stream),
+            ("--normative", normative))
             if v is not None and v != []]
         given += [n for n, on in (("--regulator", regulator != "pid"),
                                   ("--tg-mode", tg_mode != "time"), ("--leg", leg != "walking"),
@@ -285,6 +301,7 @@ def run(
 
     check_body_mass(mass)
     win = parse_window(window) if window is not None else None
+    band = _normative(normative)
     if device in (DeviceKind.osl, DeviceKind.lsl) and (side is not None or config is not None):
         raise InputError("--side/--config: only with --device sim or replay (osl/lsl use the "
                          "packaged prm.toml)")
@@ -295,7 +312,8 @@ def run(
             ("--inject", bool(injections)), ("--inject-nan-at", inject_nan_at is not None),
             ("--leg", leg != "walking"), ("--window", window is not None),
             ("--nan", nan != NanPolicy.hold), ("--time-unit", time_unit != TimeUnit.s),
-            ("--format", format is not None), ("--layout", layout is not None)) if on]
+            ("--format", format is not None), ("--layout", layout is not None),
+            ("--normative", normative is not None)) if on]
         if unused:
             raise InputError(f"--device {device.value}: {', '.join(unused)}: only with --device "
                              "sim, replay or mujoco (not applied on the hardware path)")
@@ -339,7 +357,7 @@ def run(
         win = check_window(win, res.t)
     if device == DeviceKind.mujoco:
         summary["pictures"] = _mujoco_pictures(out)
-    written = write_run(res, summary, out, win)
+    written = write_run(res, summary, out, win, band)
     for p in written:
         typer.echo(f"  wrote {p}")
     if out / "report.html" not in written:
@@ -545,6 +563,10 @@ def recognize(
         help="A saved calibration (`kneectl calibrate`): its zero values, for a recording "
              "that starts standing and never unloads a foot; the weight value from the "
              "recording's quiet stance, else the saved one.", show_default=False)] = None,
+    normative: Annotated[Path | None, typer.Option(
+        "--normative", help="Normative knee-flexion band of report.html's gait-cycle figure: "
+        "a CSV (columns percent, mean, sd; deg) or JSON (lists percent, mean, sd); default: "
+        "the packaged BMClab + biomechZoo band.", show_default=False)] = None,
 ) -> None:
     """Run the Phase Recognition Module on one recording.
 
@@ -561,6 +583,7 @@ def recognize(
 
     path = input if input is not None else sample_path()
     win = parse_window(window) if window is not None else None
+    band = _normative(normative)
     saved = None
     if calibration is not None:
         from kneectl.runtime.compose import load_calibration
@@ -572,7 +595,7 @@ def recognize(
         if win is not None:
             win = check_window(win, run.recording.t)
         step("writing outputs")
-        written = write_outputs(run, out, plot=plot, window=win)
+        written = write_outputs(run, out, plot=plot, window=win, band=band)
     s = summary(run)
     if s["repaired_samples"]:
         typer.echo(f"{path}: warning: {s['repaired_samples']} non-finite sample(s) held "
