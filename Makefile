@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test mujoco-doc standing-doc turns-doc clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test mujoco-doc standing-doc turns-doc normative-band clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -50,6 +50,10 @@ bench-evaluate: $(STAMP)
 table: $(STAMP)
 	$(BIN)/kneectl table build --data ../shared/data --out src/kneectl/data/tg_default_table.json bmclab wbds
 	$(BIN)/kneectl table thigh --data ../shared/data --out src/kneectl/data/thigh_template.json
+
+## Rebuild the packaged normative knee-flexion band of report.html's gait-cycle figure from the CC BY 4.0 BMClab and MIT biomechZoo trials
+normative-band: $(STAMP)
+	$(BIN)/python -m kneectl.reports.normative_band --data ../shared/data --out src/kneectl/data/normative_knee_band.json
 
 ## Popović 1991 torque-limit study (out/torque-limits) and its report (docs/popovic1991.md)
 study: $(STAMP)

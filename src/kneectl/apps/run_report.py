@@ -5,7 +5,12 @@ A run's report is read back from what the run wrote (``loop.parquet``, ``summary
 ``run.json``): heel strikes and toe-offs are the rises and falls of the controller's contact
 state of each foot (the PRM's foot contact, logged per control period), the cadence is the
 TG's, the phase words the PRM's, the knee set point, angle and torque over the window and over
-the whole run, and every fault the supervisor logged.
+the whole run, and every fault the supervisor logged. The gait-cycle figure
+(:func:`run_cycles`, :mod:`kneectl.reports.gait_cycle`; also written as ``gait_cycle.png``) cuts
+the log, at the control rate, at the prosthetic side's heel strikes (the rises of ``contact``):
+knee angle and TG set point (deg), the commanded knee torque (N·m; N·m/kg with the run's body
+mass) and the device's knee moment (``knee_moment_nm``) when it logged one throughout; the
+sound side has heel strikes but no knee in the log, and the report says so.
 """
 
 from __future__ import annotations

@@ -186,7 +186,7 @@ def check_value(param: Any, value: Any) -> None:
 WRITTEN_NAMES = frozenset({
     "frames.parquet", "events.csv", "summary.json", "timeline.png", "report.html",
     "loop.parquet", "loop.png", "faults.jsonl", "run.json", "replay.json", "trajectory.parquet",
-    "trajectory.png", "evaluation.parquet", "summary.md", "table.csv"})
+    "trajectory.png", "evaluation.parquet", "summary.md", "table.csv", "gait_cycle.png"})
 """Every file name a kneectl command writes into its output folder."""
 
 

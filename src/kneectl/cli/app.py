@@ -230,7 +230,9 @@ def run(
     DIR/summary.json (stop reason, rate, frames, deadline misses, lateness, faults, tracking),
     DIR/run.json (what the controller was built from; `kneectl replay DIR`), DIR/loop.png and
     DIR/report.html (the gait report: cadence, strides, stance, symmetry, portions, strikes and
-    toe-offs, phase words, knee set point, angle and torque over --window, faults).
+    toe-offs, phase words, knee set point, angle and torque over --window, faults; the knee
+    angle, torque and moment per % gait cycle against a normative band, also as
+    DIR/gait_cycle.png).
     SIGINT/SIGTERM stop it with every period logged (exit 130/143). Exits 3 when the knee
     buckled or the simulation diverged (the outputs are written first).
     """
@@ -574,7 +576,9 @@ def recognize(
     DIR/events.csv (t,foot,event), DIR/summary.json (cadence in steps/min, strides, seconds per
     portion, unavailable events), DIR/timeline.png and DIR/report.html (a self-contained gait
     report: cadence over time, stride/stance/swing times with variability and symmetry, time
-    per portion, heel strikes and toe-offs, the timeline).
+    per portion, heel strikes and toe-offs, the timeline; with knee angles in the input - a
+    C3D's Plug-in-Gait angles, a knee_angle column - left and right knee flexion per % gait
+    cycle against a normative band, also as DIR/gait_cycle.png).
     """
     from kneectl.apps.recognize import summary, write_outputs
     from kneectl.cli.progress import progress
