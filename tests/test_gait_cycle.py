@@ -173,3 +173,19 @@ def test_fault_labels_never_overlap() -> None:
         for b in boxes[i + 1:]:
             assert not a.overlaps(b)
     plt.close(fig)
+
+
+def test_recognize_c3d_has_left_and_right_knee_cycles(tmp_path: Path, shared_data: Path) -> None:
+    f = shared_data / "c3d-org-gait-samples" / "gait-pig.c3d"
+    out = tmp_path / "pig"
+    assert run_app(app, ["recognize", str(f), "--out", str(out)]) == 0
+    doc = (out / "report.html").read_text()
+    assert "Gait cycle: knee angle per % gait cycle" in doc and "Plug-in-Gait" in doc
+    # the left knee angle has a gap (NaN) in one stride: dropped, and said
+    assert "left side: 1 of 2 strides kept (dropped: 1 non-finite samples)" in doc
+    assert "right side: 1 of 1 strides kept" in doc
+    assert (out / "gait_cycle.png").is_file()
+    # an input without knee angles says so, and leaves no figure of an earlier input behind
+    assert run_app(app, ["recognize", "--out", str(out)]) == 0
+    assert not (out / "gait_cycle.png").exists()
+    assert "the input has no knee angle" in (out / "report.html").read_text()

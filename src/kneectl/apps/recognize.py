@@ -178,4 +178,6 @@ def write_outputs(run: RecognitionRun, out_dir: str | Path, plot: bool = True,
         if cycles is not None:
             atomic_write_bytes(out / "gait_cycle.png", cycles[0])
             written.append(out / "gait_cycle.png")
+        else:  # no knee angle in this input: not an earlier recording's figure either
+            (out / "gait_cycle.png").unlink(missing_ok=True)
     return written
