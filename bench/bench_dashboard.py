@@ -169,6 +169,20 @@ def render(b: dict[str, Any]) -> str:
         rate = "-" if mode == "without" else f"{x['messages_per_s']:.1f}"
         lines.append(f"| {label[mode]} | {x['compute_us_p50']:.1f} | {x['compute_us_p99']:.1f} "
                      f"| {x['late_us_p99']:.1f} | {x['deadline_misses']:g} | {rate} |")
+    w, s, c = med["without"], med["websocket"], med["chromium"]
+    dp99 = s["compute_us_p99"] - w["compute_us_p99"]
+    lines += [
+        "",
+        f"Reading it: with the server feeding a client, the step's compute p99 moved by "
+        f"{dp99:+.1f} us ({dp99 / w['compute_us_p99'] * 100:+.0f} %) and the lateness p99 from "
+        f"{w['late_us_p99']:.0f} to {s['late_us_p99']:.0f} us: "
+        + ("within this shared machine's run-to-run noise"
+           if abs(dp99) <= 0.1 * w["compute_us_p99"] else "more than run-to-run noise")
+        + f". A browser drawing the page on the same {m['cores']}-core machine takes cores "
+        f"from the loop: lateness p99 {c['late_us_p99']:.0f} us and {c['deadline_misses']:.0f} "
+        "deadline misses in the run. On a small board, open the page on another computer "
+        "(`--dashboard-address 0.0.0.0:8765`, or `kneectl dashboard --lsl` there).",
+    ]
     lines.append("<!-- bench:end -->")
     return "\n".join(lines)
 
