@@ -1087,3 +1087,17 @@ def test_a_first_step_with_the_prosthesis_from_standing_swings(table: CompiledTa
         fr += [tg.step(por, False, nan, None, (False, True), load, 1.5) for _ in range(5)]
         assert not any(o.flags & SWING_FROM_STANDING for o in fr[:5])
         assert bool(fr[5].flags & SWING_FROM_STANDING) is swings, load
+
+
+def test_landmark_errors_find_a_known_late_short_swing() -> None:
+    """A curve whose swing peak comes 5 % of the cycle late and 6 deg low: at 100 steps/min
+    (1.2 s strides) that is +60 ms and -6 deg; the stance peak is unchanged."""
+    from kneectl.evaluation.tg import landmark_errors
+
+    x = np.linspace(0.0, 1.0, 1001)
+    ref = 18 * np.exp(-((x - 0.15) / 0.06) ** 2) + 60 * np.exp(-((x - 0.72) / 0.08) ** 2)
+    pred = 18 * np.exp(-((x - 0.15) / 0.06) ** 2) + 54 * np.exp(-((x - 0.77) / 0.08) ** 2)
+    e = landmark_errors(x, pred, ref, 100.0)
+    assert e["swing_peak_ms"] == pytest.approx(60.0, abs=1.3)
+    assert e["swing_peak_deg"] == pytest.approx(-6.0, abs=0.05)
+    assert e["stance_peak_deg"] == pytest.approx(0.0, abs=0.3)

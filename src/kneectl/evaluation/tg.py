@@ -140,10 +140,44 @@ class Fold:
         default_factory=lambda: dict.fromkeys(METHODS, float("nan")))
     """Angle RMSE with each method's offset learned on the same knee's first stride of the
     held-out subject (NaN for that first stride itself, and where there is none)."""
+    landmarks: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per method, :func:`landmark_errors` (prediction minus curve: swing peak deg and ms,
+    stance-flexion peak deg)."""
 
 
 def _shape(a: np.ndarray, ref: np.ndarray) -> float:
     return _rmse(a - _bias(a, ref), ref)
+
+
+# the gait-cycle landmarks (fixed before they were first measured): the swing peak is the
+# knee's largest flexion in 50-95 % of the cycle, the stance-flexion peak its largest in
+# 0-35 %; a stride lasts 120 / cadence s (two steps)
+SWING_WINDOW = (0.50, 0.95)
+STANCE_WINDOW = (0.0, 0.35)
+SWING_TIMING_BAR_MS = 40.0  # issue 24: the TG's mean swing-peak timing error, gait-lab LOSO
+LANDMARKS = ("swing_peak_deg", "swing_peak_ms", "stance_peak_deg")
+
+
+def _peak(x: np.ndarray, y: np.ndarray, window: tuple[float, float]) -> tuple[float, float]:
+    """(value, cycle fraction) of the largest finite ``y`` with ``x`` in ``window``."""
+    sel = (x >= window[0]) & (x <= window[1]) & np.isfinite(y)
+    if not sel.any():
+        return float("nan"), float("nan")
+    i = np.flatnonzero(sel)[int(np.argmax(y[sel]))]
+    return float(y[i]), float(x[i])
+
+
+def landmark_errors(x: np.ndarray, pred: np.ndarray, ref: np.ndarray,
+                    cadence_steps_per_min: float) -> dict[str, float]:
+    """Prediction minus curve at the landmarks: swing peak height (deg) and time (ms), and
+    the stance-flexion peak's height (deg)."""
+    stride_ms = 120.0 / cadence_steps_per_min * 1000.0
+    sp, sx = _peak(x, pred, SWING_WINDOW)
+    rp, rx = _peak(x, ref, SWING_WINDOW)
+    tp, _ = _peak(x, pred, STANCE_WINDOW)
+    tr, _ = _peak(x, ref, STANCE_WINDOW)
+    return {"swing_peak_deg": sp - rp, "swing_peak_ms": (sx - rx) * stride_ms,
+            "stance_peak_deg": tp - tr}
 
 
 def _fold(protocol: str, held: TrainingCycle, tab: CompiledTable,
@@ -169,9 +203,11 @@ def _fold(protocol: str, held: TrainingCycle, tab: CompiledTable,
         mom = {"TG": _rmse(m, ref),
                "mean curve": _rmse(np.mean([_at(c, x, True) for c in with_m], axis=0), ref),
                "nearest curve": _rmse(_at(near_m, x, True), ref)}
+    marks = {k: landmark_errors(x, v, held.knee_angle_deg, held.cadence_steps_per_min)
+             for k, v in preds.items()}
     return Fold(protocol, held.label, subject_of(held.label), held.portion,
                 held.cadence_steps_per_min, ang, mom, _bias(a, held.knee_angle_deg), f, shape,
-                bias, first)
+                bias, first, marks)
 
 
 # --- the protocols ---------------------------------------------------------------------------
@@ -415,6 +451,25 @@ def protocol_summary(folds: list[Fold]) -> dict[str, dict[str, tuple[float, floa
         fs = [f for f in folds if f.protocol == proto]
         for q in ("angle", "angle_first_stride", "angle_shape", "moment"):
             out[f"{proto}|{q}"] = {m: _stats([getattr(f, q)[m] for f in fs]) for m in METHODS}
+    return out
+
+
+def landmark_summary(folds: list[Fold]) -> dict[str, dict[str, dict[str, float]]]:
+    """Per protocol, per method, per landmark: the mean absolute error ('abs'), the mean
+    signed error ('bias') and the number of curves ('n') over the held-out curves."""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for proto in dict.fromkeys(f.protocol for f in folds):
+        fs = [f for f in folds if f.protocol == proto and f.landmarks]
+        per: dict[str, dict[str, float]] = {}
+        for m in METHODS:
+            for lm in LANDMARKS:
+                v = np.array([f.landmarks[m][lm] for f in fs])
+                v = v[np.isfinite(v)]
+                per.setdefault(m, {})
+                per[m][f"{lm}|abs"] = float(np.mean(np.abs(v))) if v.size else float("nan")
+                per[m][f"{lm}|bias"] = float(np.mean(v)) if v.size else float("nan")
+                per[m][f"{lm}|n"] = float(v.size)
+        out[proto] = per
     return out
 
 

@@ -10,13 +10,18 @@ import numpy as np
 from kneectl.datasets.normative import SCHWARTZ_LEG_LENGTH_M
 from kneectl.evaluation.tg import (
     ANGLE_TARGET_DEG,
+    GAITLAB,
     METHODS,
     MODELLED_METHODS,
     MOMENT_TARGET,
     PAIRED_ALPHA,
+    STANCE_WINDOW,
+    SWING_TIMING_BAR_MS,
+    SWING_WINDOW,
     UNSEEN_ANGLE_AIM_DEG,
     UNSEEN_ANGLE_TARGET_DEG,
     TGResults,
+    landmark_summary,
     paired_comparison,
     protocol_summary,
     tg_results,
@@ -38,6 +43,39 @@ def _beats(per: dict[str, tuple[float, float]], tol: float) -> str:
     if all(tg < o - tol for o in others):
         return "yes"
     return "tie" if all(tg <= o + tol for o in others) else "**no**"
+
+
+def _landmark_lines(res: TGResults) -> list[str]:
+    """The gait-cycle landmarks table: what a knee that swings late and short gets wrong."""
+    marks = landmark_summary(res.folds)
+    lines = ["", "Gait-cycle landmarks, per protocol: the mean absolute error (and the mean "
+             "signed error, prediction minus curve) of the swing peak's height and time and of "
+             "the stance-flexion peak's height. The swing peak is the largest flexion in "
+             f"{SWING_WINDOW[0] * 100:.0f}-{SWING_WINDOW[1] * 100:.0f} % of the cycle, the "
+             f"stance-flexion peak the largest in {STANCE_WINDOW[0] * 100:.0f}-"
+             f"{STANCE_WINDOW[1] * 100:.0f} %; a stride lasts 120 / cadence s. Bar (fixed "
+             f"before measuring): on the gait-lab leave-one-subject-out protocol the TG's mean "
+             f"swing-peak timing error <= {SWING_TIMING_BAR_MS:g} ms.", "",
+             "| protocol | curves | swing peak (deg): TG / mean curve / nearest curve | "
+             "swing peak time (ms): TG / mean curve / nearest curve | stance-flexion peak "
+             "(deg): TG / mean curve / nearest curve |", "|---|---|---|---|---|"]
+    for proto, per in marks.items():
+        n = int(per["TG"]["swing_peak_ms|n"])
+        if not n:
+            continue
+        cells = []
+        for lm, spec in (("swing_peak_deg", ".1f"), ("swing_peak_ms", ".0f"),
+                         ("stance_peak_deg", ".1f")):
+            cells.append(" / ".join(f"{_f(per[m][f'{lm}|abs'], spec)} "
+                                    f"({_f(per[m][f'{lm}|bias'], '+' + spec)})"
+                                    for m in METHODS))
+        lines.append(f"| {proto} | {n} | " + " | ".join(cells) + " |")
+    if GAITLAB in marks:
+        t = marks[GAITLAB]["TG"]["swing_peak_ms|abs"]
+        lines += ["", f"- gait-lab leave-one-subject-out: the TG's mean swing-peak timing error "
+                  f"{_f(t, '.0f')} ms against the bar of {SWING_TIMING_BAR_MS:g} ms: "
+                  + ("met" if np.isfinite(t) and t <= SWING_TIMING_BAR_MS else "**not met**")]
+    return lines
 
 
 def render_tg(res: TGResults) -> list[str]:
@@ -105,6 +143,7 @@ def render_tg(res: TGResults) -> list[str]:
                      + " / ".join(two[b].verdict for b in METHODS[1:]) + " |")
     lines += ["", "- over the " + str(sum(verdicts.values())) + " comparisons: "
               + ", ".join(f"{k} {v}" for k, v in sorted(verdicts.items()))]
+    lines += _landmark_lines(res)
     if res.speed_fits:
         lines += ["", "Cadence model chosen by each outer-fold table's inner cross-validation "
                   "(level walking; one portion with a single training curve keeps it: "
