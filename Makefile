@@ -86,16 +86,16 @@ safety-doc: $(STAMP)
 validate: $(STAMP)
 	$(BIN)/kneectl validate --data ../shared/data --out docs/validation.md
 
-## The suite on NumPy 1.26 (the oldest NumPy the core supports; pyarrow < 18 for it)
+## The suite on NumPy 1.26 (the oldest NumPy the core supports; pyarrow < 26 for it: 26 refuses NumPy 1.x)
 compat-numpy1:
 	test -x .venv-np1/bin/python || $(PY) -m venv .venv-np1
-	.venv-np1/bin/python -m pip install -q "numpy==1.26.4" "pyarrow<18" -e '.[dev]'
+	.venv-np1/bin/python -m pip install -q "numpy==1.26.4" "pyarrow<26" -e '.[dev]'
 	.venv-np1/bin/python -m pytest
 
 ## The OSL adapter in opensourceleg's offline mode (opensourceleg pins numpy < 2: own venv)
 osl-test:
 	test -x .venv-osl/bin/python || $(PY) -m venv .venv-osl
-	.venv-osl/bin/python -m pip install -q "pyarrow<18" "opensourceleg[dephy]==3.5.0" smbus2 \
+	.venv-osl/bin/python -m pip install -q "pyarrow<26" "opensourceleg[dephy]==3.5.0" smbus2 \
 		-e '.[dev,lsl]'
 	.venv-osl/bin/python -m pytest -q tests/test_hardware.py
 ## pip install kneectl as a new user meets it: a wheel of the tracked files into a fresh venv
