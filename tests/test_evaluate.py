@@ -4,7 +4,12 @@ the same rows serially and on a Dask cluster."""
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +63,8 @@ def test_failing_file_is_a_row_and_cluster_agrees_with_serial(folder: Path) -> N
 
 def test_evaluate_cli(folder: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    assert run_app(app, ["evaluate", str(folder), "--workers", "0", "--out", str(out)]) == 0
+    assert run_app(app, ["evaluate", str(folder), "--workers", "0", "--out", str(out),
+                         "--keep-going"]) == 0
     t = pq.read_table(out / "evaluation.parquet")
     assert t.num_rows == 3 and sum(t.column("ok").to_pylist()) == 2
     md = (out / "summary.md").read_text()
@@ -285,3 +291,145 @@ def test_evaluate_gaitndd_agrees_with_validation(shared_data: Path, tmp_path: Pa
         cells = [c.strip() for c in next(ln for ln in doc.splitlines()
                                          if ln.startswith(f"| {name} | ")).split("|")[1:-1]]
         assert (cells[5], cells[6]) == (rec, prec), name
+
+
+def test_failed_rows_exit_1_and_skipped_files_are_named(
+        folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 21 item 8: a failed row is exit 1 (--keep-going: 0), even when every recording
+    failed; every file skipped in a folder is named with its reason."""
+    out = tmp_path / "out"
+    assert run_app(app, ["evaluate", str(folder), "--workers", "0", "--out", str(out)]) == 1
+    o, err = capsys.readouterr()
+    assert err.strip().splitlines() == [
+        f"kneectl: error: 1 of 3 recordings failed (their errors in {out / 'summary.md'}; "
+        "--keep-going exits 0)"]
+    for name in ("README.txt", "table.csv"):
+        assert f"  skipped {folder / name}: not a recording" in o.splitlines()
+    md = (out / "summary.md").read_text()
+    assert f"| {folder / 'README.txt'} | not a recording |" in md
+    only_bad = tmp_path / "bad"
+    only_bad.mkdir()
+    shutil.copy(folder / "sub" / "broken.txt", only_bad / "broken.txt")
+    assert run_app(app, ["evaluate", str(only_bad), "--workers", "0", "--out", str(out)]) == 1
+    assert "1 of 1 recordings failed" in capsys.readouterr().err
+    assert run_app(app, ["evaluate", str(only_bad), "--workers", "0", "--out", str(out),
+                         "--keep-going"]) == 0
+
+
+# the command as a user runs it, with marks on stdout where a signal is sent: each progress
+# step, the start of the writing (paused) and the interpreter's exit (paused, atexit)
+_RUNNER = """
+import atexit, contextlib, sys, time
+import kneectl.apps.evaluate as ev
+import kneectl.cli.progress as pr
+
+@contextlib.contextmanager
+def progress(description, total=None):
+    yield lambda msg: print("STEP", msg, flush=True)
+
+pr.progress = progress
+write = ev.write_evaluation
+
+def slow_write(*a, **k):
+    print("WRITING", flush=True)
+    time.sleep(1.5)
+    return write(*a, **k)
+
+ev.write_evaluation = slow_write
+
+def at_exit():
+    print("EXITING", flush=True)
+    time.sleep(1.5)
+
+atexit.register(at_exit)
+from kneectl.cli.app import main
+sys.argv = ["kneectl"] + sys.argv[1:]
+main()
+"""
+
+
+def _env() -> dict[str, str]:
+    """The environment of a subprocess importing the kneectl this test imports."""
+    import kneectl
+
+    src = str(Path(kneectl.__file__).resolve().parents[1])
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+
+
+def _group(pgid: int) -> list[str]:
+    """The processes of process group ``pgid`` (zombies included), from /proc."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[2]) == pgid:
+                found.append(f"{d.name} {fields[0]} {stat.split('(', 1)[1].rsplit(')', 1)[0]}")
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("moment", ["starting", "loop", "group", "writing", "exiting"])
+def test_signal_on_a_cluster_is_one_line_and_leaves_no_process(
+        folder: Path, tmp_path: Path, sig: int, moment: str) -> None:
+    """Issue 21 item 8: SIGINT/SIGTERM while the Dask tasks run or the outputs are written
+    ends ``kneectl evaluate`` with one line and 130/143, no traceback, the cluster shut down
+    and every child process reaped; once the command has finished (interpreter exit) the
+    command's own status stands. ``starting``: while the cluster starts; ``group``: to the
+    whole process group, as a terminal's Ctrl-C (the workers get it too)."""
+    pytest.importorskip("dask.distributed")
+    for i in range(6):
+        shutil.copy(sample_path(), folder / f"more{i}.txt")
+    out = tmp_path / "out"
+    mark = {"starting": "STEP starting", "loop": "STEP ", "group": "STEP ",
+            "writing": "WRITING", "exiting": "EXITING"}[moment]
+    p = subprocess.Popen([sys.executable, "-c", _RUNNER, "evaluate", str(folder), "--workers",
+                          "2", "--out", str(out)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True,
+                         env=_env())
+    seen = []
+    try:
+        assert p.stdout is not None
+        for line in p.stdout:
+            seen.append(line)
+            if line.startswith(mark) and (moment == "starting" or line != "STEP starting\n"):
+                if moment == "group":
+                    os.killpg(p.pid, sig)
+                else:
+                    os.kill(p.pid, sig)
+                break
+        rest, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    name = signal.Signals(sig).name
+    assert "Traceback" not in err, err
+    if moment == "exiting":  # the outputs are written, the status (1: a failed row) decided
+        assert p.returncode == 1 and "1 of 9 recordings failed" in err, err
+        assert (out / "summary.md").exists()
+    else:
+        assert p.returncode == (130 if sig == signal.SIGINT else 143), (p.returncode, err)
+        line = "kneectl: interrupted (Ctrl-C)" if sig == signal.SIGINT else (
+            "kneectl: stopped by SIGTERM")
+        assert err.strip().splitlines() == [line], (name, err)
+        assert not (out / "summary.md").exists() or moment == "writing"
+    deadline = time.monotonic() + 10
+    while _group(p.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _group(p.pid) == [], "processes left behind"
+
+
+def test_normal_cluster_run_prints_no_traceback(folder: Path, tmp_path: Path) -> None:
+    """Issue 21 item 8: a normal shutdown of the local cluster is silent (a CommClosedError
+    traceback had been printed) and leaves no process."""
+    pytest.importorskip("dask.distributed")
+    p = subprocess.run([sys.executable, "-m", "kneectl.cli.app", "evaluate", str(folder),
+                        "--workers", "2", "--out", str(tmp_path / "out"), "--keep-going"],
+                       capture_output=True, text=True, timeout=300, start_new_session=True,
+                       env=_env())
+    assert p.returncode == 0 and p.stderr == "", p.stderr

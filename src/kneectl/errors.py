@@ -25,3 +25,9 @@ class CalibrationError(KneectlError):
 
 class PlantDivergedError(KneectlError):
     """A simulated plant's state became non-finite or absurd; the run stops."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside a run's control loop (which stops cleanly on it by itself): raised
+    like Ctrl-C, so that a command stopped while it reads or prepares says so in one line
+    and exits 143 instead of dying silently (``kneectl.cli._guard`` maps it)."""

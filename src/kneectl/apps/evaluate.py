@@ -68,13 +68,15 @@ def _is_recording(f: Path) -> bool:
     return True
 
 
-def find_recordings(paths: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
-    """The recordings named by ``paths`` (files, folders searched recursively, globs) and
-    notes on what was skipped. A file named explicitly is always included (it fails in its
+def scan_recordings(paths: Iterable[str | Path]) -> tuple[list[Path], list[tuple[Path, str]]]:
+    """The recordings named by ``paths`` (files, folders searched recursively, globs) and every
+    file skipped with its reason. A file named explicitly is always included (it fails in its
     row if it cannot be read); in folders only files kneectl recognizes as recordings are
-    taken (a WFDB header without its signal files, a README.txt are skipped)."""
+    taken: a file with a recording's suffix (:data:`SUFFIXES`) that is not one (a WFDB header
+    without its signal files, a README.txt) is skipped and named; other files (a WFDB record's
+    .dat, a .ts annotation) are not candidates."""
     found: dict[Path, None] = {}
-    skipped: dict[str, int] = {}
+    skipped: dict[Path, str] = {}
     for raw in paths:
         s = str(raw)
         if any(ch in s for ch in "*?["):
@@ -93,10 +95,28 @@ def find_recordings(paths: Iterable[str | Path]) -> tuple[list[Path], list[str]]
             if explicit or (f.suffix.lower() in SUFFIXES and _is_recording(f)):
                 found[f] = None
             elif f.suffix.lower() in SUFFIXES:
-                kind = ("WFDB headers without their signal files" if f.suffix.lower() == ".hea"
-                        else f"{f.suffix.lower()} files that are not recordings")
-                skipped[kind] = skipped.get(kind, 0) + 1
-    return list(found), [f"{n} {k}" for k, n in sorted(skipped.items())]
+                skipped[f] = SKIP_REASON_HEA if f.suffix.lower() == ".hea" else SKIP_REASON
+    return list(found), [(f, r) for f, r in skipped.items() if f not in found]
+
+
+SKIP_REASON_HEA = "a WFDB header without its signal files"
+SKIP_REASON = "not a recording"
+
+
+def skip_notes(skipped: list[tuple[Path, str]]) -> list[str]:
+    """The skipped files counted by kind (``"21 .txt files that are not recordings"``)."""
+    counts: dict[str, int] = {}
+    for f, reason in skipped:
+        kind = ("WFDB headers without their signal files" if reason == SKIP_REASON_HEA
+                else f"{f.suffix.lower()} files that are not recordings")
+        counts[kind] = counts.get(kind, 0) + 1
+    return [f"{n} {k}" for k, n in sorted(counts.items())]
+
+
+def find_recordings(paths: Iterable[str | Path]) -> tuple[list[Path], list[str]]:
+    """:func:`scan_recordings` with the skipped files counted by kind (:func:`skip_notes`)."""
+    files, skipped = scan_recordings(paths)
+    return files, skip_notes(skipped)
 
 
 def _r(v: Any, nd: int = 3) -> float | None:
@@ -182,7 +202,14 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
              progress: Callable[[dict[str, Any]], None] | None = None,
              nan_policy: str = "hold", time_unit: str = "s", mass_kg: float | None = None,
              side: str | None = None) -> list[dict[str, Any]]:
-    """Rows for ``files`` in their order (see the module docstring for scheduling)."""
+    """Rows for ``files`` in their order (see the module docstring for scheduling).
+
+    On a cluster, SIGINT and SIGTERM (main thread) only set a flag while the cluster starts,
+    runs and stops: the pending tasks are cancelled, the client and the local cluster closed and
+    every worker process reaped (:func:`_shutdown`) before ``KeyboardInterrupt`` (SIGINT) or
+    :class:`~kneectl.errors.Terminated` (SIGTERM) is raised - never in the middle of Dask's own
+    start or shutdown, which left tracebacks and orphaned workers (issue 21). Serially a signal
+    interrupts at once (nothing to clean up)."""
     if mode not in MODES:
         raise InputError(f"unknown mode '{mode}' (known: {', '.join(MODES)})")
     rows: dict[str, dict[str, Any]] = {}
@@ -193,46 +220,111 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
                 progress(rows[str(f)])
         return [rows[str(f)] for f in files]
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, LocalCluster
     except ImportError:
         raise InputError("parallel evaluation needs dask and distributed (pip install "
                          "'kneectl[parallel]'), or use --workers 0") from None
     import logging
     import warnings
 
+    from kneectl.runtime.loop import StopRequest
+    from kneectl.runtime.session import stop_on_signals
+
+    stop = StopRequest()
     cluster = None
-    try:
-        if scheduler is not None:
-            check_scheduler(scheduler)
-            try:
-                client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
-            except Exception as exc:
-                msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-                raise InputError(f"--scheduler {scheduler}: cannot connect ({msg})") from None
-        else:
-            with warnings.catch_warnings():  # "port 8787 in use": no dashboard is wanted
-                warnings.simplefilter("ignore")
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
-                                       silence_logs=logging.ERROR)
-            client = Client(cluster)
-        with client:
-            futures = {client.submit(evaluate_one, str(f), mode, nan_policy, time_unit,
-                                     mass_kg, side, pure=False): str(f) for f in files}
-            for fut in as_completed(futures):
-                p = futures[fut]
+    client = None
+    futures: dict[Any, str] = {}
+    with stop_on_signals(stop):
+        try:
+            if scheduler is not None:
+                check_scheduler(scheduler)
                 try:
-                    row = fut.result()
-                except Exception as exc:  # the worker died (memory, signal): that file fails
-                    row = {"path": p, "ok": False,
-                           "error": f"worker failed: {type(exc).__name__}: {exc}"}
-                rows[p] = row
-                if progress is not None:
-                    progress(row)
-    finally:
-        if cluster is not None:
-            cluster.close()
+                    client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
+                except Exception as exc:
+                    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                    raise InputError(f"--scheduler {scheduler}: cannot connect ({msg})") from None
+            else:
+                with warnings.catch_warnings():  # "port 8787 in use": no dashboard is wanted
+                    warnings.simplefilter("ignore")
+                    # CRITICAL: a worker's failure is its row's error; at shutdown the workers
+                    # log the scheduler's closed connection (CommClosedError) as an ERROR
+                    cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                           processes=True, dashboard_address=None,
+                                           silence_logs=logging.CRITICAL,
+                                           preload=[__name__])
+                client = Client(cluster)
+            if not stop.reason:
+                futures = {client.submit(evaluate_one, str(f), mode, nan_policy, time_unit,
+                                         mass_kg, side, pure=False): str(f) for f in files}
+            pending = dict(futures)
+            while pending and not stop.reason:
+                done = [fut for fut in pending if fut.done()]
+                if not done:
+                    time.sleep(POLL_S)
+                    continue
+                for fut in done:
+                    p = pending.pop(fut)
+                    try:
+                        row = fut.result()
+                    except Exception as exc:  # the worker died (memory, signal): that file fails
+                        row = {"path": p, "ok": False,
+                               "error": f"worker failed: {type(exc).__name__}: {exc}"}
+                    rows[p] = row
+                    if progress is not None:
+                        progress(row)
+        finally:
+            _shutdown(client, cluster, [f for f in futures if not f.done()])
+    if stop.reason:
+        from kneectl.errors import Terminated
+
+        raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
     return [rows[str(f)] for f in files]
+
+
+POLL_S = 0.05
+CLOSE_TIMEOUT_S = 20.0
+
+
+def dask_setup(worker: Any) -> None:
+    """Worker preload (``LocalCluster(preload=[this module])``): a worker ignores SIGINT. A
+    Ctrl-C in a terminal reaches the whole process group; the parent then stops the cluster
+    itself, and workers dying of KeyboardInterrupt mid-task only printed tracebacks."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _shutdown(client: Any, cluster: Any, pending: list[Any]) -> None:
+    """Cancel ``pending``, close ``client`` and ``cluster`` and reap every child process this
+    process started (worker processes, multiprocessing's resource tracker): a child left to
+    exit after its parent becomes a defunct process where init does not reap orphans."""
+    import contextlib
+    import multiprocessing
+
+    if client is not None:
+        if pending:
+            with contextlib.suppress(Exception):
+                client.cancel(pending, force=True)
+        with contextlib.suppress(Exception):
+            client.close(timeout=CLOSE_TIMEOUT_S)
+    if cluster is not None:
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=CLOSE_TIMEOUT_S)
+    deadline = time.monotonic() + CLOSE_TIMEOUT_S
+    for proc in multiprocessing.active_children():  # joins the finished ones (no zombie)
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.terminate()
+            proc.join(5.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(5.0)
+    with contextlib.suppress(Exception):  # restarted on demand by the next cluster
+        from multiprocessing import resource_tracker
+
+        resource_tracker._resource_tracker._stop()  # type: ignore[attr-defined]
 
 
 CONNECT_TIMEOUT_S = 10.0
@@ -472,7 +564,8 @@ def score_text(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def summary_markdown(rows: list[dict[str, Any]], skipped: list[str], mode: str,
-                     wall_s: float, workers: int, scheduler: str | None) -> str:
+                     wall_s: float, workers: int, scheduler: str | None,
+                     skipped_files: list[tuple[Path, str]] | None = None) -> str:
     from kneectl.evaluation.prm_tuning import BASELINE_THRESHOLD, MATCH_S
 
     ok = [r for r in rows if r.get("ok")]
@@ -484,6 +577,9 @@ def summary_markdown(rows: list[dict[str, Any]], skipped: list[str], mode: str,
              f"time, {where}.", ""]
     if skipped:
         lines += [f"Skipped in folders: {', '.join(skipped)}.", ""]
+    if skipped_files:
+        lines += ["## Skipped", "", "| file | reason |", "|---|---|"]
+        lines += [f"| {f} | {reason} |" for f, reason in skipped_files] + [""]
     if ok:
         lines += [
             "## By group", "",

@@ -13,6 +13,7 @@ bad option value caught by the guard            ``... Invalid value for '--out':
 ``OSError`` naming a file                       ``kneectl: error: FILE: <reason>``         2
 optional package missing (``_extras``)          ``kneectl: error: ... kneectl[EXTRA]``     2
 Ctrl-C (SIGINT)                                 ``kneectl: interrupted (Ctrl-C)``          130
+SIGTERM                                         ``kneectl: stopped by SIGTERM``            143
 anything else (a bug)                           ``kneectl: internal error: ...``           1
 ==============================================  =========================================  ====
 
@@ -44,6 +45,7 @@ name here.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import math
@@ -61,7 +63,7 @@ from typing import Any
 import typer
 
 from kneectl._extras import missing_message
-from kneectl.errors import KneectlError
+from kneectl.errors import KneectlError, Terminated
 
 DEBUG_ENV = "KNEECTL_DEBUG"
 OUTPUT_NAMES = ("out", "doc")
@@ -284,12 +286,6 @@ class Interrupted(Exception):  # noqa: N818 - a Ctrl-C, not an error
         self.sigterm = sigterm
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM outside a run's control loop (which stops cleanly on it by itself): raised
-    like Ctrl-C, so that a command stopped while it reads or prepares says so in one line
-    and exits 143 instead of dying silently."""
-
-
 def _on_sigterm(_signum: int, _frame: object) -> None:
     raise Terminated()
 
@@ -370,6 +366,24 @@ def run_app(app: typer.Typer, argv: list[str] | None = None, prog: str = "kneect
         return _run_app(app, argv, prog)
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def exit_with(code: int) -> None:
+    """End the process with ``code``, the finished command's status. A SIGINT or SIGTERM
+    from here on (while the interpreter shuts down: atexit handlers, threads joined) changes
+    nothing - the outputs are written and the status decided - so it ends the process at once
+    with that status, instead of a KeyboardInterrupt traceback and exit 0, or a silent -15
+    (issue 21)."""
+    def now(_signum: int, _frame: object) -> None:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        os._exit(code)
+
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, now)
+    sys.exit(code)
 
 
 def _empty_arg(args: list[str]) -> str | None:

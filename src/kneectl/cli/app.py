@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -859,6 +858,9 @@ def evaluate(
     side: Annotated[Side | None, typer.Option(
         help="Prosthetic side of the trajectory and loop modes; default: prm.toml's (right).",
         show_default=False)] = None,
+    keep_going: Annotated[bool, typer.Option(
+        "--keep-going", help="Exit 0 even when some recordings failed (default: exit 1 when "
+                             "any row has an error).")] = False,
 ) -> None:
     """Many recordings at once, in parallel with Dask.
 
@@ -871,6 +873,10 @@ def evaluate(
     threshold baseline; they are printed per record and pooled per group (dataset folder /
     format, length, trial type) in summary.md. --mode loop adds the buckle, flexion-under-
     load and swing-peak columns.
+
+    Every file skipped in a folder is named with its reason. Exits 1 when any recording
+    failed (--keep-going: 0), 130 on SIGINT and 143 on SIGTERM (one line; the workers are
+    stopped and nothing is written).
     """
     import time
 
@@ -878,8 +884,9 @@ def evaluate(
         evaluate as run_eval,
     )
     from kneectl.apps.evaluate import (
-        find_recordings,
+        scan_recordings,
         score_text,
+        skip_notes,
         summary_markdown,
         write_evaluation,
     )
@@ -887,7 +894,10 @@ def evaluate(
     from kneectl.sensing.recording import check_body_mass
 
     check_body_mass(mass)
-    files, skipped = find_recordings(paths)
+    files, skipped_files = scan_recordings(paths)
+    for f, reason in skipped_files:
+        typer.echo(f"  skipped {f}: {reason}")
+    skipped = skip_notes(skipped_files)
     if not files:
         raise typer.BadParameter("no recordings found", param_hint="'PATHS'")
     t0 = time.perf_counter()
@@ -897,7 +907,7 @@ def evaluate(
                         lambda row: step(Path(str(row.get("path", ""))).name), nan.value,
                         time_unit.value, mass, None if side is None else side.value)
     wall = time.perf_counter() - t0
-    md = summary_markdown(rows, skipped, mode.value, wall, workers, scheduler)
+    md = summary_markdown(rows, skipped, mode.value, wall, workers, scheduler, skipped_files)
     for line in score_text(rows):
         typer.echo(line)
     for p in write_evaluation(rows, md, out):
@@ -905,6 +915,10 @@ def evaluate(
     n_bad = sum(not r.get("ok") for r in rows)
     typer.echo(f"{len(rows)} recordings, {len(rows) - n_bad} ok, {n_bad} failed, "
                f"{wall:.1f} s")
+    if n_bad and not keep_going:
+        typer.echo(f"kneectl: error: {n_bad} of {len(rows)} recordings failed (their errors in "
+                   f"{out / 'summary.md'}; --keep-going exits 0)", err=True)
+        raise typer.Exit(1)
 
 
 @app.command()
@@ -916,9 +930,9 @@ def version() -> None:
 def main() -> None:
     """Console entry point: one-line errors, exit 2 on bad input, no traceback (see
     :mod:`kneectl.cli._guard`; ``KNEECTL_DEBUG=1`` shows it)."""
-    from kneectl.cli._guard import run_app
+    from kneectl.cli._guard import exit_with, run_app
 
-    sys.exit(run_app(app))
+    exit_with(run_app(app))
 
 
 if __name__ == "__main__":  # pragma: no cover
