@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test mujoco-doc standing-doc turns-doc clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate bench-memory osl-test install-test mujoco-doc standing-doc turns-doc clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -41,6 +41,10 @@ bench: $(STAMP)
 ## The stress variants of two gaitpdb walks in the closed loop (writes docs/stress.json/.md)
 stress: $(STAMP)
 	$(BIN)/python -m kneectl.reports.stress ../shared/data/physionet-gaitpdb
+
+## Peak memory of kneectl run --fast for 5 min and 1 h at 1 kHz (writes docs/bench_memory.json and its block in docs/runtime.md)
+bench-memory: $(STAMP)
+	$(BIN)/python bench/bench_memory.py
 
 ## kneectl evaluate on all of ../shared/data, serial vs 2 Dask workers (writes docs/evaluate.md)
 bench-evaluate: $(STAMP)

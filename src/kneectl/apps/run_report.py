@@ -35,26 +35,60 @@ def _edges(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t[1:][d > 0], t[1:][d < 0]
 
 
+def _read_decimated(out: Path, every: int, t_offset_s: float
+                    ) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Every ``every``-th control period of :data:`LOG_COLUMNS` (time from ``t_offset_s``)
+    and the contact columns' rises and falls over every period, the log read a row group at
+    a time (:func:`kneectl.runtime.log.iter_log`; the whole log at 1 kHz had been read into
+    memory at once: issue 21)."""
+    from kneectl.runtime.log import iter_log
+
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in LOG_COLUMNS}
+    ev: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {
+        n: ([], []) for n in ("contact", "contact_other")}
+    prev: dict[str, np.ndarray] = {}
+    t0: float | None = None
+    start = 0  # the chunk's first row in the log
+    for chunk in iter_log(out, LOG_COLUMNS):
+        n = chunk["t"].size
+        if not n:
+            continue
+        if t0 is None:
+            t0 = float(chunk["t"][0])
+        t = np.asarray(chunk["t"], dtype=float) - t0 + t_offset_s
+        for col, (rises, falls) in ev.items():
+            tt = np.concatenate((prev.get("t", t[:0]), t))
+            x = np.concatenate((prev.get(col, chunk[col][:0]), chunk[col]))
+            r, f = _edges(tt, x)
+            rises.append(r)
+            falls.append(f)
+        prev = {"t": t[-1:], "contact": chunk["contact"][-1:],
+                "contact_other": chunk["contact_other"][-1:]}
+        sel = slice((-start) % every, None, every)
+        for name in LOG_COLUMNS:
+            parts[name].append(t[sel] if name == "t" else chunk[name][sel])
+        start += n
+    c = {name: np.concatenate(v) if v else np.empty(0) for name, v in parts.items()}
+    edges = {col: (np.concatenate(r) if r else np.empty(0), np.concatenate(f) if f else
+                   np.empty(0)) for col, (r, f) in ev.items()}
+    return c, edges
+
+
 def run_series(out: Path, t_offset_s: float = 0.0) -> tuple[GaitSeries, dict[str, np.ndarray]]:
     """The gait of a run and its knee traces (deg, N·m) per pressure sample, from its outputs
     (``t_offset_s``: the recording's first time, the log counting from 0)."""
-    import pyarrow.parquet as pq
-
-    tab = pq.read_table(out / "loop.parquet", columns=list(LOG_COLUMNS))
-    c = {n: tab.column(n).to_numpy(zero_copy_only=False) for n in LOG_COLUMNS}
     summary = json.loads((out / "summary.json").read_text())
     manifest = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
     side = str(manifest.get("prm", {}).get("prosthetic_side", "right"))
     other = "left" if side == "right" else "right"
-    t = np.asarray(c["t"], dtype=float)
-    t = t - (t[0] if t.size else 0.0) + t_offset_s
-    strikes, offs = {}, {}
-    for col, foot in (("contact", side), ("contact_other", other)):
-        strikes[foot], offs[foot] = _edges(t, c[col])
     # one sample per pressure sample (the controller's frame) keeps the report small
     prate = float(manifest.get("pressure_rate_hz") or summary.get("rate_hz") or 1.0)
     rate = float(summary.get("rate_hz") or prate)
-    k = slice(None, None, max(1, int(round(rate / prate))))
+    c, edges = _read_decimated(out, max(1, int(round(rate / prate))), t_offset_s)
+    strikes = {side: edges["contact"][0], other: edges["contact_other"][0]}
+    offs = {side: edges["contact"][1], other: edges["contact_other"][1]}
+    t = c["t"]
+    k = slice(None)
     portion = np.asarray(c["portion_code"][k], dtype=np.int64)
     faults = [f for f in summary.get("faults", []) if isinstance(f, dict)]
     for f in faults:

@@ -37,14 +37,14 @@ from kneectl.runtime.compose import (
 )
 from kneectl.runtime.config import RuntimeConfig
 from kneectl.runtime.faults import Injection
-from kneectl.runtime.log import read_log
+from kneectl.runtime.log import iter_log
 from kneectl.runtime.loop import LoopStats
 from kneectl.runtime.safety import FaultRecord
 from kneectl.runtime.session import run_session
 
 __all__ = ["DEFAULT_MASS_KG", "SAMPLE_MASS_KG", "ClosedLoopRecord", "LoopResult",
            "closed_loop_results", "closed_loop_results_own_mass", "gaitpdb_body_masses_kg",
-           "result_from_log", "run_closed_loop", "tracking_summary"]
+           "result_from_log", "result_from_table", "run_closed_loop", "tracking_summary"]
 
 
 # A swing of the world's foot, for the swing-flexion figures: its recorded force below the
@@ -85,6 +85,9 @@ class LoopResult:
     # the foot's vertical force (N), for the figures a pressure sample would under-report
     period_knee_deg: np.ndarray | None = None
     period_grf_n: np.ndarray | None = None
+    # the same figure kept while the log was read (:func:`result_from_log`): (body weight N,
+    # load share, the largest flexion in deg over every control period with that load)
+    period_flexion_under_load: tuple[float, float, float] | None = None
 
     @property
     def controlled(self) -> np.ndarray:
@@ -129,6 +132,9 @@ class LoopResult:
         and extending under the load is not giving way), per pressure sample."""
         if self.grf_vertical_n is None or self.t.size < 2:
             return float("nan")
+        kept = self.period_flexion_under_load
+        if not flexing_only and kept is not None and kept[:2] == (body_weight_n, share):
+            return kept[2]
         if not flexing_only and self.period_knee_deg is not None \
                 and self.period_grf_n is not None:
             m = np.nan_to_num(self.period_grf_n) >= share * body_weight_n
@@ -165,44 +171,122 @@ class LoopResult:
         return float(np.max(ends - starts)) / self.rate_hz
 
 
-def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = "",
-                    stop_detail: str = "", pressure_rate_hz: float = 100.0) -> LoopResult:
-    """The per-sample view of a run's log (see :class:`LoopResult`): the control periods
-    grouped by the insoles' sample slots (``floor(t * rate)``; a sample that never arrived
-    still has its slot)."""
-    tab = read_log(out)
-    c = {n: tab.column(n).to_numpy() for n in (
-        "t", "portion_code", "knee_desired_deg", "knee_deg", "knee_torque_flexion_nm",
-        "safe", "safe_mode", "compute_us", "tg_knee_angle_deg", "thigh_deg", "grf_vertical_n",
-        "engaged", "pressure_seq", "knee_true_rad")}
-    seq = np.floor(c["t"] * pressure_rate_hz + 1e-9).astype(np.int64)
+_LOG_COLUMNS = ("t", "portion_code", "knee_desired_deg", "knee_deg", "knee_torque_flexion_nm",
+                "safe", "safe_mode", "compute_us", "tg_knee_angle_deg", "thigh_deg",
+                "grf_vertical_n", "engaged", "knee_true_rad")
+_SAMPLE_FIELDS = ("t", "portion", "desired_deg", "knee_deg", "torque_nm", "safe_state",
+                  "step_us", "tg_deg", "thigh_deg", "grf_vertical_n", "engaged", "safe_mode")
+
+
+def _sample_slots(t: np.ndarray, rate: float) -> np.ndarray:
+    return np.floor(t * rate + 1e-9).astype(np.int64)
+
+
+def _reduce(c: dict[str, np.ndarray], n: int, final: bool, rate: float
+            ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The per-sample values of rows ``[0, n)`` of ``c`` (whole sample slots; row ``n``, the
+    next slot's first, is there unless ``final``) and the knee of each of those control
+    periods (deg): the simulation's, else the next period's reading."""
+    seq = _sample_slots(c["t"][:n], rate)
     nxt = np.flatnonzero(np.diff(seq) != 0) + 1
-    if seq.size:
+    if n:
         first = np.insert(nxt, 0, 0)
-        last = np.append(nxt - 1, seq.size - 1)
-        after = np.append(nxt, seq.size - 1)
+        last = np.append(nxt - 1, n - 1)
+        after = np.append(nxt, n - 1 if final else n)
     else:
         first = last = after = nxt
-    rate = float(pressure_rate_hz)
     # the work of one sample: the compute time of its periods summed
-    step = np.add.reduceat(c["compute_us"], first) if first.size else c["compute_us"][:0]
-    recs = [FaultRecord(f["t"], f["code"], f["detail"], f.get("channel", ""),
-                        f.get("event", "start")) for f in faults]
+    step = np.add.reduceat(c["compute_us"][:n], first) if first.size else c["compute_us"][:0]
     # the knee where the sample's last period left it: a simulation's own (its sensors may be
     # faulty), else the reading at the next period
     true = np.degrees(c["knee_true_rad"][last])
     knee = np.where(np.isfinite(true), true, c["knee_deg"][after])
+    sample = {"t": c["t"][first], "portion": c["portion_code"][last],
+              "desired_deg": c["knee_desired_deg"][last], "knee_deg": knee,
+              "torque_nm": c["knee_torque_flexion_nm"][last], "safe_state": c["safe"][last],
+              "step_us": step, "tg_deg": c["tg_knee_angle_deg"][last],
+              "thigh_deg": c["thigh_deg"][last], "grf_vertical_n": c["grf_vertical_n"][last],
+              "engaged": c["engaged"][last], "safe_mode": c["safe_mode"][last]}
     # the same per control period: the simulation's knee, else the next period's reading
-    p_true = np.degrees(c["knee_true_rad"])
-    p_next = np.append(c["knee_deg"][1:], c["knee_deg"][-1:])
-    p_knee = np.where(np.isfinite(p_true), p_true, p_next)
-    return LoopResult(c["t"][first], c["portion_code"][last], c["knee_desired_deg"][last],
-                      knee, c["knee_torque_flexion_nm"][last], c["safe"][last],
-                      step, recs, c["tg_knee_angle_deg"][last], c["thigh_deg"][last],
-                      c["grf_vertical_n"][last], c["engaged"][last], c["safe_mode"][last], rate,
-                      stop_reason, stop_detail, p_knee, c["grf_vertical_n"])
+    p_true = np.degrees(c["knee_true_rad"][:n])
+    p_next = (np.append(c["knee_deg"][1:n], c["knee_deg"][n - 1:n]) if final
+              else c["knee_deg"][1:n + 1])
+    return sample, np.where(np.isfinite(p_true), p_true, p_next)
 
 
+def _result(samples: dict[str, np.ndarray], faults: list[dict[str, Any]], rate: float,
+            stop_reason: str, stop_detail: str) -> LoopResult:
+    recs = [FaultRecord(f["t"], f["code"], f["detail"], f.get("channel", ""),
+                        f.get("event", "start")) for f in faults]
+    g = samples
+    return LoopResult(g["t"], g["portion"], g["desired_deg"], g["knee_deg"], g["torque_nm"],
+                      g["safe_state"], g["step_us"], recs, g["tg_deg"], g["thigh_deg"],
+                      g["grf_vertical_n"], g["engaged"], g["safe_mode"], rate, stop_reason,
+                      stop_detail)
+
+
+def result_from_table(tab: Any, faults: list[dict[str, Any]], stop_reason: str = "",
+                      stop_detail: str = "", pressure_rate_hz: float = 100.0) -> LoopResult:
+    """:func:`result_from_log` of a log held whole (a pyarrow table, :func:`read_log`), with
+    every control period's knee and force (``period_knee_deg``, ``period_grf_n``): the
+    reference the streaming reader is checked against; memory grows with the run."""
+    c = {n: tab.column(n).to_numpy() for n in _LOG_COLUMNS}
+    rate = float(pressure_rate_hz)
+    sample, p_knee = _reduce(c, c["t"].size, True, rate)
+    res = _result(sample, faults, rate, stop_reason, stop_detail)
+    res.period_knee_deg, res.period_grf_n = p_knee, c["grf_vertical_n"]
+    return res
+
+
+def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = "",
+                    stop_detail: str = "", pressure_rate_hz: float = 100.0,
+                    body_weight_n: float | None = None) -> LoopResult:
+    """The per-sample view of a run's log (see :class:`LoopResult`): the control periods
+    grouped by the insoles' sample slots (``floor(t * rate)``; a sample that never arrived
+    still has its slot).
+
+    The log is read a row group at a time (:func:`~kneectl.runtime.log.iter_log`), a slot cut
+    by a row group's end carried into the next: what is held is the per-sample arrays (the
+    pressure rate, 100 Hz on gaitpdb: 12 values a sample), never the control periods (1 kHz,
+    50 columns) - the whole log read at once had peaked at 1.2 GB after a 20 min run (issue
+    21). The per-period figure, the largest flexion under load (``body_weight_n``: the body
+    weight it is judged against), is kept as a running maximum
+    (:attr:`LoopResult.period_flexion_under_load`)."""
+    rate = float(pressure_rate_hz)
+    thr = None if body_weight_n is None else BUCKLE_LOAD_SHARE * body_weight_n
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in _SAMPLE_FIELDS}
+    peak = float("-inf")
+
+    def take(c: dict[str, np.ndarray], n: int, final: bool) -> None:
+        nonlocal peak
+        sample, p_knee = _reduce(c, n, final, rate)
+        for k, v in sample.items():
+            parts[k].append(v)
+        if thr is not None:
+            m = np.nan_to_num(c["grf_vertical_n"][:n]) >= thr
+            if m.any():
+                peak = max(peak, float(np.max(p_knee[m])))
+
+    carry: dict[str, np.ndarray] | None = None
+    for chunk in iter_log(out, _LOG_COLUMNS):
+        c = chunk if carry is None else {k: np.concatenate((carry[k], chunk[k]))
+                                         for k in _LOG_COLUMNS}
+        seq = _sample_slots(c["t"], rate)
+        cut = np.flatnonzero(np.diff(seq) != 0)
+        if cut.size:  # rows before the last slot's first are whole slots
+            n = int(cut[-1]) + 1
+            take(c, n, False)
+            c = {k: v[n:] for k, v in c.items()}
+        carry = c
+    if carry is None:
+        carry = {k: np.empty(0) for k in _LOG_COLUMNS}
+    take(carry, carry["t"].size, True)
+    res = _result({k: np.concatenate(v) for k, v in parts.items()}, faults, rate, stop_reason,
+                  stop_detail)
+    if body_weight_n is not None:
+        res.period_flexion_under_load = (body_weight_n, BUCKLE_LOAD_SHARE,
+                                         peak if peak > float("-inf") else float("nan"))
+    return res
 
 
 def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: float | None,
@@ -257,7 +341,8 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
         summary = run_session(plan.controller, plan.device, out, plan.manifest, plan.n_periods,
                               realtime, plan.loop, status, extra=plan.extra)
         res = result_from_log(out, summary["faults"], summary["stop_reason"],
-                              summary["stop_detail"], plan.device.pressure_rate_hz)
+                              summary["stop_detail"], plan.device.pressure_rate_hz,
+                              body_weight_n=plan.mass_kg * 9.81)
         if device == "mujoco":
             summary.update(_mujoco_summary(plan.device, out, prm))
     finally:

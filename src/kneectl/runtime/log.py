@@ -4,7 +4,8 @@ Rows are buffered in a fixed block (``log_batch_rows`` x columns, float64) and h
 thread when the block is full or ``log_flush_s`` (<= 1 s) has passed; the thread appends the
 batch to ``loop.arrows`` (an Arrow IPC stream: every complete batch stays readable even after a
 hard kill - ``pyarrow.ipc.open_stream``) and flushes the file. :meth:`RunLog.close` drains the
-queue and converts the stream to ``loop.parquet`` (batch by batch, flat memory); the stream is
+queue and converts the stream to ``loop.parquet`` (row groups of :data:`ROW_GROUP_ROWS`, flat
+memory; :func:`iter_log` reads them back one at a time); the stream is
 then removed. Memory is flat: blocks are freed once written.
 
 Columns (see :data:`COLUMNS`): the :class:`~kneectl.plant.device.SensorFrame` as read (``t``
@@ -27,6 +28,7 @@ import queue
 import struct
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -238,14 +240,66 @@ class RunLog:
         import pyarrow.parquet as pq
 
         tmp = self.parquet_path.with_name(self.parquet_path.name + ".tmp")
-        with pa.memory_map(str(self.stream_path)) as src:
+        with pa.OSFile(str(self.stream_path)) as src:  # not mapped: its pages were RSS
             reader = pa.ipc.open_stream(src)
             with pq.ParquetWriter(str(tmp), reader.schema) as w:
+                # row groups of ROW_GROUP_ROWS periods: one per stream batch (a second at
+                # most) made an hour's file 3 600+ row groups whose metadata alone is read
+                # whole; the readers (:func:`iter_log`) take one group at a time
+                pending: list[Any] = []
+                n = 0
                 for batch in reader:
-                    w.write_batch(batch)
+                    pending.append(batch)
+                    n += batch.num_rows
+                    if n >= ROW_GROUP_ROWS:
+                        w.write_table(pa.Table.from_batches(pending), row_group_size=n)
+                        pending, n = [], 0
+                if pending:
+                    w.write_table(pa.Table.from_batches(pending), row_group_size=n)
         os.replace(tmp, self.parquet_path)
         self.stream_path.unlink()
         return self.parquet_path
+
+
+ROW_GROUP_ROWS = 65536
+"""Control periods per row group of ``loop.parquet`` (about 24 MB of the log's columns): what
+a reader of the log holds at a time (:func:`iter_log`)."""
+
+
+def iter_log(out_dir: Path, columns: list[str] | tuple[str, ...]
+             ) -> Iterator[dict[str, np.ndarray]]:
+    """The log of a run (as :func:`read_log`: ``loop.parquet``, else what ``loop.arrows``
+    holds) in chunks of consecutive rows, ``columns`` only, as NumPy arrays: bounded memory
+    whatever the run's length (a row group of ``loop.parquet`` or a batch of the stream at a
+    time; an older log's small row groups are read :data:`ROW_GROUP_ROWS` rows at a time)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = list(columns)
+
+    def arrays(batch: Any) -> dict[str, np.ndarray]:
+        return {n: batch.column(n).to_numpy(zero_copy_only=False) for n in cols}
+
+    if (out_dir / "loop.parquet").exists():
+        # pre_buffer off: it had read every row group ahead (the whole file in memory)
+        f = pq.ParquetFile(out_dir / "loop.parquet", pre_buffer=False)
+        try:
+            for batch in f.iter_batches(batch_size=ROW_GROUP_ROWS, columns=cols,
+                                        use_threads=False):
+                yield arrays(batch)
+        finally:
+            f.close()
+        return
+    with pa.OSFile(str(out_dir / "loop.arrows")) as src:
+        reader = pa.ipc.open_stream(src)
+        while True:
+            try:
+                b = reader.read_next_batch()
+            except StopIteration:
+                return
+            except (pa.ArrowInvalid, OSError):
+                return  # a batch cut short by a hard kill: everything before it is kept
+            yield arrays(b.select(cols))
 
 
 def read_log(out_dir: Path) -> Any:
@@ -257,7 +311,7 @@ def read_log(out_dir: Path) -> Any:
     if (out_dir / "loop.parquet").exists():
         return pq.read_table(out_dir / "loop.parquet")
     batches = []
-    with pa.memory_map(str(out_dir / "loop.arrows")) as src:
+    with pa.OSFile(str(out_dir / "loop.arrows")) as src:
         reader = pa.ipc.open_stream(src)
         schema = reader.schema
         try:
