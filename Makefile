@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc normative-band clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate bench-memory osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc normative-band clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -46,6 +46,10 @@ stress: $(STAMP)
 ## The dashboard's cost to the loop and its screenshot (docs/dashboard.md, docs/dashboard.png)
 bench-dashboard: $(STAMP)
 	$(BIN)/python bench/bench_dashboard.py
+
+## Peak memory of kneectl run --fast for 5 min and 1 h at 1 kHz (writes docs/bench_memory.json and its block in docs/runtime.md)
+bench-memory: $(STAMP)
+	$(BIN)/python bench/bench_memory.py
 
 ## kneectl evaluate on all of ../shared/data, serial vs 2 Dask workers (writes docs/evaluate.md)
 bench-evaluate: $(STAMP)

@@ -45,19 +45,60 @@ def _edges(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t[1:][d > 0], t[1:][d < 0]
 
 
-def _read_log(out: Path, t_offset_s: float) -> tuple[dict[str, np.ndarray], dict[str, Any],
-                                                    dict[str, Any], np.ndarray]:
-    """The log's :data:`LOG_COLUMNS` at the control rate, ``summary.json``, ``run.json`` and
-    the time (s) on the recording's clock."""
-    import pyarrow.parquet as pq
+def _read_decimated(out: Path, every: int, t_offset_s: float
+                    ) -> tuple[dict[str, np.ndarray], dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Every ``every``-th control period of :data:`LOG_COLUMNS` (time from ``t_offset_s``)
+    and the contact columns' rises and falls over every period, the log read a row group at
+    a time (:func:`kneectl.runtime.log.iter_log`; the whole log at 1 kHz had been read into
+    memory at once: issue 21)."""
+    from kneectl.runtime.log import iter_log
 
-    tab = pq.read_table(out / "loop.parquet", columns=list(LOG_COLUMNS))
-    c = {n: tab.column(n).to_numpy(zero_copy_only=False) for n in LOG_COLUMNS}
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in LOG_COLUMNS}
+    ev: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {
+        n: ([], []) for n in ("contact", "contact_other")}
+    prev: dict[str, np.ndarray] = {}
+    t0: float | None = None
+    start = 0  # the chunk's first row in the log
+    for chunk in iter_log(out, LOG_COLUMNS):
+        n = chunk["t"].size
+        if not n:
+            continue
+        if t0 is None:
+            t0 = float(chunk["t"][0])
+        t = np.asarray(chunk["t"], dtype=float) - t0 + t_offset_s
+        for col, (rises, falls) in ev.items():
+            tt = np.concatenate((prev.get("t", t[:0]), t))
+            x = np.concatenate((prev.get(col, chunk[col][:0]), chunk[col]))
+            r, f = _edges(tt, x)
+            rises.append(r)
+            falls.append(f)
+        prev = {"t": t[-1:], "contact": chunk["contact"][-1:],
+                "contact_other": chunk["contact_other"][-1:]}
+        sel = slice((-start) % every, None, every)
+        for name in LOG_COLUMNS:
+            parts[name].append(t[sel] if name == "t" else chunk[name][sel])
+        start += n
+    c = {name: np.concatenate(v) if v else np.empty(0) for name, v in parts.items()}
+    edges = {col: (np.concatenate(r) if r else np.empty(0), np.concatenate(f) if f else
+                   np.empty(0)) for col, (r, f) in ev.items()}
+    return c, edges
+
+
+Edges = dict[str, tuple[np.ndarray, np.ndarray]]
+
+
+def _read_log(out: Path, t_offset_s: float) -> tuple[dict[str, np.ndarray], dict[str, Any],
+                                                    dict[str, Any], np.ndarray, Edges]:
+    """The log's :data:`LOG_COLUMNS` at the pressure rate (one row per sensor frame, read a
+    row group at a time: :func:`_read_decimated`), ``summary.json``, ``run.json``, the time
+    (s) on the recording's clock, and the contact columns' rises and falls over every
+    control period."""
     summary = json.loads((out / "summary.json").read_text())
     manifest = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
-    t = np.asarray(c["t"], dtype=float)
-    t = t - (t[0] if t.size else 0.0) + t_offset_s
-    return c, summary, manifest, t
+    prate = float(manifest.get("pressure_rate_hz") or summary.get("rate_hz") or 1.0)
+    rate = float(summary.get("rate_hz") or prate)
+    c, edges = _read_decimated(out, max(1, int(round(rate / prate))), t_offset_s)
+    return c, summary, manifest, np.asarray(c["t"], dtype=float), edges
 
 
 def run_series(out: Path, t_offset_s: float = 0.0) -> tuple[GaitSeries, dict[str, np.ndarray]]:
@@ -72,16 +113,14 @@ def _side(manifest: dict[str, Any]) -> tuple[str, str]:
 
 
 def _series(c: dict[str, np.ndarray], summary: dict[str, Any], manifest: dict[str, Any],
-            t: np.ndarray, out: Path) -> tuple[GaitSeries, dict[str, np.ndarray]]:
+            t: np.ndarray, edges: Edges, out: Path) -> tuple[GaitSeries, dict[str, np.ndarray]]:
     t_offset_s = float(t[0]) if t.size else 0.0
     side, other = _side(manifest)
-    strikes, offs = {}, {}
-    for col, foot in (("contact", side), ("contact_other", other)):
-        strikes[foot], offs[foot] = _edges(t, c[col])
-    # one sample per pressure sample (the controller's frame) keeps the report small
+    strikes = {side: edges["contact"][0], other: edges["contact_other"][0]}
+    offs = {side: edges["contact"][1], other: edges["contact_other"][1]}
     prate = float(manifest.get("pressure_rate_hz") or summary.get("rate_hz") or 1.0)
     rate = float(summary.get("rate_hz") or prate)
-    k = slice(None, None, max(1, int(round(rate / prate))))
+    k = slice(None)  # c is one row per pressure sample already
     portion = np.asarray(c["portion_code"][k], dtype=np.int64)
     faults = [f for f in summary.get("faults", []) if isinstance(f, dict)]
     for f in faults:
@@ -148,12 +187,13 @@ def _knee_overview_png(series: GaitSeries, traces: dict[str, np.ndarray]) -> byt
 
 
 def run_cycles(c: dict[str, np.ndarray], t: np.ndarray, summary: dict[str, Any],
-               manifest: dict[str, Any]) -> tuple[list[CycleCurves], list[str]]:
+               manifest: dict[str, Any], edges: Edges) -> tuple[list[CycleCurves], list[str]]:
     """The prosthetic side's strides per % gait cycle (knee angle and TG set point in deg,
     knee torque in N·m and N·m/kg, the device's knee moment when it measured one throughout)
-    at the control rate, and what could not be drawn."""
+    from the log at the pressure rate, cut at the heel strikes found over every control
+    period, and what could not be drawn."""
     side, other = _side(manifest)
-    strikes, offs = _edges(t, c["contact"])
+    strikes, offs = edges["contact"]
     curves = {"knee": np.asarray(c["knee_deg"], dtype=float),
               "set point": np.asarray(c["knee_desired_deg"], dtype=float),
               "torque": np.asarray(c["knee_torque_flexion_nm"], dtype=float)}
@@ -167,7 +207,7 @@ def run_cycles(c: dict[str, np.ndarray], t: np.ndarray, summary: dict[str, Any],
         missing.append("measured knee moment per % gait cycle: the device logged none "
                        "(knee_moment_nm is NaN: no load cell)")
     cs = cut_cycles(side, t, curves, units, strikes, offs, np.asarray(c["safe"], dtype=bool))
-    other_strikes, _ = _edges(t, c["contact_other"])
+    other_strikes = edges["contact_other"][0]
     missing.append(f"{other} (sound) side per % gait cycle: the run logs its heel strikes "
                    f"({other_strikes.size}) but no knee angle or torque (only the prosthetic "
                    "side is controlled and measured)")
@@ -179,11 +219,11 @@ def run_report_files(out: Path, window: tuple[float, float] | None = None,
                      ) -> dict[str, bytes]:
     """``report.html`` and ``gait_cycle.png`` of a run from its outputs in ``out`` (``band``:
     the normative knee-flexion band, default the packaged one)."""
-    c, summary, manifest, t = _read_log(out, t_offset_s)
-    series, traces = _series(c, summary, manifest, t, out)
+    c, summary, manifest, t, edges = _read_log(out, t_offset_s)
+    series, traces = _series(c, summary, manifest, t, edges, out)
     win, _ = clip_window(window, series.t, portion=series.portion)
     band = band if band is not None else load_band()
-    sets, missing = run_cycles(c, t, summary, manifest)
+    sets, missing = run_cycles(c, t, summary, manifest, edges)
     mass = summary.get("body_mass_kg")
     device = str(summary.get("device", ""))
     note = ("Knee torque: the regulator's command (knee_torque_flexion_nm). "
