@@ -265,3 +265,28 @@ def test_impedance_equilibrium_override() -> None:
     # about a trajectory: the TG's angle replaces the table's equilibrium
     assert imp.step(0.1, 0.5, "CTW", 2.0, equilibrium_rad=0.6) == pytest.approx(50 - 5 + 2)
     assert imp.step(0.1, 0.0, "CTW", 0.0, equilibrium_rad=2.0) == 80.0  # saturated
+
+
+@pytest.mark.parametrize(("edit", "needle"), [
+    (('portion = "CTW"', 'portion = "CTWW"'), r"field 'adaptive.1.portion'.*unknown portion"),
+    (('portion = "STA"\nstiffness', 'portion = "STAND"\nstiffness'),
+     r"field 'impedance.0.portion'.*unknown portion"),
+    (('portion = "CTW"', 'portion = "CTW"\nphase = "CTW_5"'),
+     r"field 'adaptive.1.phase'.*not applied"),
+    (('portion = "CTW"', 'portion = "STA"'), r"adaptive: portion STA has two entries"),
+])
+def test_regulator_config_refuses_what_the_regulator_would_not_apply(
+        tmp_path: Path, edit: tuple[str, str], needle: str) -> None:
+    """A typo in a portion name ended in a bare KeyError when the regulator was built; a
+    per-phase entry loaded and was never used; a second entry for a portion silently
+    replaced the first. Each is now a one-line error naming the file and the field."""
+    from kneectl._config import package_data_path
+    from kneectl.errors import ConfigError
+
+    text = package_data_path("regulator.toml").read_text()
+    assert edit[0] in text
+    bad = tmp_path / "regulator.toml"
+    bad.write_text(text.replace(edit[0], edit[1], 1))
+    with pytest.raises(ConfigError, match=needle) as exc:
+        load_regulator_config(bad)
+    assert "regulator.toml" in str(exc.value) and "\n" not in str(exc.value).strip()

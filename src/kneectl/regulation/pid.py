@@ -36,9 +36,10 @@ from collections.abc import Hashable, Mapping
 from pathlib import Path
 from typing import NamedTuple
 
-from pydantic import Field
+from pydantic import Field, field_validator, model_validator
 
 from kneectl._config import StrictModel, load_model, package_data_path
+from kneectl.recognition.portion import Portion
 
 
 class PIDGains(StrictModel):
@@ -228,12 +229,30 @@ class ImpedanceController:
         return _clip(tau, self.lo, self.hi)
 
 
+def _portion_name(v: str) -> str:
+    if v not in Portion.__members__:
+        raise ValueError(f"unknown portion {v!r} (one of {', '.join(Portion.__members__)})")
+    return v
+
+
+def _whole_portion(v: str) -> str:
+    # the controller's regulator is given the portion only (chi = portion): an entry for one
+    # phase of it would load and never be applied
+    if v != "*":
+        raise ValueError(f"phase {v!r}: per-phase entries are not applied (the regulator is "
+                         "keyed by the portion only); use phase = '*' or leave it out")
+    return v
+
+
 class GainEntry(StrictModel):
     portion: str
     phase: str = "*"
     kp_nm_per_rad: float = Field(ge=0)
     ki_nm_per_rad_s: float = Field(default=0.0, ge=0)
     kd_nms_per_rad: float = Field(default=0.0, ge=0)
+
+    _portion = field_validator("portion")(_portion_name)
+    _phase = field_validator("phase")(_whole_portion)
 
 
 class ImpedanceEntry(StrictModel):
@@ -242,6 +261,9 @@ class ImpedanceEntry(StrictModel):
     stiffness_nm_per_rad: float = Field(ge=0)
     damping_nms_per_rad: float = Field(ge=0)
     equilibrium_rad: float
+
+    _portion = field_validator("portion")(_portion_name)
+    _phase = field_validator("phase")(_whole_portion)
 
 
 class RegulatorConfig(StrictModel):
@@ -255,6 +277,16 @@ class RegulatorConfig(StrictModel):
     adaptive: list[GainEntry] = Field(default_factory=list)
     impedance_default: ImpedanceParams
     impedance: list[ImpedanceEntry] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _one_entry_per_portion(self) -> RegulatorConfig:
+        for name, entries in (("adaptive", self.adaptive), ("impedance", self.impedance)):
+            seen: set[str] = set()
+            for e in entries:
+                if e.portion in seen:  # the later one would silently replace the earlier
+                    raise ValueError(f"{name}: portion {e.portion} has two entries")
+                seen.add(e.portion)
+        return self
 
 
 def load_regulator_config(path: str | Path | None = None) -> RegulatorConfig:
