@@ -36,11 +36,15 @@ app = typer.Typer(
         "trajectory / table: the Trajectory Generator and its lookup tables.\n\n"
         "study torque-limits: Popović et al. 1991's design study on the prosthesis model.\n\n"
         "validate: re-run the validation on ../shared/data and rewrite docs/validation.md.\n\n"
-        "evaluate: many recordings at once (Dask), one Parquet row per recording."
+        "evaluate: many recordings at once (Dask), one Parquet row per recording.\n\n"
+        "dashboard: the live dashboard of `run --dashboard`, attached to a running kneectl's "
+        "LSL state stream."
     ),
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # help texts name extras as kneectl[osl]: rich's markup would eat the brackets
+    rich_markup_mode=None,
 )
 
 
@@ -985,6 +989,16 @@ def evaluate(
         raise typer.Exit(1)
 
 
+class _NoFeed:
+    """The dashboard's feed until the stream is found."""
+
+    hello: dict[str, Any] = {"type": "hello", "source": "lsl", "running": False}
+    end: dict[str, Any] | None = None
+
+    def poll(self) -> dict[str, Any] | None:
+        return None
+
+
 @app.command()
 def dashboard(
     lsl: Annotated[str, typer.Option(
@@ -998,9 +1012,12 @@ def dashboard(
     timeout: Annotated[float, typer.Option(
         help="Seconds to look for the stream before giving up.")] = 5.0,
 ) -> None:
-    """The live dashboard of `kneectl run --dashboard`, attached to the LSL state stream of a
-    running kneectl instead (kneectl[dashboard] and kneectl[lsl]): portion, phase, knee,
-    set point, torque, cadence and the safe state, as the outlet carries them."""
+    """The live dashboard, attached to a running kneectl's LSL state stream.
+
+    The page of `kneectl run --dashboard` (kneectl[dashboard], kneectl[lsl]), fed from the
+    outlet of a running `kneectl run --device lsl`: portion, phase, knee, set point, torque,
+    cadence and the safe state, as the outlet carries them (no foot loads, hazards or
+    lateness)."""
     import time
 
     from kneectl.dashboard.feed import LslFeed
@@ -1010,9 +1027,14 @@ def dashboard(
     for name, v in (("--duration", duration), ("--timeout", timeout)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise InputError(f"{name}: need a positive number, got {v}")
-    host, port = parse_address(address)
-    feed = LslFeed(lsl, timeout)
-    with DashboardServer(feed, host, port) as server:
+    host, port = parse_address(address, "--address")
+    server = DashboardServer(_NoFeed(), host, port, "--address")  # the address first
+    try:
+        server.feed = LslFeed(lsl, timeout)
+    except BaseException:
+        server.stop()
+        raise
+    with server:
         typer.echo(f"kneectl dashboard: {lsl} at {server.url}")
         sys.stdout.flush()
         end = None if duration is None else time.monotonic() + duration

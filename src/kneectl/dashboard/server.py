@@ -41,9 +41,9 @@ class Feed(Protocol):
     def poll(self) -> dict[str, Any] | None: ...
 
 
-def parse_address(text: str | None) -> tuple[str, int]:
+def parse_address(text: str | None, option: str = "--dashboard-address") -> tuple[str, int]:
     """``HOST:PORT``, ``HOST`` or ``:PORT`` (or None/empty: the defaults, 127.0.0.1:8765);
-    port 0 picks a free port."""
+    port 0 picks a free port; ``option`` names the option in the errors."""
     if not text:
         return DEFAULT_HOST, DEFAULT_PORT
     host, sep, port = text.rpartition(":")
@@ -53,10 +53,10 @@ def parse_address(text: str | None) -> tuple[str, int]:
     try:
         p = int(port)
     except ValueError:
-        raise InputError(f"--dashboard {text!r}: the port is not a number "
+        raise InputError(f"{option} {text!r}: the port is not a number "
                          "(HOST:PORT, e.g. 127.0.0.1:8765)") from None
     if not 0 <= p <= 65535:
-        raise InputError(f"--dashboard {text!r}: port {p} is not in 0-65535")
+        raise InputError(f"{option} {text!r}: port {p} is not in 0-65535")
     return host, p
 
 
@@ -65,16 +65,17 @@ class DashboardServer:
     enter, stopped on exit; the socket is bound at construction, so a port in use is a
     one-line error before the run starts)."""
 
-    def __init__(self, feed: Feed, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT) -> None:
+    def __init__(self, feed: Feed, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+                 option: str = "--dashboard-address") -> None:
         self.feed = feed
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_STREAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self._sock.bind((host, port))
-        except OSError as exc:
+        except OSError as exc:  # in use, not an address of this machine, unknown name
             self._sock.close()
-            raise InputError(f"--dashboard {host}:{port}: cannot listen there: "
+            raise InputError(f"{option} {host}:{port}: cannot listen there: "
                              f"{exc.strerror or exc}") from None
         self._sock.listen(16)
         self.host, self.port = self._sock.getsockname()[:2]
@@ -194,7 +195,7 @@ class DashboardServer:
             if self._server.started:
                 break
         if self._error is not None:
-            raise InputError(f"--dashboard {self.url}: the server did not start: "
+            raise InputError(f"{self.url}: the dashboard's server did not start: "
                              f"{self._error}")
         return self
 
