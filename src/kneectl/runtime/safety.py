@@ -112,6 +112,11 @@ class SafetyThresholds(StrictModel):
     stuck_s: float = 0.5
     stuck_min_load: float = 0.05
     stuck_partner_change: float = 0.1
+    stuck_confirm_s: float = 0.1
+    stuck_confirm_min_load: float = 0.2
+    stuck_confirm_partner_change: float = 0.5
+    stuck_confirm_cell_change: float = 0.5
+    stuck_cell_unloaded: float = 0.05
     max_frame_age_s: float = 0.05
     timestamp_jump_s: float = 0.25
     max_step_s: float = 0.002
@@ -124,11 +129,16 @@ class SafetyThresholds(StrictModel):
     disagreement_nm: float = 15.0
     disagreement_fraction: float = 0.3
     disagreement_s: float = 0.004
+    disagreement_low_nm: float = 5.0
+    disagreement_low_fraction: float = 0.6
+    disagreement_low_s: float = 0.01
     encoder_step_rate_rad_s: float = 50.0
     encoder_reacquire_rad: float = 0.05
     encoder_loss_max_s: float = 0.25
     encoder_frozen_s: float = 0.01
     encoder_frozen_velocity_rad_s: float = 1.0
+    encoder_frozen_drift_rad: float = 0.02
+    encoder_frozen_window_s: float = 0.5
     velocity_limit_rad_s: float = 25.0
     buckle_excess_rad: float = 0.26
     buckle_rate_rad_s: float = 0.5
@@ -139,6 +149,26 @@ class SafetyThresholds(StrictModel):
     thermal_budget_nm2_s: float = 48000.0
     thermal_recover_fraction: float = 0.3
     startup_min_s: float = 0.5
+
+    @model_validator(mode="after")
+    def _tiers(self) -> SafetyThresholds:
+        # a confirming witness may only shorten a rule, never make it laxer
+        if not 0 < self.stuck_confirm_s <= self.stuck_s:
+            raise ValueError("need 0 < stuck_confirm_s <= stuck_s")
+        if not self.stuck_confirm_min_load >= self.stuck_min_load:
+            raise ValueError("need stuck_confirm_min_load >= stuck_min_load")
+        if not (self.stuck_confirm_partner_change > 0 and self.stuck_confirm_cell_change > 0
+                and self.stuck_cell_unloaded >= 0):
+            raise ValueError("stuck_confirm_*_change must be > 0, stuck_cell_unloaded >= 0")
+        if not 0 < self.disagreement_low_nm <= self.disagreement_nm:
+            raise ValueError("need 0 < disagreement_low_nm <= disagreement_nm")
+        if not self.disagreement_fraction <= self.disagreement_low_fraction <= 1.0:
+            raise ValueError("need disagreement_fraction <= disagreement_low_fraction <= 1")
+        if not self.disagreement_low_s > 0:
+            raise ValueError("disagreement_low_s must be > 0")
+        if not (self.encoder_frozen_drift_rad > 0 and self.encoder_frozen_window_s > 0):
+            raise ValueError("encoder_frozen_drift_rad and encoder_frozen_window_s must be > 0")
+        return self
 
 
 class HazardSpec(StrictModel):
@@ -322,10 +352,13 @@ class SafetySupervisor:
         self._gap_s = 0.0  # the knee angle non-finite since (s) ...
         self._gap_reckoned = True  # ... with the velocity sensor valid all that time
         self._frozen_s = 0.0
+        self._still_s = 0.0  # the knee angle unchanged since (s) ...
+        self._still_drift = 0.0  # ... while the velocity sensor says it moved by (rad)
         self._err_s = 0.0
         self._buckle_s = 0.0
         self._sat_s = 0.0
         self._dis_s = 0.0
+        self._dis_low_s = 0.0
         self._thermal = 0.0
         self._last_out = 0.0
         self._misses: list[float] = [-math.inf] * (self._th.overrun_budget + 1)
@@ -346,6 +379,9 @@ class SafetySupervisor:
         self._stuck_s = [0.0] * 4
         self._stuck_ref = [0.0] * 4
         self._stuck_moved = [0.0] * 4
+        self._stuck_cell_ref = [math.nan] * 4  # the load cell when a sensor froze (body
+        self._stuck_cell_moved = [0.0] * 4  # weights), its largest move since and its lowest
+        self._stuck_cell_min = [math.nan] * 4  # reading since (NaN: no load cell)
         self._ins_frozen_s = 0.0  # the whole insole frozen (s) ...
         self._ins_frozen_ref = 0.0  # ... the load cell when it froze (body weights)
         self._ins_frozen_moved = 0.0  # ... and its largest move since
@@ -568,6 +604,8 @@ class SafetySupervisor:
                     if stuck_s[j] == 0.0:
                         self._stuck_ref[j] = prev_norm[j ^ 1]
                         self._stuck_moved[j] = 0.0
+                        self._stuck_cell_ref[j] = self._stuck_cell_min[j] = math.nan
+                        self._stuck_cell_moved[j] = 0.0
                     stuck_s[j] += self._frame_dt
                     # stuck only while the same foot's other sensor moves: quantized sensors of
                     # a foot standing still read constant values, all of them (the largest
@@ -576,10 +614,27 @@ class SafetySupervisor:
                     if q == q:
                         self._stuck_moved[j] = max(self._stuck_moved[j],
                                                    abs(q - self._stuck_ref[j]))
-                    if (stuck_s[j] >= th.stuck_s
+                    if j in self.own and t - self._axial_t <= self._max_age:
+                        # the pylon load cell since the sensor froze (the previous frame's:
+                        # axial_load follows frame)
+                        a = self._axial
+                        r = self._stuck_cell_ref[j]
+                        if r != r:
+                            self._stuck_cell_ref[j] = self._stuck_cell_min[j] = r = a
+                        d = abs(a - r)
+                        if d > self._stuck_cell_moved[j]:
+                            self._stuck_cell_moved[j] = d
+                        if a < self._stuck_cell_min[j]:
+                            self._stuck_cell_min[j] = a
+                    why = (self._stuck_witness(j) if stuck_s[j] >= th.stuck_confirm_s
+                           and x >= th.stuck_confirm_min_load else "")
+                    if (not why and stuck_s[j] >= th.stuck_s
                             and self._stuck_moved[j] > th.stuck_partner_change):
+                        why = f"the other sensor moved by {self._stuck_moved[j]:.2f}"
+                    if why:
                         ch = self.channels[j]
-                        self._raise(STUCK, t, f"{ch} at {x:.4g} for {stuck_s[j]:.2f} s", ch)
+                        self._raise(STUCK, t, f"{ch} at {x:.4g} for {stuck_s[j]:.2f} s; {why}",
+                                    ch)
                         ok = False
                 else:
                     stuck_s[j] = 0.0
@@ -611,6 +666,22 @@ class SafetySupervisor:
                 load = max(load, self._axial)
             self._set_load(t, load)
         return ok
+
+    def _stuck_witness(self, j: int) -> str:
+        """Why sensor ``j``, loaded and unchanged for ``stuck_confirm_s``, is stuck ("" when
+        nothing contradicts it yet): its partner under the same foot moved by more than
+        ``stuck_confirm_partner_change`` since it froze, or (the prosthetic foot's sensors,
+        with a pylon load cell) the load cell moved by more than ``stuck_confirm_cell_change``
+        body weights since then or read the leg unloaded. The slower rule (``stuck_s``, a small
+        partner move) stays for the sensors no witness covers."""
+        th = self._th
+        if self._stuck_moved[j] > th.stuck_confirm_partner_change:
+            return f"the other sensor moved by {self._stuck_moved[j]:.2f}"
+        if self._stuck_cell_moved[j] > th.stuck_confirm_cell_change:
+            return f"the load cell moved by {self._stuck_cell_moved[j]:.2f} body weights"
+        if self._stuck_cell_min[j] < th.stuck_cell_unloaded:  # (NaN: no load cell)
+            return f"the load cell read {self._stuck_cell_min[j]:.2f} body weights"
+        return ""
 
     def axial_load(self, t: float, load_body_weights: float) -> None:
         """The pylon load cell's axial force as a fraction of the body weight (the
@@ -739,6 +810,20 @@ class SafetySupervisor:
                         enc_bad = True
                 else:
                     self._frozen_s = 0.0
+                # a slow knee (mid-stance) never reaches the rate above: the angle unchanged
+                # while the velocity sensor integrates to a move no quantum explains
+                if angle_rad == p and vel_ok:
+                    self._still_s += dt
+                    self._still_drift += velocity_rad_s * dt
+                    if (self._still_s <= th.encoder_frozen_window_s
+                            and abs(self._still_drift) > th.encoder_frozen_drift_rad):
+                        self._raise(ENC_FROZEN, t, f"angle unchanged for {self._still_s:.3f} s "
+                                    f"while the knee moved {self._still_drift:+.3f} rad",
+                                    "knee_angle")
+                        enc_bad = True
+                else:
+                    self._still_s = 0.0
+                    self._still_drift = 0.0
             self._prev_theta = angle_rad
             self._gap_s = 0.0
             self._gap_reckoned = True
@@ -777,14 +862,21 @@ class SafetySupervisor:
                         "command")
         # -- actuator: commanded (last step's output) against measured
         if math.isfinite(measured_torque_nm):
-            d = abs(self._last_out - measured_torque_nm)
-            if d > th.disagreement_nm and d > th.disagreement_fraction * abs(self._last_out):
+            c = self._last_out
+            d = abs(c - measured_torque_nm)
+            if d > th.disagreement_nm and d > th.disagreement_fraction * abs(c):
                 self._dis_s += dt
-                if self._dis_s >= th.disagreement_s:
-                    self._raise(DISAGREE, t, f"commanded {self._last_out:.1f} N·m, measured "
-                                f"{measured_torque_nm:.1f}", "motor")
             else:
                 self._dis_s = 0.0
+            # a clear disagreement at a small command (the motor delivers less than 40 % of
+            # it, or the opposite sign): the large tier would wait for the command to grow
+            if d > th.disagreement_low_nm and d > th.disagreement_low_fraction * abs(c):
+                self._dis_low_s += dt
+            else:
+                self._dis_low_s = 0.0
+            if self._dis_s >= th.disagreement_s or self._dis_low_s >= th.disagreement_low_s:
+                self._raise(DISAGREE, t, f"commanded {c:.1f} N·m, measured "
+                            f"{measured_torque_nm:.1f}", "motor")
         tc2 = th.continuous_torque_nm ** 2
         self._thermal = max(0.0, self._thermal + (self._last_out ** 2 - tc2) * dt)
         if self._thermal > th.thermal_budget_nm2_s:
