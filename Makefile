@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc stress compat-numpy1 compat-typer bench-evaluate osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc fault-sweep stress compat-numpy1 compat-typer bench-evaluate osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -78,6 +78,11 @@ turns-doc: $(STAMP)
 ## docs/safety.md from data/safety.toml (the hazard table the supervisor loads)
 safety-doc: $(STAMP)
 	$(BIN)/python -m kneectl.reports.safety docs/safety.md
+
+## Every fault kind at 10 points x 3 strides of the bundled walk, and the 15 clean gaitpdb walks
+## (false detections): docs/fault_sweep.json and its section of docs/safety.md (~15 min)
+fault-sweep: $(STAMP)
+	$(BIN)/python -m kneectl.reports.fault_sweep ../shared/data/physionet-gaitpdb
 
 validate: $(STAMP)
 	$(BIN)/kneectl validate --data ../shared/data --out docs/validation.md

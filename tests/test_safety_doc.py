@@ -4,14 +4,37 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from kneectl.evaluation.fault_sweep import SweepPoint, config_digest, summarize
+from kneectl.reports.fault_sweep import SWEEP_JSON, load_sweep
 from kneectl.reports.safety import render_safety_doc
+from kneectl.runtime.faults import FAULT_KINDS
 from kneectl.runtime.safety import HAZARDS, load_safety_config
+
+DOCS = Path(__file__).parents[1] / "docs"
 
 
 def test_committed_safety_doc_equals_the_rendered_config() -> None:
-    doc = Path(__file__).parents[1] / "docs" / "safety.md"
-    assert doc.read_text(encoding="utf-8") == render_safety_doc(), (
-        "docs/safety.md is stale: run `make safety-doc`")
+    doc = DOCS / "safety.md"
+    assert doc.read_text(encoding="utf-8") == render_safety_doc(
+        sweep=load_sweep(DOCS / SWEEP_JSON)), "docs/safety.md is stale: run `make safety-doc`"
+
+
+def test_committed_fault_sweep_is_of_this_configuration_and_complete() -> None:
+    """docs/fault_sweep.json (make fault-sweep): of the committed safety.toml and fault kinds,
+    every kind at >= 10 points of the gait cycle, each detected by its hazard within its
+    bound, no buckle, no return to normal control under an active fault, and no
+    sensor_stuck on the clean walks."""
+    sweep = load_sweep(DOCS / SWEEP_JSON)
+    assert sweep is not None, "docs/fault_sweep.json missing: run `make fault-sweep`"
+    assert sweep["digest"] == config_digest(), "docs/fault_sweep.json is stale: make fault-sweep"
+    points = [SweepPoint.from_dict(d) for d in sweep["points"]]
+    rows = {r.kind: r for r in summarize(points)}
+    assert set(rows) == set(FAULT_KINDS)
+    for r in rows.values():
+        assert r.n >= 10 and r.detected == r.n and r.buckles == 0, r
+        assert r.within_bound == r.n and r.resumed_under_fault == 0, r
+    walks = sweep["clean_walks"]
+    assert len(walks) == 15 and not any("sensor_stuck" in w["hazards"] for w in walks)
 
 
 def test_every_hazard_has_a_row_with_its_thresholds() -> None:

@@ -9,6 +9,7 @@ the supervisor; ``tests/test_safety_doc.py`` checks the committed file against t
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from kneectl.plant.leg import KneeActuator, largest_flexion_rad
 from kneectl.plant.model import AKPModel
@@ -40,6 +41,17 @@ _TESTS = {
                           "test_runtime.py::test_walking_leg_on_whole_gaitpdb_recordings",
     "command_invalid": "test_safety.py::test_every_command_leaving_the_supervisor_is_finite_"
                        "and_limited",
+    "sensor_stuck": "test_safety.py::test_injected_fault_is_detected_within_two_periods_held_"
+                    "and_recovered; test_fault_sweep.py::test_fault_sweep_over_a_stride_meets_"
+                    "each_bound, ::test_a_stuck_sensor_in_the_air_is_confirmed_by_the_load_"
+                    "cell, ::test_a_still_loaded_sensor_without_a_witness_is_not_stuck",
+    "actuator_disagreement": "test_safety.py::test_injected_fault_is_detected_within_two_periods_"
+                             "held_and_recovered; test_fault_sweep.py::test_fault_sweep_over_a_"
+                             "stride_meets_each_bound, ::test_a_motor_fault_at_a_small_command_"
+                             "is_detected",
+    "encoder_frozen": "test_safety.py::test_injected_fault_is_detected_within_two_periods_held_"
+                      "and_recovered; test_fault_sweep.py::test_fault_sweep_over_a_stride_meets_"
+                      "each_bound, ::test_a_frozen_encoder_on_a_slow_knee_is_detected",
 }
 
 
@@ -50,8 +62,12 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
-    """The whole of docs/safety.md."""
+def render_safety_doc(cfg: SafetyConfig | None = None,
+                      sweep: dict[str, Any] | None = None) -> str:
+    """The whole of docs/safety.md; ``sweep``: ``docs/fault_sweep.json`` (its section says
+    to run ``make fault-sweep`` without it)."""
+    from kneectl.reports.fault_sweep import render_sweep_section
+
     cfg = cfg or load_safety_config()
     ss = cfg.safe_state
     lim = cfg.limits
@@ -94,7 +110,12 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "Latency: a rule is evaluated at the control step (or sensor frame) its inputs arrive; "
         "the hazard is raised at most one control period after the rule's condition (its "
         "threshold and, for timed rules, its duration) becomes true - the injection tests "
-        "assert at most two periods on the walking leg at 1 kHz.",
+        "assert at most two periods on the walking leg at 1 kHz. That is a bound from the "
+        "condition, not from the fault: a stuck sensor, an overload, a motor fault and a "
+        "frozen encoder are seen only once the gait makes them contradict a witness (a load "
+        "cell, a command, a moving knee); the section [Detection latency over the gait "
+        "cycle](#detection-latency-over-the-gait-cycle-fault-sweep) states each kind's bound "
+        "from the fault and measures it at every phase of the cycle.",
         "",
         "| hazard | cause | detection | safe behaviour in stance | in swing | recovery | "
         "injection (`--inject`) | test |",
@@ -162,6 +183,7 @@ def render_safety_doc(cfg: SafetyConfig | None = None) -> str:
         "counts a knee extending under load too; the buckle verdict uses the figure while "
         "flexing, per pressure sample as before.",
         "",
+        *render_sweep_section(sweep, cfg),
         "## Stance is sacred: the rules that keep a loaded knee straight",
         "",
         "Rules applied before any hazard, each with its reason (Popović's 'artificial "
@@ -289,8 +311,11 @@ def main() -> None:
     import sys
     from pathlib import Path
 
+    from kneectl.reports.fault_sweep import SWEEP_JSON, load_sweep
+
     path = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/safety.md")
-    path.write_text(render_safety_doc(), encoding="utf-8")
+    path.write_text(render_safety_doc(sweep=load_sweep(path.parent / SWEEP_JSON)),
+                    encoding="utf-8")
 
 
 if __name__ == "__main__":
