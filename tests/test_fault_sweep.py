@@ -157,6 +157,19 @@ def test_a_frozen_encoder_on_a_slow_knee_is_detected() -> None:
             assert t <= TH.encoder_frozen_drift_rad / abs(v) + 3 * DT, t
 
 
+def test_a_velocity_spike_is_not_a_frozen_encoder() -> None:
+    """A still knee whose velocity sensor reads 40 rad/s for 10 ms: velocity_limit (the
+    sensor's fault), not a latched encoder_frozen (the drift rule, first written without the
+    limit, blamed the encoder in 18 of 30 sweep points)."""
+    sup = SafetySupervisor(CFG, DT)
+    for k in range(100):
+        if k % 10 == 0:
+            sup.frame(k * DT, k * DT, (0.3, 0.3, 0.3, 0.3))
+        sup.check(k * DT, 0.2, 0.2, 40.0 if 50 <= k < 60 else 0.0, 0.0)
+    codes = {r.code for r in sup.log}
+    assert "velocity_limit" in codes and "encoder_frozen" not in codes, codes
+
+
 def test_the_confirming_tiers_may_only_shorten_a_rule() -> None:
     for bad in ({"stuck_confirm_s": 0.6}, {"stuck_confirm_min_load": 0.01},
                 {"disagreement_low_nm": 20.0}, {"disagreement_low_fraction": 0.2},

@@ -182,7 +182,9 @@ def point_bound_periods(kind: str, t_s: float, log: dict[str, np.ndarray], mass_
         w = _periods(th.encoder_frozen_window_s)
         drift = np.abs(np.cumsum(v[k0:k0 + w]) * PERIOD_S)
         over = np.flatnonzero(drift > th.encoder_frozen_drift_rad)
-        cands = [x for x in (fast, k0 + int(over[0]) if over.size else None) if x is not None]
+        drifted = (max(k0 + int(over[0]), k0 + _periods(th.encoder_frozen_s)) if over.size
+                   else None)  # (the drift rule too waits for encoder_frozen_s unchanged)
+        cands = [x for x in (fast, drifted) if x is not None]
         k = min(cands) if cands else None
         extra = 0
     elif kind == "overload":
@@ -289,7 +291,9 @@ def bound_text(kind: str, cfg: SafetyConfig | None = None) -> str:
     if kind == "encoder_frozen":
         return ("the first period the knee's rate reaches "
                 f"{th.encoder_frozen_velocity_rad_s:g} rad/s, or its dead reckoning "
-                f"{th.encoder_frozen_drift_rad:g} rad, + {th.encoder_frozen_s:g} s: a "
+                f"{th.encoder_frozen_drift_rad:g} rad (after {th.encoder_frozen_s:g} s "
+                "unchanged), "
+                f"+ {th.encoder_frozen_s:g} s at the rate: a "
                 "function of the gait phase")
     if kind == "overload":
         return ("the first frame a prosthetic pressure exceeds its range or the load cell "

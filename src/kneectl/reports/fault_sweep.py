@@ -70,7 +70,14 @@ def render_sweep_section(sweep: dict[str, Any] | None, cfg: SafetyConfig | None 
         "control between the detection and the fault's end.",
         "",
         f"- {len(points)} injections: **{sum(r.detected for r in rows)} detected** by their "
-        f"hazard, **{buckles} buckles**, **{under} recoveries under an active fault**.",
+        f"hazard, **{buckles} buckled**, **{under} recoveries under an active fault**"
+        + ("; buckled: " + ", ".join(
+            f"`{p.kind}` at {p.t_s:.2f} s (stride {p.stride}, {p.fraction:g}; "
+            f"{', '.join(f'`{c}`' for c in p.other_hazards)} also raised)"
+            for p in points if p.buckled)
+           + " - detected within its bound, the knee then given to the brake alone with the "
+             "motor off (see Residual risks: a motor fault under load)" if buckles else "")
+        + ".",
         "",
         "| kind | hazard | detected | latency worst | median | bound | within bound | "
         "safe state worst | buckles | recoveries | under the fault |",
@@ -113,14 +120,27 @@ def main() -> None:
     docs/fault_sweep.json, docs/safety.md."""
     from kneectl.reports.safety import render_safety_doc
 
-    gaitpdb = Path(sys.argv[1] if len(sys.argv) > 1 else "../shared/data/physionet-gaitpdb")
+    args = sys.argv[1:]
+    kinds: list[str] | None = None
+    if "--kinds" in args:
+        # re-run only these kinds (a change that can affect no other), keep the rest
+        i = args.index("--kinds")
+        kinds = args[i + 1].split(",")
+        del args[i:i + 2]
+    gaitpdb = Path(args[0] if args else "../shared/data/physionet-gaitpdb")
     docs = Path("docs")
     old = load_sweep(docs / SWEEP_JSON)
-    points = run_sweep(progress=lambda s: print(s, file=sys.stderr, flush=True))
+    points = run_sweep(kinds, progress=lambda s: print(s, file=sys.stderr, flush=True))
+    new = [p.as_dict() for p in points]
+    if kinds is not None:
+        if old is None or old["digest"] != config_digest():
+            sys.exit("kneectl.reports.fault_sweep: --kinds needs a sweep of this configuration")
+        keep = [p for p in old["points"] if p["kind"] not in kinds]
+        order = list(FAULT_KINDS)
+        new = sorted(keep + new, key=lambda p: order.index(p["kind"]))
     data: dict[str, Any] = {"digest": config_digest(), "strides": STRIDES,
-                            "points_per_stride": POINTS,
-                            "points": [p.as_dict() for p in points]}
-    if gaitpdb.is_dir():
+                            "points_per_stride": POINTS, "points": new}
+    if gaitpdb.is_dir() and kinds is None:
         data["clean_walks"] = clean_walks(gaitpdb)
     elif old and old.get("clean_walks"):
         data["clean_walks"] = old["clean_walks"]

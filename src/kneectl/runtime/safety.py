@@ -801,8 +801,8 @@ class SafetySupervisor:
                     self._raise(ENC_JUMP, t, f"knee angle stepped {angle_rad - p:+.3f} rad",
                                 "knee_angle")
                     enc_bad = True
-                if angle_rad == p and vel_ok and abs(velocity_rad_s) > \
-                        th.encoder_frozen_velocity_rad_s:
+                if angle_rad == p and vel_ok and th.encoder_frozen_velocity_rad_s < \
+                        abs(velocity_rad_s) <= th.velocity_limit_rad_s:
                     self._frozen_s += dt
                     if self._frozen_s >= th.encoder_frozen_s:
                         self._raise(ENC_FROZEN, t, f"angle frozen for {self._frozen_s:.3f} s at "
@@ -811,11 +811,14 @@ class SafetySupervisor:
                 else:
                     self._frozen_s = 0.0
                 # a slow knee (mid-stance) never reaches the rate above: the angle unchanged
-                # while the velocity sensor integrates to a move no quantum explains
-                if angle_rad == p and vel_ok:
+                # for encoder_frozen_s while the velocity sensor integrates to a move no
+                # quantum explains (a rate beyond the velocity limit is that sensor's own
+                # fault, velocity_limit: it restarts the integral rather than blame the encoder)
+                if (angle_rad == p and vel_ok
+                        and abs(velocity_rad_s) <= th.velocity_limit_rad_s):
                     self._still_s += dt
                     self._still_drift += velocity_rad_s * dt
-                    if (self._still_s <= th.encoder_frozen_window_s
+                    if (th.encoder_frozen_s <= self._still_s <= th.encoder_frozen_window_s
                             and abs(self._still_drift) > th.encoder_frozen_drift_rad):
                         self._raise(ENC_FROZEN, t, f"angle unchanged for {self._still_s:.3f} s "
                                     f"while the knee moved {self._still_drift:+.3f} rad",
