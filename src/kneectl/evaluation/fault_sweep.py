@@ -282,7 +282,11 @@ def bound_text(kind: str, cfg: SafetyConfig | None = None) -> str:
     th = cfg.thresholds
     b = latency_bound_periods(kind, cfg)
     if kind == "stuck":
-        return (f"{b} periods (the redundant witnesses' {th.stuck_confirm_s:g} s + a frame)")
+        return (f"{b} periods with the foot in the air (the redundant witnesses' "
+                f"{th.stuck_confirm_s:g} s + a frame); frozen on a loaded foot, where the "
+                "frozen value is a plausible reading, the first period the load cell reads "
+                f"the leg below {th.stuck_cell_unloaded:g} body weights, + the witnesses' "
+                "time and two frames: a function of the gait phase")
     if kind in ("motor_dead", "motor_reversed", "motor_weak"):
         return ("the first period the command reaches the disagreement's threshold (what the "
                 "motor fails to deliver above the low tier's "
