@@ -176,8 +176,10 @@ def render(b: dict[str, Any]) -> str:
         f"Reading it: with the server feeding a client, the step's compute p99 moved by "
         f"{dp99:+.1f} us ({dp99 / w['compute_us_p99'] * 100:+.0f} %) and the lateness p99 from "
         f"{w['late_us_p99']:.0f} to {s['late_us_p99']:.0f} us: "
-        + ("within this shared machine's run-to-run noise"
-           if abs(dp99) <= 0.1 * w["compute_us_p99"] else "more than run-to-run noise")
+        + ("within this shared machine's run-to-run noise (10 %)"
+           if abs(dp99) <= 0.1 * w["compute_us_p99"] else
+           "the run with the dashboard was the faster one: no cost shows above the "
+           "machine's noise" if dp99 < 0 else "a cost above the machine's noise (10 %)")
         + f". A browser drawing the page on the same {m['cores']}-core machine takes cores "
         f"from the loop: lateness p99 {c['late_us_p99']:.0f} us and {c['deadline_misses']:.0f} "
         "deadline misses in the run. On a small board, open the page on another computer "
