@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 from typing import Any
@@ -77,6 +78,14 @@ def test_decimate_keeps_one_stride_across_calls() -> None:
         d, off = decimate(x[a:b], 1000.0, 100.0, off)
         out += d[:, 0].tolist()
     assert out == list(np.arange(0.0, 1000.0, 10.0))
+
+
+def test_decimate_never_exceeds_the_plot_rate() -> None:
+    from kneectl.dashboard.feed import decimate
+
+    for rate in (250.0, 300.0, 500.0, 1000.0, 2000.0, 150.0):
+        d, _ = decimate(np.zeros((int(rate), 1)), rate, 100.0)
+        assert d.shape[0] <= 100, rate
 
 
 # -- the feed on a real run -----------------------------------------------------------------
@@ -158,6 +167,71 @@ def test_server_serves_the_page_its_scripts_and_a_websocket() -> None:
         assert state["end"]["stop_reason"] == "duration" and state["latest"]["type"] == "frames"
 
 
+def test_a_page_that_stops_reading_is_dropped_and_the_others_keep_going() -> None:
+    """A stalled viewer (a dead Wi-Fi client) had frozen every page and the feed: now its
+    queue fills, it is dropped, and the other pages go on getting messages."""
+    _need_server()
+    from websockets.sync.client import connect
+
+    from kneectl.dashboard import server as srvmod
+
+    class BigFeed(_StubFeed):
+        def poll(self) -> dict[str, Any] | None:
+            self.n += 1
+            return {"type": "frames", "t": [self.n], "pad": "x" * 200_000,
+                    "state": {"n": self.n}}
+
+    with srvmod.DashboardServer(BigFeed(), "127.0.0.1", 0) as srv:
+        url = f"ws://127.0.0.1:{srv.port}/ws"
+        # a client that upgrades and then never reads a byte (the websockets client reads
+        # in a thread of its own, so a raw socket)
+        stalled = socket.socket()
+        stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        stalled.connect(("127.0.0.1", srv.port))
+        stalled.sendall(b"GET /ws HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\n"
+                        b"Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                        b"Sec-WebSocket-Version: 13\r\n\r\n")
+        with stalled, connect(url, max_size=None) as ok:
+            deadline = time.monotonic() + 20
+            got = 0
+            while srv.dropped == 0 and time.monotonic() < deadline:
+                ok.recv(timeout=5)
+                got += 1
+            assert srv.dropped == 1, "the stalled page was never dropped"
+            n0 = json.loads(_get(srv.url + "api/state")[1])["latest"]["state"]["n"]
+            for _ in range(10):
+                ok.recv(timeout=5)
+            n1 = json.loads(_get(srv.url + "api/state")[1])["latest"]["state"]["n"]
+            assert n1 > n0 and got > srvmod.CLIENT_QUEUE / 2
+
+
+def test_pages_beyond_the_cap_and_foreign_origins_are_refused() -> None:
+    _need_server()
+    from websockets.exceptions import ConnectionClosed, InvalidStatus
+    from websockets.sync.client import connect
+
+    from kneectl.dashboard import server as srvmod
+
+    with srvmod.DashboardServer(_StubFeed(), "127.0.0.1", 0) as srv:
+        url = f"ws://127.0.0.1:{srv.port}/ws"
+        with pytest.raises((InvalidStatus, ConnectionClosed)), \
+                connect(url, origin="http://evil.example") as ws:  # type: ignore[arg-type]
+            ws.recv(timeout=5)
+        pages = [connect(url) for _ in range(srvmod.MAX_CLIENTS)]
+        try:
+            for p in pages:
+                p.recv(timeout=5)
+            with pytest.raises((InvalidStatus, ConnectionClosed)), connect(url) as extra:
+                extra.recv(timeout=5)
+            assert srv.refused == 1
+        finally:
+            for p in pages:
+                p.close()
+        req = urllib.request.Request(srv.url, headers={"Host": "evil.example"})
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(req, timeout=5)
+
+
 def test_a_port_in_use_is_a_one_line_error() -> None:
     _need_server()
     from kneectl.dashboard.server import DashboardServer
@@ -177,7 +251,9 @@ def test_a_port_in_use_is_a_one_line_error() -> None:
                                             ("0.0.0.0:9000", ("0.0.0.0", 9000)),
                                             (":0", ("127.0.0.1", 0)),
                                             ("localhost", ("localhost", 8765)),
-                                            ("[::1]:80", ("::1", 80))])
+                                            ("[::1]:80", ("::1", 80)),
+                                            ("::1", ("::1", 8765)),
+                                            ("[::1]", ("::1", 8765))])
 def test_parse_address(text: str | None, want: tuple[str, int]) -> None:
     from kneectl.dashboard.server import parse_address
 
@@ -242,6 +318,12 @@ def test_lsl_feed_reads_kneectls_state_outlet() -> None:
     assert msg["state"]["portion"] == "CTW" and msg["state"]["safe"] is True
     assert msg["setpoint_deg"][-1] == pytest.approx(np.degrees(0.5), abs=0.01)
     assert msg["state"]["hazards_active"] is None  # the outlet carries none
+    # the run stops: the page is told, not left showing the last values as live
+    from kneectl.dashboard.feed import STREAM_STALE_S
+
+    time.sleep(STREAM_STALE_S + 0.3)
+    assert feed.poll() is None and feed.end is not None and not feed.hello["running"]
+    del outlet
 
 
 # -- the page in a real browser -------------------------------------------------------------

@@ -152,7 +152,9 @@ def _dashboard(enabled: bool, address: str | None) -> Iterator[Any]:
 
     feed = LogFeed()
     server = DashboardServer(feed, *parse_address(address)).start()
-    typer.echo(f"kneectl run: dashboard at {server.url}")
+    wild = " (listening on every address: from another computer use this one's name)"
+    typer.echo(f"kneectl run: dashboard at {server.url}"
+               + (wild if server.host in ("0.0.0.0", "::") else ""))
     sys.stdout.flush()
     try:
         yield feed

@@ -45,6 +45,8 @@ __all__ = ["PLOT_RATE_HZ", "LogFeed", "LslFeed", "decimate"]
 
 PLOT_RATE_HZ = 100.0  # the plotted traces: at most this many points a second
 RATE_WINDOW_S = 1.0  # the loop rate shown: periods per wall-clock second over this span
+STREAM_STALE_S = 2.0  # an LSL stream silent this long is shown as ended
+RESOLVE_SLICE_S = 0.5  # the LSL stream search, in slices (signals are handled between)
 _MODES = ("ok", "lock", "torque_off", "recovering")  # runtime.controller.MODES
 _PORTIONS = {int(p): p.name for p in Portion}
 _COL = {n: i for i, n in enumerate(NAMES)}
@@ -52,10 +54,10 @@ _COL = {n: i for i, n in enumerate(NAMES)}
 
 def decimate(rows: np.ndarray, rate_hz: float, plot_rate_hz: float = PLOT_RATE_HZ,
              offset: int = 0) -> tuple[np.ndarray, int]:
-    """Every k-th row (k = ``rate_hz / plot_rate_hz`` rounded, at least 1), counting from
-    the row index ``offset`` so that consecutive calls keep one stride; returns the rows and
-    the offset for the next call."""
-    k = max(1, int(round(rate_hz / plot_rate_hz)))
+    """Every k-th row (k = ``rate_hz / plot_rate_hz`` rounded up, at least 1: at most
+    ``plot_rate_hz`` rows a second), counting from the row index ``offset`` so that
+    consecutive calls keep one stride; returns the rows and the offset for the next call."""
+    k = max(1, math.ceil(rate_hz / plot_rate_hz - 1e-9))
     first = (-offset) % k
     return rows[first::k], (offset + rows.shape[0]) % k
 
@@ -204,7 +206,13 @@ class LslFeed:
         from kneectl.plant.lsl import _pylsl
 
         lsl = _pylsl()
-        found = lsl.resolve_byprop("name", stream, 1, timeout_s)
+        found: list[Any] = []
+        end = time.monotonic() + timeout_s
+        while not found and time.monotonic() < end:
+            # in slices: a SIGINT/SIGTERM is handled between two (liblsl's wait is not
+            # interruptible)
+            found = lsl.resolve_byprop("name", stream, 1,
+                                       min(RESOLVE_SLICE_S, max(end - time.monotonic(), 0.01)))
         if not found:
             from kneectl.errors import InputError
 
@@ -225,6 +233,8 @@ class LslFeed:
         self._inlet = inlet
         self._col = {n: i for i, n in enumerate(OUTLET_CHANNELS)}
         self._t0: float | None = None
+        self._last_sample = time.monotonic()
+        self.stream = stream
         self.plot_rate_hz = plot_rate_hz
         self.end: dict[str, Any] | None = None
         self.hello: dict[str, Any] = {"type": "hello", "source": self.source, "running": True,
@@ -232,8 +242,19 @@ class LslFeed:
 
     def poll(self) -> dict[str, Any] | None:
         samples, stamps = self._inlet.pull_chunk(timeout=0.0)
+        now = time.monotonic()
         if not samples:
+            if self.end is None and now - self._last_sample > STREAM_STALE_S:
+                # the run stopped (or the network went): say so rather than show it live
+                self.end = {"type": "end", "frames": None, "safe_state_s": None,
+                            "stop_reason": f"the stream sent nothing for {STREAM_STALE_S:g} s",
+                            "hazard_codes": []}
+                self.hello = {**self.hello, "running": False}
             return None
+        self._last_sample = now
+        if self.end is not None:  # it came back
+            self.end = None
+            self.hello = {**self.hello, "running": True}
         a = np.asarray(samples, dtype=float)
         ts = np.asarray(stamps, dtype=float)
         if self._t0 is None:

@@ -19,16 +19,21 @@ Needs ``kneectl[dashboard]``; imported only when ``--dashboard`` is given.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import json
 import socket
 import threading
 from pathlib import Path
 from typing import Any, Protocol
+from urllib.parse import urlsplit
 
 from kneectl.errors import InputError
 
 __all__ = ["POLL_S", "DashboardServer", "Feed", "parse_address"]
 
 POLL_S = 0.04  # the feed is polled and sent at 25 Hz
+MAX_CLIENTS = 8  # pages served at once: every one costs the control loop's interpreter time
+CLIENT_QUEUE = 50  # messages (2 s) a page may fall behind before it is dropped
 STATIC = Path(__file__).with_name("static")
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -46,6 +51,10 @@ def parse_address(text: str | None, option: str = "--dashboard-address") -> tupl
     port 0 picks a free port; ``option`` names the option in the errors."""
     if not text:
         return DEFAULT_HOST, DEFAULT_PORT
+    if text.startswith("[") and text.endswith("]"):  # [::1]: an IPv6 host, default port
+        return text[1:-1], DEFAULT_PORT
+    if text.count(":") > 1 and not text.startswith("["):  # ::1, fe80::1: a bare IPv6 host
+        return text, DEFAULT_PORT
     host, sep, port = text.rpartition(":")
     if not sep:
         host, port = text, str(DEFAULT_PORT)
@@ -81,7 +90,9 @@ class DashboardServer:
         self.host, self.port = self._sock.getsockname()[:2]
         self.latest: dict[str, Any] | None = None
         self.messages_sent = 0
-        self._clients: set[Any] = set()
+        self._clients: dict[Any, asyncio.Queue[str]] = {}
+        self.refused = 0  # pages turned away (MAX_CLIENTS)
+        self.dropped = 0  # pages dropped for not reading
         self._server: Any = None
         self._thread: threading.Thread | None = None
         self._started = threading.Event()
@@ -89,7 +100,10 @@ class DashboardServer:
 
     @property
     def url(self) -> str:
-        host = f"[{self.host}]" if ":" in str(self.host) else self.host
+        """The page's address (on a wildcard address: this machine's loopback one; other
+        computers use this machine's name or address)."""
+        host = {"0.0.0.0": "127.0.0.1", "::": "::1"}.get(str(self.host), str(self.host))
+        host = f"[{host}]" if ":" in host else host
         return f"http://{host}:{self.port}/"
 
     # -- the app ----------------------------------------------------------------------------
@@ -108,20 +122,32 @@ class DashboardServer:
                                  "end": self.feed.end, "messages_sent": self.messages_sent})
 
         async def ws(websocket: WebSocket) -> None:
+            # a page of another site open in the same browser may not read the gait
+            origin = websocket.headers.get("origin")
+            if origin is not None and urlsplit(origin).netloc != websocket.headers.get("host"):
+                await websocket.close(code=1008)
+                return
+            if len(self._clients) >= MAX_CLIENTS:  # each costs the loop's interpreter time
+                self.refused += 1
+                await websocket.close(code=1013)
+                return
             await websocket.accept()
-            await websocket.send_json(self.feed.hello)
-            if self.latest is not None:
-                await websocket.send_json(self.latest)
-            if self.feed.end is not None:
-                await websocket.send_json(self.feed.end)
-            self._clients.add(websocket)
+            queue: asyncio.Queue[str] = asyncio.Queue(maxsize=CLIENT_QUEUE)
+            for m in (self.feed.hello, self.latest, self.feed.end):
+                if m is not None:
+                    queue.put_nowait(json.dumps(m))
+            self._clients[websocket] = queue
+            sender = asyncio.create_task(self._send(websocket, queue))
             try:
                 while True:  # the page sends nothing; this notices it leave
-                    await websocket.receive_text()
-            except WebSocketDisconnect:
+                    got = await websocket.receive()
+                    if got.get("type") == "websocket.disconnect":
+                        break
+            except (WebSocketDisconnect, RuntimeError):
                 pass
             finally:
-                self._clients.discard(websocket)
+                self._clients.pop(websocket, None)
+                sender.cancel()
 
         async def pump() -> None:
             ended = False
@@ -156,18 +182,39 @@ class DashboardServer:
             finally:
                 task.cancel()
 
+        from starlette.middleware import Middleware
+        from starlette.middleware.trustedhost import TrustedHostMiddleware
+
+        # a name that is not this server's (DNS rebinding) is refused; on a wildcard
+        # address any name may reach it, as asked
+        wildcard = self.host in ("0.0.0.0", "::")
+        hosts = ["*"] if wildcard else [str(self.host), "localhost", "127.0.0.1", "::1",
+                                        f"[{self.host}]"]
         return Starlette(routes=[Route("/", page), Route("/api/state", state),
                                  WebSocketRoute("/ws", ws),
                                  Mount("/static", StaticFiles(directory=STATIC))],
+                         middleware=[Middleware(TrustedHostMiddleware, allowed_hosts=hosts)],
                          lifespan=lifespan)
 
     async def _broadcast(self, msg: dict[str, Any]) -> None:
-        for c in list(self._clients):
+        """Queue ``msg`` (encoded once) for every page; a page whose queue is full - it has
+        stopped reading - is dropped, so that it holds up neither the others nor the feed."""
+        text = json.dumps(msg)
+        for c, q in list(self._clients.items()):
             try:
-                await c.send_json(msg)
-            except Exception:  # a page that went away
-                self._clients.discard(c)
+                q.put_nowait(text)
+            except asyncio.QueueFull:
+                self._clients.pop(c, None)
+                self.dropped += 1
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(c.close(code=1008), 0.5)
         self.messages_sent += 1
+
+    @staticmethod
+    async def _send(websocket: Any, queue: asyncio.Queue[str]) -> None:
+        with contextlib.suppress(Exception):  # the page went away: its handler ends it
+            while True:
+                await websocket.send_text(await queue.get())
 
     # -- lifecycle --------------------------------------------------------------------------
     def start(self) -> DashboardServer:

@@ -44,16 +44,20 @@
     if (n && series.t.length && msg.t[0] < series.t[series.t.length - 1] - 1.0) {
       for (const k in series) series[k].length = 0;
     }
+    // a reconnect is sent the last message again: skip the points already drawn
+    const last = series.t.length ? series.t[series.t.length - 1] : -Infinity;
+    let from = 0;
+    while (from < n && msg.t[from] <= last) from++;
     for (const k in series) {
       const v = msg[k] || [];
-      for (let i = 0; i < n; i++) series[k].push(v[i] === undefined ? null : v[i]);
+      for (let i = from; i < n; i++) series[k].push(v[i] === undefined ? null : v[i]);
     }
     const tEnd = series.t.length ? series.t[series.t.length - 1] : 0;
     let cut = 0;
     while (cut < series.t.length && (series.t[cut] < tEnd - WINDOW_S ||
            series.t.length - cut > MAX_POINTS)) cut++;
     if (cut) for (const k in series) series[k].splice(0, cut);
-    dash.points += n;
+    dash.points += n - from;
   }
   let dirty = false;
   function redraw() {
@@ -87,6 +91,10 @@
     safe.textContent = s.safe ? "SAFE STATE: " + s.safe_mode : "ok";
     safe.className = "badge " + (s.safe ? "safe" : "ok");
     safe.dataset.safe = s.safe ? "1" : "0";
+    if (s.rows_skipped && !dash.end) {
+      $("end").textContent = s.rows_skipped + " periods not drawn: the run outpaced the page " +
+        "(--fast); the lines join across the gaps";
+    }
   }
   function showHello(h) {
     dash.hello = h;
@@ -95,7 +103,7 @@
     if (h.rate_hz) facts.push(h.rate_hz + " Hz" + (h.realtime ? " real time" : " fast"));
     if (h.prosthetic_side) facts.push("prosthesis " + h.prosthetic_side);
     if (h.mass_kg) facts.push(h.mass_kg + " kg");
-    if (!h.running && !dash.end) facts.push("waiting for the run");
+    if (!h.running && !dash.end && !dash.frames) facts.push("waiting for the run");
     $("run-facts").textContent = facts.join(" · ");
   }
 
