@@ -44,7 +44,8 @@ from kneectl.runtime.session import Monitor, run_session
 
 __all__ = ["DEFAULT_MASS_KG", "SAMPLE_MASS_KG", "ClosedLoopRecord", "LoopResult",
            "closed_loop_results", "closed_loop_results_own_mass", "gaitpdb_body_masses_kg",
-           "result_from_log", "result_from_table", "run_closed_loop", "tracking_summary"]
+           "PLOT_SAMPLES", "StreamedFigures", "result_from_log", "result_from_table",
+           "run_closed_loop", "tracking_summary"]
 
 
 # A swing of the world's foot, for the swing-flexion figures: its recorded force below the
@@ -88,6 +89,12 @@ class LoopResult:
     # the same figure kept while the log was read (:func:`result_from_log`): (body weight N,
     # load share, the largest flexion in deg over every control period with that load)
     period_flexion_under_load: tuple[float, float, float] | None = None
+    # the arrays hold every ``every``-th pressure sample and the last one (a long run read
+    # back by :func:`result_from_log`: at most PLOT_SAMPLES + 1 samples; 1: every sample)
+    every: int = 1
+    # the summary's figures over every sample, computed while the log was read
+    # (:class:`StreamedFigures`; :func:`tracking_summary` uses them)
+    figures: dict[str, Any] | None = None
 
     @property
     def controlled(self) -> np.ndarray:
@@ -238,6 +245,162 @@ def result_from_table(tab: Any, faults: list[dict[str, Any]], stop_reason: str =
     return res
 
 
+PLOT_SAMPLES = 40000
+"""Pressure samples a :class:`LoopResult` read back from a log holds at most (plus the last):
+every sample up to 400 s at 100 Hz, then every 2nd, 4th, ... (:class:`~kneectl.runtime.log.Thinned`;
+the plots draw at most about 40 000 points a line anyway)."""
+
+
+def _pmax(a: float, b: float) -> float:
+    """``max`` that keeps a NaN (as ``numpy.max`` over both would)."""
+    return a if a != a else b if b != b else max(a, b)
+
+
+def _chunk_max(x: np.ndarray) -> float:
+    return float(np.max(x)) if x.size else float("-inf")
+
+
+class StreamedFigures:
+    """The per-sample figures of :func:`tracking_summary`, computed from consecutive chunks of
+    pressure samples in fixed memory: running sums (RMS), maxima (errors, torque, flexion
+    under load), runs carried across chunks (swings, the knee held flexed under load), a
+    one-sample lookahead for "flexing" (``numpy.gradient``'s central difference), and each
+    sample's compute time (the only per-sample array kept, 8 bytes a sample: the exact p50
+    and p99) and each swing's peak (8 bytes a swing: the median). The same figures as the
+    whole-array methods of :class:`LoopResult` (``tests/test_log_memory.py``)."""
+
+    def __init__(self, body_weight_n: float | None, rate_hz: float, torque_limit_nm: float
+                 ) -> None:
+        self.body_weight_n = body_weight_n
+        self.rate_hz = rate_hz
+        self.lim = torque_limit_nm
+        self.n = 0
+        self._sq = {"ctrl": 0.0, "tg": 0.0, "all": 0.0}
+        self._n_ctrl = 0
+        self._max_err = float("-inf")
+        self._torque_peak = float("-inf")
+        self._saturated = 0
+        self._steps: list[np.ndarray] = []
+        self._flexing = float("-inf")  # flexing under load (per sample)
+        self._pend: tuple[float, float] | None = None  # the last sample (knee, force)
+        self._before: float | None = None  # the knee of the sample before it
+        self._held_run = 0
+        self._held_longest = 0
+        self._swing_len = 0
+        self._swing_peak = float("-inf")
+        self._swings: list[float] = []
+
+    def add(self, s: dict[str, np.ndarray]) -> None:
+        """The next samples (the per-sample fields of :class:`LoopResult`, in order)."""
+        knee = s["knee_deg"]
+        m = knee.size
+        if not m:
+            return
+        self.n += m
+        grf = np.nan_to_num(s["grf_vertical_n"])
+        ctrl = ~s["safe_state"] & s["engaged"]
+        err = knee[ctrl] - s["desired_deg"][ctrl]
+        self._n_ctrl += int(ctrl.sum())
+        self._sq["ctrl"] += float(np.sum(err ** 2))
+        self._sq["tg"] += float(np.sum((knee[ctrl] - s["tg_deg"][ctrl]) ** 2))
+        self._sq["all"] += float(np.sum((knee - s["desired_deg"]) ** 2))
+        self._max_err = _pmax(self._max_err, _chunk_max(np.abs(err)))
+        tq = np.abs(s["torque_nm"])
+        self._torque_peak = _pmax(self._torque_peak, _chunk_max(tq))
+        self._saturated += int(np.sum(tq >= self.lim * (1 - 1e-9)))
+        self._steps.append(np.array(s["step_us"], dtype=float))
+        if self.body_weight_n is not None:
+            self._flexing_add(knee, grf)
+            self._held_add((grf >= HELD_FLEXED_LOAD_SHARE * self.body_weight_n)
+                           & (knee >= BUCKLE_FLEXION_DEG))
+        self._swings_add(knee, grf < SWING_FORCE_N)
+
+    def _flexing_add(self, knee: np.ndarray, grf: np.ndarray) -> None:
+        assert self.body_weight_n is not None
+        x = knee if self._pend is None else np.concatenate(([self._pend[0]], knee))
+        g = grf if self._pend is None else np.concatenate(([self._pend[1]], grf))
+        if x.size >= 2:
+            # the samples but the last, whose next one is known: numpy.gradient's differences
+            if self._before is None:
+                grad = np.concatenate(([(x[1] - x[0]) / 1.0], (x[2:] - x[:-2]) / 2.0))
+            else:
+                xx = np.concatenate(([self._before], x))
+                grad = (xx[2:] - xx[:-2]) / 2.0
+            self._judge(x[:-1], g[:-1], grad)
+            self._before = float(x[-2])
+        self._pend = (float(x[-1]), float(g[-1]))
+
+    def _judge(self, knee: np.ndarray, grf: np.ndarray, grad: np.ndarray) -> None:
+        assert self.body_weight_n is not None
+        m = (grf >= BUCKLE_LOAD_SHARE * self.body_weight_n) & (grad > 0)
+        if m.any():
+            self._flexing = _pmax(self._flexing, float(np.max(knee[m])))
+
+    def _held_add(self, m: np.ndarray) -> None:
+        starts, ends = _runs(m)
+        if not starts.size:
+            self._held_run = 0
+            return
+        lens = ends - starts
+        if starts[0] == 0:
+            lens[0] += self._held_run
+        self._held_longest = max(self._held_longest, int(np.max(lens)))
+        self._held_run = int(lens[-1]) if ends[-1] == m.size else 0
+
+    def _swings_add(self, knee: np.ndarray, swing: np.ndarray) -> None:
+        n_min = MIN_SWING_S * self.rate_hz
+        if self._swing_len and not swing[0]:  # the carried run ended with the last chunk
+            if self._swing_len >= n_min:
+                self._swings.append(self._swing_peak)
+            self._swing_len, self._swing_peak = 0, float("-inf")
+        starts, ends = _runs(swing)
+        for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+            length, peak = b - a, float(np.max(knee[a:b]))
+            if a == 0:  # the run carried from the chunk before
+                length += self._swing_len
+                peak = _pmax(self._swing_peak, peak)
+            if b == swing.size:  # open: carried into the next chunk
+                self._swing_len, self._swing_peak = length, peak
+                return
+            if length >= n_min:
+                self._swings.append(peak)
+        self._swing_len, self._swing_peak = 0, float("-inf")
+
+    def finish(self) -> dict[str, Any]:
+        """The figures (:func:`tracking_summary`'s, unrounded)."""
+        nan = float("nan")
+        if self._swing_len and self._swing_len >= MIN_SWING_S * self.rate_hz:
+            self._swings.append(self._swing_peak)
+            self._swing_len = 0
+        flexing = nan
+        if self.body_weight_n is not None and self.n >= 2 and self._pend is not None:
+            assert self._before is not None
+            self._judge(np.array([self._pend[0]]), np.array([self._pend[1]]),
+                        np.array([(self._pend[0] - self._before) / 1.0]))
+            self._pend = None
+            flexing = self._flexing if self._flexing > float("-inf") else nan
+        steps = np.concatenate(self._steps) if self._steps else np.empty(0)
+
+        def rms(sq: float, n: int) -> float:
+            return float(np.sqrt(sq / n)) if n else nan
+
+        return {
+            "body_weight_n": self.body_weight_n, "n": self.n,
+            "flexing_under_load_deg": flexing,
+            "held_s": (float(self._held_longest) / self.rate_hz
+                       if self.body_weight_n is not None and self.n else 0.0),
+            "swing_peaks_deg": np.array(self._swings) if self.n else np.empty(0),
+            "rms": rms(self._sq["ctrl"], self._n_ctrl),
+            "rms_tg": rms(self._sq["tg"], self._n_ctrl),
+            "rms_all": rms(self._sq["all"], self.n),
+            "max_error": self._max_err if self._n_ctrl else nan,
+            "torque_peak": self._torque_peak if self.n else None,
+            "saturated": self._saturated,
+            "step_p50": float(np.percentile(steps, 50)) if steps.size else None,
+            "step_p99": float(np.percentile(steps, 99)) if steps.size else None,
+        }
+
+
 def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = "",
                     stop_detail: str = "", pressure_rate_hz: float = 100.0,
                     body_weight_n: float | None = None) -> LoopResult:
@@ -246,26 +409,31 @@ def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = 
     still has its slot).
 
     The log is read a row group at a time (:func:`~kneectl.runtime.log.iter_log`), a slot cut
-    by a row group's end carried into the next: what is held is the per-sample arrays (the
-    pressure rate, 100 Hz on gaitpdb: 12 values a sample), never the control periods (1 kHz,
-    50 columns) - the whole log read at once had peaked at 1.2 GB after a 20 min run (issue
-    21). The per-period figure, the largest flexion under load (``body_weight_n``: the body
-    weight it is judged against), is kept as a running maximum
-    (:attr:`LoopResult.period_flexion_under_load`)."""
+    by a row group's end carried into the next, and nothing grows with the run's length but
+    a few bytes per sample and per swing (:class:`StreamedFigures`): the summary's figures
+    (``body_weight_n``: the body weight the flexion under load is judged against) are computed
+    chunk by chunk (:attr:`LoopResult.figures`; the largest flexion under load over every
+    control period as a running maximum, :attr:`LoopResult.period_flexion_under_load`), and
+    the arrays kept for the plots are every sample up to :data:`PLOT_SAMPLES`, thinned beyond
+    (:attr:`LoopResult.every`). The whole log read at once had peaked at 1.2 GB after a 20
+    min run, the per-sample arrays of the whole run at 589 MB after an hour (issue 21)."""
+    from kneectl.runtime.log import Thinned
+
     rate = float(pressure_rate_hz)
     thr = None if body_weight_n is None else BUCKLE_LOAD_SHARE * body_weight_n
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in _SAMPLE_FIELDS}
+    kept = Thinned(PLOT_SAMPLES)
+    figs = StreamedFigures(body_weight_n, rate, load_regulator_config().output_limit_nm)
     peak = float("-inf")
 
     def take(c: dict[str, np.ndarray], n: int, final: bool) -> None:
         nonlocal peak
         sample, p_knee = _reduce(c, n, final, rate)
-        for k, v in sample.items():
-            parts[k].append(v)
+        kept.add(sample)
+        figs.add(sample)
         if thr is not None:
             m = np.nan_to_num(c["grf_vertical_n"][:n]) >= thr
             if m.any():
-                peak = max(peak, float(np.max(p_knee[m])))
+                peak = _pmax(peak, float(np.max(p_knee[m])))
 
     carry: dict[str, np.ndarray] | None = None
     for chunk in iter_log(out, _LOG_COLUMNS):
@@ -281,8 +449,9 @@ def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = 
     if carry is None:
         carry = {k: np.empty(0) for k in _LOG_COLUMNS}
     take(carry, carry["t"].size, True)
-    res = _result({k: np.concatenate(v) for k, v in parts.items()}, faults, rate, stop_reason,
-                  stop_detail)
+    res = _result(kept.arrays(_SAMPLE_FIELDS), faults, rate, stop_reason, stop_detail)
+    res.every = kept.every
+    res.figures = figs.finish()
     if body_weight_n is not None:
         res.period_flexion_under_load = (body_weight_n, BUCKLE_LOAD_SHARE,
                                          peak if peak > float("-inf") else float("nan"))
@@ -377,22 +546,50 @@ def buckle_criterion() -> str:
             f"for {HELD_FLEXED_S:g} s or longer")
 
 
+def _array_figures(res: LoopResult, bw: float, lim: float) -> dict[str, Any]:
+    """:func:`tracking_summary`'s figures from the result's arrays (every sample held)."""
+    return {
+        "body_weight_n": bw, "n": int(res.t.size),
+        "flexing_under_load_deg": res.max_flexion_under_load_deg(bw, BUCKLE_LOAD_SHARE,
+                                                                 flexing_only=True),
+        "held_s": res.longest_flexed_under_load_s(bw, BUCKLE_FLEXION_DEG,
+                                                  HELD_FLEXED_LOAD_SHARE),
+        "swing_peaks_deg": res.swing_peak_flexion_deg(),
+        "rms": res.rms_error_deg, "rms_tg": res.rms_error_vs_tg_deg,
+        "rms_all": res.rms_error_all_deg, "max_error": res.max_error_deg,
+        "torque_peak": float(np.max(np.abs(res.torque_nm))) if res.torque_nm.size else None,
+        "saturated": int(np.sum(np.abs(res.torque_nm) >= lim * (1 - 1e-9))),
+        "step_p50": float(np.percentile(res.step_us, 50)) if res.step_us.size else None,
+        "step_p99": float(np.percentile(res.step_us, 99)) if res.step_us.size else None,
+    }
+
+
 def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
-    """The tracking and buckling figures of a run (per pressure sample)."""
+    """The tracking and buckling figures of a run (per pressure sample): those computed while
+    its log was read (:attr:`LoopResult.figures`, for this body mass), else from the arrays."""
     lim = load_regulator_config().output_limit_nm
-    rms, rms_tg, rms_all = res.rms_error_deg, res.rms_error_vs_tg_deg, res.rms_error_all_deg
     bw = mass_kg * 9.81
+    f = res.figures
+    if f is None or f["body_weight_n"] != bw:
+        if res.every != 1:
+            raise ValueError(f"the result holds every {res.every}th sample only and its "
+                             f"figures were computed for {f and f['body_weight_n']} N, not "
+                             f"{bw} N: read the log with body_weight_n")
+        f = _array_figures(res, bw, lim)
     under_load = res.max_flexion_under_load_deg(bw, BUCKLE_LOAD_SHARE)
-    giving_way = res.max_flexion_under_load_deg(bw, BUCKLE_LOAD_SHARE, flexing_only=True)
-    held_s = res.longest_flexed_under_load_s(bw, BUCKLE_FLEXION_DEG, HELD_FLEXED_LOAD_SHARE)
-    swing = res.swing_peak_flexion_deg()
+    giving_way = f["flexing_under_load_deg"]
+    held_s = f["held_s"]
+    swing = f["swing_peaks_deg"]
     fs = res.rate_hz
 
     def r(v: float, nd: int = 3) -> float | None:
         return None if v != v else round(v, nd)
 
+    def r2(v: float | None) -> float | None:
+        return None if v is None else round(v, 2)
+
     return {
-        "pressure_samples": int(res.t.size),
+        "pressure_samples": int(f["n"]),
         "buckled": bool((giving_way == giving_way and giving_way > BUCKLE_FLEXION_DEG)
                         or held_s >= HELD_FLEXED_S),
         "knee_max_flexion_under_load_deg": r(under_load, 2),
@@ -402,18 +599,14 @@ def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
         "knee_swing_peak_flexion_median_deg": (round(float(np.median(swing)), 2)
                                                if swing.size else None),
         "buckle_criterion": buckle_criterion(),
-        "knee_rms_error_deg": r(rms),
-        "knee_rms_error_whole_run_deg": r(rms_all),
-        "knee_rms_error_vs_tg_deg": r(rms_tg),
-        "knee_max_error_deg": r(res.max_error_deg),
-        "knee_torque_peak_nm": round(float(np.max(np.abs(res.torque_nm))), 2)
-        if res.torque_nm.size else None,
-        "knee_torque_saturated_s": round(float(np.sum(
-            np.abs(res.torque_nm) >= lim * (1 - 1e-9))) / fs, 3),
-        "loop_step_us_p50": round(float(np.percentile(res.step_us, 50)), 2)
-        if res.step_us.size else None,
-        "loop_step_us_p99": round(float(np.percentile(res.step_us, 99)), 2)
-        if res.step_us.size else None,
+        "knee_rms_error_deg": r(f["rms"]),
+        "knee_rms_error_whole_run_deg": r(f["rms_all"]),
+        "knee_rms_error_vs_tg_deg": r(f["rms_tg"]),
+        "knee_max_error_deg": r(f["max_error"]),
+        "knee_torque_peak_nm": r2(f["torque_peak"]),
+        "knee_torque_saturated_s": round(float(f["saturated"]) / fs, 3),
+        "loop_step_us_p50": r2(f["step_p50"]),
+        "loop_step_us_p99": r2(f["step_p99"]),
     }
 
 

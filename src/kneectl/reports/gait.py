@@ -81,6 +81,11 @@ class GaitSeries:
     warnings: list[str] = field(default_factory=list)
     not_computed: list[str] = field(default_factory=list)
     event_source: str = "the PRM"
+    # for a series thinned for its plots (a long run read back from its log): the seconds
+    # per portion and the start of walking over every sample (None: from ``t`` and
+    # ``portion``)
+    portion_s: dict[str, float] | None = None
+    walking_start_s: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -170,14 +175,16 @@ def walking_start(t: np.ndarray, portion: np.ndarray,
 
 
 def clip_window(window: tuple[float, float] | None, t: np.ndarray,
-                default_s: float = 8.0, portion: np.ndarray | None = None
-                ) -> tuple[tuple[float, float], str]:
+                default_s: float = 8.0, portion: np.ndarray | None = None,
+                start_s: float | None = None) -> tuple[tuple[float, float], str]:
     """The zoom window clipped to the recording, and a note when it was clipped ("" if not);
-    default: ``default_s`` seconds from the start of walking (:func:`walking_start`, given the
-    ``portion`` per sample of ``t``), else from the start of the recording."""
+    default: ``default_s`` seconds from the start of walking (``start_s``, else
+    :func:`walking_start`, given the ``portion`` per sample of ``t``), else from the start of
+    the recording."""
     t0, t1 = float(t[0]), float(t[-1])
     if window is None:
-        start = walking_start(t, portion) if portion is not None else None
+        start = start_s if start_s is not None else (
+            walking_start(t, portion) if portion is not None else None)
         a = t0 if start is None else start
         return (a, min(a + default_s, t1)), ""
     a, b = max(window[0], t0), min(window[1], t1)
@@ -318,7 +325,8 @@ def report_html(series: GaitSeries, window: tuple[float, float] | None = None,
     esc = html.escape
     st = stride_stats(series.strikes, series.toe_offs)
     cad, n_steps = steady_cadence(series)
-    win, clip_note = clip_window(window, series.t, portion=series.portion)
+    win, clip_note = clip_window(window, series.t, portion=series.portion,
+                                 start_s=series.walking_start_s)
     rows = []
     for k in ("stride", "stance", "swing"):
         left, right = st["left"][k], st["right"][k]
@@ -330,7 +338,8 @@ def report_html(series: GaitSeries, window: tuple[float, float] | None = None,
             f"CV {_fmt(right['cv_percent'], ' %')})</td>"
             f"<td>{_fmt(st['symmetry_index_percent'][k], ' %')}</td></tr>")
     portions = "".join(f"<tr><td>{esc(p)}</td><td>{v:.1f}</td></tr>"
-                       for p, v in seconds_per_portion(series.t, series.portion).items())
+                       for p, v in (series.portion_s if series.portion_s is not None
+                                    else seconds_per_portion(series.t, series.portion)).items())
     events = sorted([(float(x), f, "heel strike") for f in ("left", "right")
                      for x in series.strikes.get(f, [])]
                     + [(float(x), f, "toe-off") for f in ("left", "right")

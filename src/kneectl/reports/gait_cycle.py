@@ -35,9 +35,9 @@ MIN_STRIDE_S = 0.6
 MAX_STRIDE_S = 2.5
 REL_STRIDE_RANGE = (0.75, 1.33)
 
-__all__ = ["MAX_STRIDE_S", "MIN_STRIDE_S", "N_POINTS", "PERCENT", "REL_STRIDE_RANGE",
-           "CycleCurves", "cut_cycles", "keep_strides", "mean_sd", "normalise_stride",
-           "stride_bounds", "toe_off_percent"]
+__all__ = ["MAX_HELD_STRIDES", "MAX_STRIDE_S", "MIN_STRIDE_S", "N_POINTS", "PERCENT",
+           "REL_STRIDE_RANGE", "CycleAccumulator", "CycleCurves", "cut_cycles", "keep_strides",
+           "mean_sd", "normalise_stride", "stride_bounds", "toe_off_percent"]
 
 
 def stride_bounds(strikes_s: NDArray[np.floating], t_first_s: float, t_last_s: float
@@ -128,12 +128,17 @@ class CycleCurves:
     dropped: dict[str, int] = field(default_factory=dict)
     stride_s: FloatArray = field(default_factory=lambda: np.empty(0))
     toe_off_percent: FloatArray = field(default_factory=lambda: np.empty(0))
+    # mean and SD per curve over every kept stride when ``cycles`` holds only the first
+    # :data:`MAX_HELD_STRIDES` of them (:class:`CycleAccumulator`: a long run)
+    stats: dict[str, tuple[FloatArray, FloatArray]] | None = None
 
     @property
     def n_kept(self) -> int:
         return int(self.stride_s.size)
 
     def mean_sd(self, name: str) -> tuple[FloatArray, FloatArray]:
+        if self.stats is not None:
+            return self.stats[name]
         return mean_sd(self.cycles[name])
 
 
@@ -168,3 +173,107 @@ def cut_cycles(side: str, t: NDArray[np.floating], curves: Mapping[str, NDArray[
     return CycleCurves(side, {k: (np.vstack(v) if v else np.empty((0, N_POINTS)))
                               for k, v in rows.items()},
                        dict(units), int(bounds.shape[0]), dropped, kb[:, 1] - kb[:, 0], to)
+
+
+MAX_HELD_STRIDES = 1000
+"""Normalised strides a :class:`CycleAccumulator` keeps (3.2 MB for four curves); mean and SD
+are over every kept stride whatever their number."""
+
+
+class CycleAccumulator:
+    """:func:`cut_cycles` over consecutive chunks of samples, in bounded memory: the strides
+    are known beforehand (every heel strike, ``t_first_s`` and ``t_last_s``: the samples' span),
+    so are the duration rules of :func:`keep_strides`; the samples are held from the start of
+    the next stride to cut only (a stride lasts 2.5 s at most), the safe-state and finiteness
+    rules are judged as each stride's samples arrive, and mean and SD are accumulated (Welford)
+    over every kept stride. The first :data:`MAX_HELD_STRIDES` kept strides' curves are kept
+    too; with no more kept strides than that, :meth:`result` is :func:`cut_cycles`'s exactly
+    (mean and SD from those curves)."""
+
+    def __init__(self, side: str, units: Mapping[str, str], strikes_s: NDArray[np.floating],
+                 t_first_s: float, t_last_s: float,
+                 toe_offs_s: NDArray[np.floating] | None = None,
+                 max_held: int = MAX_HELD_STRIDES) -> None:
+        self.side = side
+        self.units = dict(units)
+        self.toe_offs_s = toe_offs_s
+        self.max_held = max_held
+        self.bounds = (stride_bounds(strikes_s, t_first_s, t_last_s) if t_last_s > t_first_s
+                       else np.empty((0, 2)))
+        keep, self.dropped = keep_strides(self.bounds)
+        self._todo = np.flatnonzero(keep).tolist()
+        self._i = 0
+        self._t = np.empty(0)
+        self._y: dict[str, FloatArray] = {k: np.empty(0) for k in units}
+        self._safe = np.empty(0, dtype=bool)
+        self._held: dict[str, list[FloatArray]] = {k: [] for k in units}
+        self._n = 0
+        self._mean = {k: np.zeros(N_POINTS) for k in units}
+        self._m2 = {k: np.zeros(N_POINTS) for k in units}
+        self._kept: list[int] = []
+        self._nonfinite = 0
+
+    def add(self, t: NDArray[np.floating], curves: Mapping[str, NDArray[np.floating]],
+            safe: NDArray[np.bool_] | None = None) -> None:
+        """The next samples: times (s, increasing), each curve's values, the safe state."""
+        t = np.asarray(t, dtype=np.float64)
+        self._t = np.concatenate((self._t, t))
+        for k in self._y:
+            self._y[k] = np.concatenate((self._y[k], np.asarray(curves[k], dtype=np.float64)))
+        s = np.zeros(t.size, dtype=bool) if safe is None else np.asarray(safe, dtype=bool)
+        self._safe = np.concatenate((self._safe, s))
+        self._cut()
+
+    def _cut(self) -> None:
+        tb = self._t
+        while self._i < len(self._todo) and tb.size and tb[-1] >= self.bounds[self._todo[
+                self._i], 1]:
+            j = self._todo[self._i]
+            t0, t1 = float(self.bounds[j, 0]), float(self.bounds[j, 1])
+            i0 = int(np.searchsorted(tb, t0, side="left"))
+            i1 = int(np.searchsorted(tb, t1, side="right"))
+            if self._safe[i0:i1].any():
+                self.dropped["safe state"] += 1
+            else:
+                one = {k: normalise_stride(tb, v, t0, t1) for k, v in self._y.items()}
+                if all(np.isfinite(v).all() for v in one.values()):
+                    self._keep(j, one)
+                else:
+                    self._nonfinite += 1
+            self._i += 1
+        # hold the samples from the last one at or before the next stride's start
+        if self._i < len(self._todo):
+            a = int(np.searchsorted(tb, self.bounds[self._todo[self._i], 0], side="right")) - 1
+        else:
+            a = tb.size - 1
+        a = max(a, 0)
+        if a:
+            self._t = tb[a:]
+            self._y = {k: v[a:] for k, v in self._y.items()}
+            self._safe = self._safe[a:]
+
+    def _keep(self, j: int, one: dict[str, FloatArray]) -> None:
+        self._n += 1
+        for k, v in one.items():
+            d = v - self._mean[k]
+            self._mean[k] += d / self._n
+            self._m2[k] += d * (v - self._mean[k])
+            if self._n <= self.max_held:
+                self._held[k].append(v)
+        self._kept.append(j)
+
+    def result(self) -> CycleCurves:
+        """The strides cut so far (call after the last :meth:`add`)."""
+        dropped = {**self.dropped, "non-finite samples": self._nonfinite}
+        kb = self.bounds[self._kept] if self._kept else np.empty((0, 2))
+        to = (toe_off_percent(kb, self.toe_offs_s) if self.toe_offs_s is not None
+              else np.full(len(self._kept), np.nan))
+        stats = None
+        if self._n > self.max_held:
+            stats = {k: (self._mean[k].copy(),
+                         np.sqrt(np.maximum(self._m2[k], 0.0) / (self._n - 1)))
+                     for k in self._y}
+        return CycleCurves(self.side, {k: (np.vstack(v) if v else np.empty((0, N_POINTS)))
+                                       for k, v in self._held.items()},
+                           dict(self.units), int(self.bounds.shape[0]), dropped,
+                           kb[:, 1] - kb[:, 0], to, stats)

@@ -378,3 +378,52 @@ def read_log(out_dir: Path) -> Any:
 
 def nan_to_none(v: float) -> float | None:
     return None if isinstance(v, float) and math.isnan(v) else v
+
+
+class Thinned:
+    """Every ``every``-th row of a stream of column chunks, plus its last row: at most
+    ``capacity + 1`` rows held whatever the stream's length (``every`` = 1, 2, 4, ...: doubled
+    whenever more than ``capacity`` rows would be held, keeping every other held row). A
+    stream of ``capacity`` rows or fewer is kept whole; for the plots of a run read back from
+    its log (:func:`iter_log`)."""
+
+    def __init__(self, capacity: int) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity must be >= 1, not {capacity}")
+        self.capacity = capacity
+        self.every = 1
+        self.rows = 0  # rows seen
+        self._held = 0
+        self._parts: dict[str, list[np.ndarray]] = {}
+        self._last: dict[str, np.ndarray] = {}
+
+    def add(self, cols: dict[str, np.ndarray]) -> None:
+        """The next rows (the same columns every time; equal lengths)."""
+        if not self._parts:
+            self._parts = {k: [] for k in cols}
+        m = len(next(iter(cols.values()))) if cols else 0
+        if not m:
+            return
+        first = (-self.rows) % self.every
+        for k, v in cols.items():
+            self._parts[k].append(np.array(v[first::self.every]))
+        self._last = {k: np.array(v[-1:]) for k, v in cols.items()}
+        self._held += len(range(first, m, self.every))
+        self.rows += m
+        while self._held > self.capacity:
+            # the held rows are the multiples of ``every``: every other one is a multiple of
+            # twice that
+            for k, parts in self._parts.items():
+                self._parts[k] = [np.concatenate(parts)[::2]]
+            self._held = (self._held + 1) // 2
+            self.every *= 2
+
+    def arrays(self, names: tuple[str, ...] | list[str] = ()) -> dict[str, np.ndarray]:
+        """The rows held, the stream's last one included (``names``: the columns when none
+        were added)."""
+        if not self._parts:
+            return {k: np.empty(0) for k in names}
+        out = {k: np.concatenate(v) for k, v in self._parts.items()}
+        if self.rows and (self.rows - 1) % self.every:
+            out = {k: np.concatenate((v, self._last[k])) for k, v in out.items()}
+        return out
