@@ -58,3 +58,21 @@ def test_machine_floor_benchmarks_measure_what_they_say() -> None:
     cw = mod.constant_work(20.0, n=300)
     assert 10.0 <= cw["constant_work_us_p50"] <= 60.0
     assert cw["constant_work_us_p99"] >= cw["constant_work_us_p50"]
+
+
+def test_memory_doc_block_is_generated_from_the_memory_json() -> None:
+    """docs/runtime.md's peak-memory block is what bench/bench_memory.py's render makes of
+    docs/bench_memory.json (``make bench-memory`` writes both), and it meets the target."""
+    spec = importlib.util.spec_from_file_location("bench_memory",
+                                                  ROOT / "bench" / "bench_memory.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    b = json.loads((ROOT / "docs" / "bench_memory.json").read_text())
+    text = (ROOT / "docs" / "runtime.md").read_text()
+    assert text.count(mod.BEGIN) == 1 and text.count(mod.END) == 1
+    assert mod.render(b) in text
+    runs = b["runs"]
+    assert [r["duration_s"] for r in runs] == list(mod.DURATIONS_S)
+    assert runs[-1]["duration_s"] == 3600.0 and runs[-1]["rate_hz"] == 1000.0
+    assert runs[-1]["peak_rss_mb"] < b["target_mb"] == 400.0

@@ -1,14 +1,60 @@
-"""Output helpers shared by the analysis commands."""
+"""Output helpers shared by the commands: atomic writes, the files each command writes into
+its output folder (one list: cleared before a run writes, checked against inputs by
+:mod:`kneectl.cli._guard`) and the identity of a run that those files carry."""
 
 from __future__ import annotations
 
 import os
+import time
+import uuid
 from pathlib import Path
+
+RUN_OUTPUTS = ("run.json", "loop.arrows", "loop.parquet", "faults.jsonl", "summary.json",
+               "loop.png", "report.html", "gait_cycle.png", "replay.json",
+               # a MuJoCo run's (kneectl.evaluation.mujoco_peer, mujoco_outcomes)
+               "truth.parquet", "peer.parquet", "snapshots.npz", "frames.png")
+"""Every file ``kneectl run`` and ``kneectl replay`` may write into their output folder."""
+RECOGNIZE_OUTPUTS = ("frames.parquet", "events.csv", "summary.json", "timeline.png",
+                     "report.html", "gait_cycle.png")
+"""Every file ``kneectl recognize`` may write into its output folder."""
+RUN_FOLDER_OUTPUTS = tuple(dict.fromkeys((*RUN_OUTPUTS, *RECOGNIZE_OUTPUTS)))
+"""What a run, a replay or a recognition clears before it writes: its own files and the
+other's, since both write ``summary.json`` and ``report.html`` (a folder holds one run)."""
+OTHER_OUTPUTS = ("trajectory.parquet", "trajectory.png", "evaluation.parquet", "summary.md",
+                 "table.csv")
+"""Files of the other commands (``trajectory``, ``evaluate``, ``study``)."""
+WRITTEN_NAMES = frozenset((*RUN_FOLDER_OUTPUTS, *OTHER_OUTPUTS))
+"""Every file name a kneectl command writes into its output folder."""
+
+
+def _tmp_names(name: str) -> tuple[str, str]:
+    """The temporary names of :func:`atomic_write_bytes` and the runtime's atomic write."""
+    return f".{name}.tmp", f"{name}.tmp"
+
+
+def clear_outputs(folder: Path, names: tuple[str, ...] = RUN_FOLDER_OUTPUTS) -> None:
+    """Remove ``names`` (and their temporary files) from ``folder``, before a run writes
+    anything there: an interrupted run then leaves its own files only, never beside an
+    earlier run's (other files stay)."""
+    for name in names:
+        for n in (name, *_tmp_names(name)):
+            (folder / n).unlink(missing_ok=True)
+
+
+def new_run_id() -> dict[str, str]:
+    """The identity of a run, in its ``summary.json`` and ``run.json`` (and report.html):
+    ``run_id`` (a random UUID's hex) and ``started_utc`` (ISO 8601, s)."""
+    return {"run_id": uuid.uuid4().hex,
+            "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file and a rename, so a failed run never
-    leaves a half-written file in place of the previous one."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    leaves a half-written file in place of the previous one (nor the temporary file)."""
+    tmp = path.with_name(_tmp_names(path.name)[0])
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

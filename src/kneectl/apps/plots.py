@@ -205,7 +205,8 @@ def gait_series(run: RecognitionRun, summary: dict[str, Any]) -> Any:
                       np.asarray(run.result.cadence_steps_per_min, dtype=float),
                       {"left": hl, "right": hr}, {"left": tl, "right": tr},
                       run.result.phase.astype(np.int64), facts=facts, warnings=warnings,
-                      not_computed=list(s.get("not_computed", [])))
+                      not_computed=list(s.get("not_computed", [])),
+                      run_id=str(s.get("run_id", "")))
 
 
 def recognition_cycles(run: RecognitionRun) -> tuple[list[Any], list[str], str]:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from kneectl._io import atomic_write_bytes
+from kneectl._io import atomic_write_bytes, clear_outputs, new_run_id
 from kneectl.recognition.gait_events import cadence_steps_per_min
 from kneectl.recognition.phase import load_phase_tables
 from kneectl.recognition.portion import Portion
@@ -148,19 +148,27 @@ def write_outputs(run: RecognitionRun, out_dir: str | Path, plot: bool = True,
                   window: tuple[float, float] | None = None, band: Any = None) -> list[Path]:
     """Write frames.parquet, events.csv, summary.json (and timeline.png, report.html: the
     zoom ``window`` in s; gait_cycle.png when the input has knee angles, ``band`` its
-    normative band, default the packaged one); each file atomically."""
+    normative band, default the packaged one); each file atomically, after removing every
+    file an earlier recognition or run may have left (:func:`kneectl._io.clear_outputs`);
+    summary.json, frames.parquet's metadata and report.html carry the ``run_id``."""
     import pyarrow.parquet as pq
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # every file an earlier recognition (or run) may have left, before any is written: an
+    # interrupted one leaves its own files only, each naming its run_id
+    clear_outputs(out)
+    ident = new_run_id()
     written = []
     buf = io.BytesIO()
-    pq.write_table(frames_table(run), buf)
+    table = frames_table(run)
+    pq.write_table(table.replace_schema_metadata(
+        {**table.schema.metadata, b"kneectl.run_id": ident["run_id"].encode()}), buf)
     atomic_write_bytes(out / "frames.parquet", buf.getvalue())
     written.append(out / "frames.parquet")
     atomic_write_bytes(out / "events.csv", events_csv(run).encode())
     written.append(out / "events.csv")
-    summ = summary(run)
+    summ = {**ident, **summary(run)}
     atomic_write_bytes(out / "summary.json",
                         (json.dumps(summ, indent=2, allow_nan=False) + "\n").encode())
     written.append(out / "summary.json")

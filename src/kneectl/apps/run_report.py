@@ -244,7 +244,8 @@ def _series(c: dict[str, np.ndarray], summary: dict[str, Any], manifest: dict[st
                         strikes, offs, np.asarray(c["phase"][k], dtype=np.int64),
                         facts=facts, faults=faults,
                         event_source="the controller's foot contact (PRM), per control period",
-                        portion_s=sc.portion_s, walking_start_s=sc.walking_start_s)
+                        portion_s=sc.portion_s, walking_start_s=sc.walking_start_s,
+                        run_id=str(summary.get("run_id", "")))
     traces = {"set point": np.asarray(c["knee_desired_deg"][k], dtype=float),
               "knee": np.asarray(c["knee_deg"][k], dtype=float),
               "torque": np.asarray(c["knee_torque_flexion_nm"][k], dtype=float),

@@ -63,6 +63,7 @@ from typing import Any
 import typer
 
 from kneectl._extras import missing_message
+from kneectl._io import WRITTEN_NAMES  # every file name a kneectl command writes
 from kneectl.errors import KneectlError, Terminated
 
 DEBUG_ENV = "KNEECTL_DEBUG"
@@ -185,11 +186,6 @@ def check_value(param: Any, value: Any) -> None:
                 check_input(param, v, as_dir=(name == "data"))
 
 
-WRITTEN_NAMES = frozenset({
-    "frames.parquet", "events.csv", "summary.json", "timeline.png", "report.html",
-    "loop.parquet", "loop.png", "faults.jsonl", "run.json", "replay.json", "trajectory.parquet",
-    "trajectory.png", "evaluation.parquet", "summary.md", "table.csv", "gait_cycle.png"})
-"""Every file name a kneectl command writes into its output folder."""
 
 
 def _resolved(p: Path) -> Path:
@@ -362,10 +358,19 @@ def run_app(app: typer.Typer, argv: list[str] | None = None, prog: str = "kneect
         return _run_app(app, argv, prog)
     # a run's control loop replaces this with its own (stop at the period, keep the log)
     old = signal.signal(signal.SIGTERM, _on_sigterm)
+    status: int | None = None
     try:
-        return _run_app(app, argv, prog)
+        status = _run_app(app, argv, prog)
     finally:
-        signal.signal(signal.SIGTERM, old)
+        try:
+            signal.signal(signal.SIGTERM, old)
+        except Terminated:
+            # a SIGTERM as the command returned (its handler runs here): the outputs are
+            # written and the status decided, as for exit_with - not a traceback and exit 1
+            if status is None:
+                raise
+    assert status is not None
+    return status
 
 
 def exit_with(code: int) -> None:

@@ -110,6 +110,7 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from kneectl._io import clear_outputs, new_run_id
     from kneectl.errors import PlantDivergedError
     from kneectl.plant.osl_mujoco import OSLMuJoCo
     from kneectl.runtime.loop import StopRequest
@@ -117,8 +118,8 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
 
     check_mujoco_duration(duration_s)
     out.mkdir(parents=True, exist_ok=True)
-    for old in (*OUTPUTS, *PEER_OUTPUTS):  # no file of an earlier run stays beside these
-        (out / old).unlink(missing_ok=True)
+    clear_outputs(out, (*OUTPUTS, *PEER_OUTPUTS))  # no file of an earlier run stays beside these
+    ident = new_run_id()
     dev = OSLMuJoCo(rate_hz, seed=seed)
     dev.start()
     law = make_law(dev)
@@ -161,6 +162,7 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
     skip = cfg.gait.stand_s + cfg.gait.ramp_s
     ref = onsets(truth["t"], truth["grf_right_n"] > cfg.outcome.contact_force_n)
     summary: dict[str, Any] = {
+        **ident,
         "controller": name, "description": description, "device": dev.tag,
         "input": dev.source, "rate_hz": rate_hz, "frames": k,
         "duration_s": round(k / rate_hz, 3), "stop_reason": stop_reason,

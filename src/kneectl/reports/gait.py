@@ -86,6 +86,8 @@ class GaitSeries:
     # ``portion``)
     portion_s: dict[str, float] | None = None
     walking_start_s: float | None = None
+    # the run that wrote the report (its summary.json's ``run_id``; "" when none)
+    run_id: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -365,9 +367,12 @@ def report_html(series: GaitSeries, window: tuple[float, float] | None = None,
     faults = (f"<table><tr><th>t (s)</th><th>fault</th><th>event</th><th>detail</th></tr>"
               f"{fault_rows}</table>" if series.faults else "<p>none</p>")
     notes = "".join(f"<li>{esc(n)}</li>" for n in series.not_computed)
+    run_meta = (f'\n<meta name="kneectl-run-id" content="{esc(series.run_id)}">'
+                if series.run_id else "")
+    run_note = f"; run {esc(series.run_id)}" if series.run_id else ""
     doc = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
-<title>kneectl gait report: {esc(series.title)}</title>
+<title>kneectl gait report: {esc(series.title)}</title>{run_meta}
 <style>body{{font-family:sans-serif;max-width:1300px;margin:1em auto;color:#222}}
 table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #bbb;padding:3px 8px;
 text-align:left}}th{{background:#eee}}.warn{{color:#a33}}</style></head><body>
@@ -392,7 +397,7 @@ mean.</p>
 <table><tr><th>t (s)</th><th>foot</th><th>event</th></tr>{ev_rows}</table>{more}
 <h2>Faults</h2>{faults}
 <h2>Not computed</h2><ul>{notes or '<li>nothing: every output was computed</li>'}</ul>
-<p style="color:#777">kneectl {esc(_version())}; input {esc(series.source)}</p>
+<p style="color:#777">kneectl {esc(_version())}; input {esc(series.source)}{run_note}</p>
 </body></html>
 """
     return doc.encode("utf-8")

@@ -1,6 +1,7 @@
 """A run with its outputs: the loop, the log, and a summary whatever stops it.
 
-:func:`run_session` clears the previous run's outputs from the directory, writes ``run.json``
+:func:`run_session` clears the previous run's outputs from the directory (every file a run or a
+recognition may write: :data:`kneectl._io.RUN_FOLDER_OUTPUTS`), writes ``run.json``
 (the controller's manifest), runs :func:`~kneectl.runtime.loop.run_loop` with the incremental
 :class:`~kneectl.runtime.log.RunLog`, and on every stop - the end, SIGINT, SIGTERM, an exception
 in any layer - closes the log (``loop.parquet`` holds every period up to the stop), and writes
@@ -21,6 +22,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Protocol
 
+from kneectl._io import RUN_FOLDER_OUTPUTS, clear_outputs, new_run_id
 from kneectl.plant.device import Command, Device, SensorFrame
 from kneectl.runtime.compose import atomic_write
 from kneectl.runtime.config import LoopConfig
@@ -29,8 +31,7 @@ from kneectl.runtime.log import RunLog
 from kneectl.runtime.loop import LoopStats, StopRequest, run_loop
 from kneectl.sensing.thigh import SOURCE_NAMES
 
-OUTPUTS = ("loop.parquet", "loop.arrows", "faults.jsonl", "summary.json", "run.json",
-           "loop.png", "replay.json")
+OUTPUTS = RUN_FOLDER_OUTPUTS  # cleared before a run writes anything (kneectl._io)
 
 
 class Monitor(Protocol):
@@ -73,11 +74,16 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
                 extra: dict[str, Any] | None = None,
                 status_every: int = 100, monitor: Monitor | None = None) -> dict[str, Any]:
     """Run ``controller`` on ``device`` into ``out_dir``; the summary (also ``summary.json``).
+    The folder's earlier outputs (:data:`OUTPUTS`) are removed first; ``run.json`` and the
+    summary carry the run's ``run_id`` and ``started_utc`` (:func:`kneectl._io.new_run_id`).
     ``monitor``: watches the run live (attached before the first period, detached at the
     end, whatever stops the run)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    for name in OUTPUTS:
-        (out_dir / name).unlink(missing_ok=True)
+    # every file an earlier run (or recognition) may have left, before this one writes any:
+    # a run stopped anywhere leaves its own files only, all carrying its run_id
+    clear_outputs(out_dir, OUTPUTS)
+    ident = new_run_id()
+    manifest = {**ident, **{k: v for k, v in manifest.items() if k not in ident}}
     atomic_write(out_dir / "run.json", (json.dumps(manifest, indent=1) + "\n").encode())
     log = RunLog(out_dir, cfg.log_batch_rows, cfg.log_flush_s)
     stop = StopRequest()
@@ -103,7 +109,7 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
             if error is None:
                 error = exc
                 stats.stop_reason = f"error: {type(exc).__name__}: {exc}"
-        summary = summarize(controller, device, stats, extra)
+        summary = {**ident, **summarize(controller, device, stats, extra)}
         faults = "".join(json.dumps(f) + "\n" for f in summary["faults"])
         atomic_write(out_dir / "faults.jsonl", faults.encode())
         atomic_write(out_dir / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
