@@ -64,7 +64,11 @@ class LoopResult:
     """A run as arrays, one element per pressure sample (the controller's frame: 100 Hz on
     gaitpdb), taken at the sample's last control period - the knee where that period left it
     (read at the next one), torque, set point, safe state; angles in deg. The log
-    (``loop.parquet``) has every control period."""
+    (``loop.parquet``) has every control period. Read back from a log
+    (:func:`result_from_log`), the arrays of a run longer than :data:`PLOT_SAMPLES` samples
+    hold every :attr:`every`-th one and the last (for the plots), and the summary's figures
+    over every sample are in :attr:`figures` (:func:`tracking_summary` uses them; the
+    methods below judge the arrays held)."""
 
     t: np.ndarray
     portion: np.ndarray
