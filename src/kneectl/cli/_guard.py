@@ -45,6 +45,7 @@ name here.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import functools
 import importlib
@@ -385,9 +386,16 @@ def exit_with(code: int) -> None:
                 stream.flush()
         os._exit(code)
 
+    def ignore() -> None:
+        # the interpreter's last steps, after the atexit calls: its signal module's teardown
+        # puts the default action back, and a signal then ended the process as -15 / -2
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
+
     if threading.current_thread() is threading.main_thread():
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, now)
+        atexit.register(ignore)
     sys.exit(code)
 
 
