@@ -81,6 +81,13 @@ class GaitSeries:
     warnings: list[str] = field(default_factory=list)
     not_computed: list[str] = field(default_factory=list)
     event_source: str = "the PRM"
+    # for a series thinned for its plots (a long run read back from its log): the seconds
+    # per portion and the start of walking over every sample (None: from ``t`` and
+    # ``portion``)
+    portion_s: dict[str, float] | None = None
+    walking_start_s: float | None = None
+    # the run that wrote the report (its summary.json's ``run_id``; "" when none)
+    run_id: str = ""
 
     @property
     def duration_s(self) -> float:
@@ -170,14 +177,16 @@ def walking_start(t: np.ndarray, portion: np.ndarray,
 
 
 def clip_window(window: tuple[float, float] | None, t: np.ndarray,
-                default_s: float = 8.0, portion: np.ndarray | None = None
-                ) -> tuple[tuple[float, float], str]:
+                default_s: float = 8.0, portion: np.ndarray | None = None,
+                start_s: float | None = None) -> tuple[tuple[float, float], str]:
     """The zoom window clipped to the recording, and a note when it was clipped ("" if not);
-    default: ``default_s`` seconds from the start of walking (:func:`walking_start`, given the
-    ``portion`` per sample of ``t``), else from the start of the recording."""
+    default: ``default_s`` seconds from the start of walking (``start_s``, else
+    :func:`walking_start`, given the ``portion`` per sample of ``t``), else from the start of
+    the recording."""
     t0, t1 = float(t[0]), float(t[-1])
     if window is None:
-        start = walking_start(t, portion) if portion is not None else None
+        start = start_s if start_s is not None else (
+            walking_start(t, portion) if portion is not None else None)
         a = t0 if start is None else start
         return (a, min(a + default_s, t1)), ""
     a, b = max(window[0], t0), min(window[1], t1)
@@ -318,7 +327,8 @@ def report_html(series: GaitSeries, window: tuple[float, float] | None = None,
     esc = html.escape
     st = stride_stats(series.strikes, series.toe_offs)
     cad, n_steps = steady_cadence(series)
-    win, clip_note = clip_window(window, series.t, portion=series.portion)
+    win, clip_note = clip_window(window, series.t, portion=series.portion,
+                                 start_s=series.walking_start_s)
     rows = []
     for k in ("stride", "stance", "swing"):
         left, right = st["left"][k], st["right"][k]
@@ -330,7 +340,8 @@ def report_html(series: GaitSeries, window: tuple[float, float] | None = None,
             f"CV {_fmt(right['cv_percent'], ' %')})</td>"
             f"<td>{_fmt(st['symmetry_index_percent'][k], ' %')}</td></tr>")
     portions = "".join(f"<tr><td>{esc(p)}</td><td>{v:.1f}</td></tr>"
-                       for p, v in seconds_per_portion(series.t, series.portion).items())
+                       for p, v in (series.portion_s if series.portion_s is not None
+                                    else seconds_per_portion(series.t, series.portion)).items())
     events = sorted([(float(x), f, "heel strike") for f in ("left", "right")
                      for x in series.strikes.get(f, [])]
                     + [(float(x), f, "toe-off") for f in ("left", "right")
@@ -356,9 +367,12 @@ def report_html(series: GaitSeries, window: tuple[float, float] | None = None,
     faults = (f"<table><tr><th>t (s)</th><th>fault</th><th>event</th><th>detail</th></tr>"
               f"{fault_rows}</table>" if series.faults else "<p>none</p>")
     notes = "".join(f"<li>{esc(n)}</li>" for n in series.not_computed)
+    run_meta = (f'\n<meta name="kneectl-run-id" content="{esc(series.run_id)}">'
+                if series.run_id else "")
+    run_note = f"; run {esc(series.run_id)}" if series.run_id else ""
     doc = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
-<title>kneectl gait report: {esc(series.title)}</title>
+<title>kneectl gait report: {esc(series.title)}</title>{run_meta}
 <style>body{{font-family:sans-serif;max-width:1300px;margin:1em auto;color:#222}}
 table{{border-collapse:collapse;margin:.5em 0}}td,th{{border:1px solid #bbb;padding:3px 8px;
 text-align:left}}th{{background:#eee}}.warn{{color:#a33}}</style></head><body>
@@ -383,7 +397,7 @@ mean.</p>
 <table><tr><th>t (s)</th><th>foot</th><th>event</th></tr>{ev_rows}</table>{more}
 <h2>Faults</h2>{faults}
 <h2>Not computed</h2><ul>{notes or '<li>nothing: every output was computed</li>'}</ul>
-<p style="color:#777">kneectl {esc(_version())}; input {esc(series.source)}</p>
+<p style="color:#777">kneectl {esc(_version())}; input {esc(series.source)}{run_note}</p>
 </body></html>
 """
     return doc.encode("utf-8")
