@@ -27,6 +27,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from kneectl.reports._docfile import cpu_model
+
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "dashboard.md"
 DOC_JSON = ROOT / "docs" / "bench_dashboard.json"
@@ -129,19 +131,9 @@ def measure() -> dict[str, Any]:
     for m in ("websocket", "chromium"):
         med[m]["messages_per_s"] = statistics.median(x["messages_per_s"] or 0 for x in runs[m])
     return {"date": time.strftime("%Y-%m-%d"), "duration_s": DURATION_S, "repeats": REPEATS,
-            "inject": INJECT, "machine": {"cpu": _cpu(), "cores": os.cpu_count(),
+            "inject": INJECT, "machine": {"cpu": cpu_model(), "cores": os.cpu_count(),
                                           "python": platform.python_version()},
             "median": med, "runs": runs}
-
-
-def _cpu() -> str:
-    try:
-        for ln in Path("/proc/cpuinfo").read_text().splitlines():
-            if ln.startswith("model name"):
-                return ln.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 def render(b: dict[str, Any]) -> str:

@@ -22,6 +22,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from kneectl.reports._docfile import cpu_model
 from kneectl.resources import data_path
 
 DURATION_S = 30.0
@@ -44,17 +45,9 @@ def provenance() -> dict[str, str]:
             "mujoco.toml": _sha(data_path("mujoco.toml")),
             "model": _sha(model), "mujoco": str(mujoco.__version__),
             "myo-sim": importlib.metadata.version("myo-sim"),
-            "machine": f"{platform.machine()} {_cpu()}"}
+            "machine": f"{platform.machine()} {cpu_model()}"}
 
 
-def _cpu() -> str:
-    try:
-        for ln in Path("/proc/cpuinfo").read_text().splitlines():
-            if ln.startswith("model name"):
-                return ln.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown cpu"
 
 
 def run_row(name: str, out: Path, duration_s: float = DURATION_S) -> dict[str, Any]:
