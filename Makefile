@@ -90,7 +90,7 @@ safety-doc: $(STAMP)
 ## Every fault kind at 10 points x 3 strides of the bundled walk, and the 15 clean gaitpdb walks
 ## (false detections): docs/fault_sweep.json and its section of docs/safety.md (~15 min)
 fault-sweep: $(STAMP)
-	$(BIN)/python -m kneectl.reports.fault_sweep ../shared/data/physionet-gaitpdb
+	$(BIN)/python -m kneectl.reports.safety --sweep ../shared/data/physionet-gaitpdb
 
 validate: $(STAMP)
 	$(BIN)/kneectl validate --data ../shared/data --out docs/validation.md

@@ -13,7 +13,7 @@ there after it had been detected (must be 0). Per kind (:class:`KindSummary`): d
 latency worst and median, buckles, recoveries, recoveries under the fault; and the kind's
 stated bound (:func:`latency_bound_periods`).
 
-``python -m kneectl.reports.fault_sweep`` (``make fault-sweep``) runs the whole sweep (every
+``python -m kneectl.reports.safety --sweep`` (``make fault-sweep``) runs the whole sweep (every
 kind x 10 points x 3 strides, minutes) into ``docs/fault_sweep.json``; docs/safety.md renders
 its figures; ``tests/test_fault_sweep.py`` runs a small one (3 kinds x 10 points) and asserts
 the bounds.

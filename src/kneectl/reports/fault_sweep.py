@@ -10,18 +10,12 @@ compares, and checks its digest against ``data/safety.toml``.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from kneectl.evaluation.fault_sweep import (
-    POINTS,
-    STRIDES,
     SweepPoint,
     bound_text,
-    clean_walks,
-    config_digest,
-    run_sweep,
     summarize,
 )
 from kneectl.runtime.faults import FAULT_KINDS
@@ -113,40 +107,3 @@ def render_sweep_section(sweep: dict[str, Any] | None, cfg: SafetyConfig | None 
             "detected column.",
         ]
     return out + [""]
-
-
-def main() -> None:
-    """``python -m kneectl.reports.fault_sweep [GAITPDB_DIR]``: the sweep, the clean walks,
-    docs/fault_sweep.json, docs/safety.md."""
-    from kneectl.reports.safety import render_safety_doc
-
-    args = sys.argv[1:]
-    kinds: list[str] | None = None
-    if "--kinds" in args:
-        # re-run only these kinds (a change that can affect no other), keep the rest
-        i = args.index("--kinds")
-        kinds = args[i + 1].split(",")
-        del args[i:i + 2]
-    gaitpdb = Path(args[0] if args else "../shared/data/physionet-gaitpdb")
-    docs = Path("docs")
-    old = load_sweep(docs / SWEEP_JSON)
-    points = run_sweep(kinds, progress=lambda s: print(s, file=sys.stderr, flush=True))
-    new = [p.as_dict() for p in points]
-    if kinds is not None:
-        if old is None or old["digest"] != config_digest():
-            sys.exit("kneectl.reports.fault_sweep: --kinds needs a sweep of this configuration")
-        keep = [p for p in old["points"] if p["kind"] not in kinds]
-        order = list(FAULT_KINDS)
-        new = sorted(keep + new, key=lambda p: order.index(p["kind"]))
-    data: dict[str, Any] = {"digest": config_digest(), "strides": STRIDES,
-                            "points_per_stride": POINTS, "points": new}
-    if gaitpdb.is_dir() and kinds is None:
-        data["clean_walks"] = clean_walks(gaitpdb)
-    elif old and old.get("clean_walks"):
-        data["clean_walks"] = old["clean_walks"]
-    (docs / SWEEP_JSON).write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-    (docs / "safety.md").write_text(render_safety_doc(sweep=data), encoding="utf-8")
-
-
-if __name__ == "__main__":
-    main()

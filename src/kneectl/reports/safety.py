@@ -306,13 +306,62 @@ def render_safety_doc(cfg: SafetyConfig | None = None,
     return "\n".join(out)
 
 
+def sweep_main(args: list[str]) -> None:
+    """``python -m kneectl.reports.safety --sweep [GAITPDB_DIR] [--kinds K1,K2]``: the fault
+    sweep (:mod:`kneectl.evaluation.fault_sweep`), the clean walks, docs/fault_sweep.json and
+    docs/safety.md."""
+    import json
+    import sys
+    from pathlib import Path
+
+    from kneectl.evaluation.fault_sweep import (
+        POINTS,
+        STRIDES,
+        clean_walks,
+        config_digest,
+        run_sweep,
+    )
+    from kneectl.reports.fault_sweep import SWEEP_JSON, load_sweep
+
+    kinds: list[str] | None = None
+    if "--kinds" in args:
+        # re-run only these kinds (a change that can affect no other), keep the rest
+        i = args.index("--kinds")
+        kinds = args[i + 1].split(",")
+        del args[i:i + 2]
+    gaitpdb = Path(args[0] if args else "../shared/data/physionet-gaitpdb")
+    docs = Path("docs")
+    old = load_sweep(docs / SWEEP_JSON)
+    points = run_sweep(kinds, progress=lambda s: print(s, file=sys.stderr, flush=True))
+    new = [p.as_dict() for p in points]
+    if kinds is not None:
+        if old is None or old["digest"] != config_digest():
+            sys.exit("kneectl.reports.fault_sweep: --kinds needs a sweep of this configuration")
+        keep = [p for p in old["points"] if p["kind"] not in kinds]
+        order = list(FAULT_KINDS)
+        new = sorted(keep + new, key=lambda p: order.index(p["kind"]))
+    data: dict[str, Any] = {"digest": config_digest(), "strides": STRIDES,
+                            "points_per_stride": POINTS, "points": new}
+    if gaitpdb.is_dir() and kinds is None:
+        data["clean_walks"] = clean_walks(gaitpdb)
+    elif old and old.get("clean_walks"):
+        data["clean_walks"] = old["clean_walks"]
+    (docs / SWEEP_JSON).write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    (docs / "safety.md").write_text(render_safety_doc(sweep=data), encoding="utf-8")
+
+
 def main() -> None:
-    """``python -m kneectl.reports.safety [PATH]``: write docs/safety.md."""
+    """``python -m kneectl.reports.safety [PATH]``: write docs/safety.md from data/safety.toml
+    and docs/fault_sweep.json; ``--sweep [GAITPDB_DIR]``: run the fault sweep first
+    (:func:`sweep_main`)."""
     import sys
     from pathlib import Path
 
     from kneectl.reports.fault_sweep import SWEEP_JSON, load_sweep
 
+    if sys.argv[1:2] == ["--sweep"]:
+        sweep_main(sys.argv[2:])
+        return
     path = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/safety.md")
     path.write_text(render_safety_doc(sweep=load_sweep(path.parent / SWEEP_JSON)),
                     encoding="utf-8")
