@@ -1,7 +1,10 @@
 from __future__ import annotations
 
+import importlib.util
 import os
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -24,3 +27,18 @@ def shared_data() -> Path:
 @pytest.fixture
 def gaitndd_fixture() -> Path:
     return FIXTURES / "gaitndd" / "control1_30s.hea"
+
+
+@pytest.fixture
+def bench_module() -> Callable[[str], ModuleType]:
+    """A loader of ``bench/<name>.py`` as a module (the benchmarks are scripts, not a package):
+    the docs' sync tests call their ``render``."""
+    def load(name: str) -> ModuleType:
+        path = Path(__file__).resolve().parents[1] / "bench" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+
+    return load

@@ -14,7 +14,9 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -408,14 +410,9 @@ def test_dashboard_doc_states_the_codes_constants() -> None:
     assert window_s and f"The plots hold the last {window_s.group(1)} s" in text
 
 
-def test_dashboard_doc_figures_are_the_benchmarks() -> None:
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_dashboard",
-                                                  ROOT / "bench" / "bench_dashboard.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_dashboard_doc_figures_are_the_benchmarks(
+        bench_module: Callable[[str], ModuleType]) -> None:
+    mod = bench_module("bench_dashboard")
     b = json.loads((ROOT / "docs" / "bench_dashboard.json").read_text())
     assert mod.render(b) in (ROOT / "docs" / "dashboard.md").read_text()
     assert set(b["median"]) == {"without", "websocket", "chromium"}

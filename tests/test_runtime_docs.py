@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_runtime_doc_block_is_generated_from_the_benchmark_json() -> None:
-    spec = importlib.util.spec_from_file_location("bench_runtime",
-                                                  ROOT / "bench" / "bench_runtime.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_runtime_doc_block_is_generated_from_the_benchmark_json(
+        bench_module: Callable[[str], ModuleType]) -> None:
+    mod = bench_module("bench_runtime")
     b = json.loads((ROOT / "docs" / "bench_runtime.json").read_text())
     text = (ROOT / "docs" / "runtime.md").read_text()
     assert mod.render(b) in text
@@ -24,17 +22,14 @@ def test_runtime_doc_block_is_generated_from_the_benchmark_json() -> None:
     assert b["machine"]["cpu"] and b["machine"]["cores"]
 
 
-def test_machine_floor_benchmarks_measure_what_they_say() -> None:
+def test_machine_floor_benchmarks_measure_what_they_say(
+        bench_module: Callable[[str], ModuleType]) -> None:
     """The stall probe finds the stalls it is shown (a sleep is a stall of at least its length)
     and the constant workload costs about the mean cost it was calibrated to."""
     import threading
     import time
 
-    spec = importlib.util.spec_from_file_location("bench_runtime",
-                                                  ROOT / "bench" / "bench_runtime.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = bench_module("bench_runtime")
     # another thread holding the GIL for 2 ms every 20 ms stalls the probing loop
     stop = threading.Event()
 
@@ -60,14 +55,11 @@ def test_machine_floor_benchmarks_measure_what_they_say() -> None:
     assert cw["constant_work_us_p99"] >= cw["constant_work_us_p50"]
 
 
-def test_memory_doc_block_is_generated_from_the_memory_json() -> None:
+def test_memory_doc_block_is_generated_from_the_memory_json(
+        bench_module: Callable[[str], ModuleType]) -> None:
     """docs/runtime.md's peak-memory block is what bench/bench_memory.py's render makes of
     docs/bench_memory.json (``make bench-memory`` writes both), and it meets the target."""
-    spec = importlib.util.spec_from_file_location("bench_memory",
-                                                  ROOT / "bench" / "bench_memory.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = bench_module("bench_memory")
     b = json.loads((ROOT / "docs" / "bench_memory.json").read_text())
     text = (ROOT / "docs" / "runtime.md").read_text()
     assert text.count(mod.BEGIN) == 1 and text.count(mod.END) == 1
