@@ -428,6 +428,14 @@ def run(
     if held.get("held"):
         typer.echo(f"{summary['input']}: warning: {held['held']} non-finite sample(s) held "
                    f"(first: {held['first']}); --nan error to stop instead", err=True)
+    fl = summary.get("flexion_under_load") or {}
+    if fl.get("loaded_swing_starts") or fl.get("flexed_landings"):
+        w = fl["worst"][0]
+        typer.echo(f"{summary['input']}: warning: {fl['loaded_swing_starts']} swing(s) started "
+                   f"on a loaded foot, {fl['flexed_landings']} landing(s) on a flexed knee "
+                   f"(worst: {w['kind'].replace('_', ' ')} at {w['t_s']} s, {w['knee_deg']} "
+                   f"deg on {w['load_bw']} body weight; summary.json flexion_under_load)",
+                   err=True)
     _engage_note(summary)
     _mass_note(mass)
     _thigh_note(summary)

@@ -25,6 +25,7 @@ from kneectl.evaluation.buckle import (
     HELD_FLEXED_LOAD_SHARE,
     HELD_FLEXED_S,
 )
+from kneectl.evaluation.flexion_load import FlexionUnderLoad, flexion_under_load
 from kneectl.evaluation.mujoco_outcomes import log_labeller, mujoco_outcomes, save_snapshots
 from kneectl.plant.device import Command, Device, DeviceWrapper, SensorFrame
 from kneectl.recognition.config import PRMConfig, load_prm_config
@@ -90,9 +91,13 @@ class LoopResult:
     # the foot's vertical force (N), for the figures a pressure sample would under-report
     period_knee_deg: np.ndarray | None = None
     period_grf_n: np.ndarray | None = None
+    period_t: np.ndarray | None = None
     # the same figure kept while the log was read (:func:`result_from_log`): (body weight N,
     # load share, the largest flexion in deg over every control period with that load)
     period_flexion_under_load: tuple[float, float, float] | None = None
+    # the graded flexion under load over every control period, kept while the log was read:
+    # (body weight N, :func:`~kneectl.evaluation.flexion_load.FlexionUnderLoad.finish`)
+    period_flexion_graded: tuple[float, dict[str, Any]] | None = None
     # the arrays hold every ``every``-th pressure sample and the last one (a long run read
     # back by :func:`result_from_log`: at most PLOT_SAMPLES + 1 samples; 1: every sample)
     every: int = 1
@@ -154,6 +159,19 @@ class LoopResult:
         if flexing_only:
             m &= np.gradient(self.knee_deg) > 0
         return float(np.max(self.knee_deg[m])) if m.any() else float("nan")
+
+    def flexion_under_load_graded(self, body_weight_n: float) -> dict[str, Any]:
+        """The graded flexion under load (:mod:`kneectl.evaluation.flexion_load`) over every
+        control period when the log's are known, else over the pressure samples held."""
+        kept = self.period_flexion_graded
+        if kept is not None and kept[0] == body_weight_n:
+            return kept[1]
+        if self.period_knee_deg is not None and self.period_grf_n is not None \
+                and self.period_t is not None:
+            return flexion_under_load(self.period_t, self.period_knee_deg, self.period_grf_n,
+                                      body_weight_n)
+        grf = self.grf_vertical_n if self.grf_vertical_n is not None else np.zeros(self.t.size)
+        return flexion_under_load(self.t, self.knee_deg, grf, body_weight_n)
 
     def swing_peak_flexion_deg(self, max_force_n: float = SWING_FORCE_N,
                                min_swing_s: float = MIN_SWING_S) -> np.ndarray:
@@ -246,6 +264,7 @@ def result_from_table(tab: Any, faults: list[dict[str, Any]], stop_reason: str =
     sample, p_knee = _reduce(c, c["t"].size, True, rate)
     res = _result(sample, faults, rate, stop_reason, stop_detail)
     res.period_knee_deg, res.period_grf_n = p_knee, c["grf_vertical_n"]
+    res.period_t = c["t"]
     return res
 
 
@@ -428,12 +447,15 @@ def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = 
     kept = Thinned(PLOT_SAMPLES)
     figs = StreamedFigures(body_weight_n, rate, load_regulator_config().output_limit_nm)
     peak = float("-inf")
+    graded = None if body_weight_n is None else FlexionUnderLoad(body_weight_n)
 
     def take(c: dict[str, np.ndarray], n: int, final: bool) -> None:
         nonlocal peak
         sample, p_knee = _reduce(c, n, final, rate)
         kept.add(sample)
         figs.add(sample)
+        if graded is not None:
+            graded.add(c["t"][:n], p_knee, c["grf_vertical_n"][:n])
         if thr is not None:
             m = np.nan_to_num(c["grf_vertical_n"][:n]) >= thr
             if m.any():
@@ -459,6 +481,8 @@ def result_from_log(out: Path, faults: list[dict[str, Any]], stop_reason: str = 
     if body_weight_n is not None:
         res.period_flexion_under_load = (body_weight_n, BUCKLE_LOAD_SHARE,
                                          peak if peak > float("-inf") else float("nan"))
+    if graded is not None and body_weight_n is not None:
+        res.period_flexion_graded = (body_weight_n, graded.finish())
     return res
 
 
@@ -599,6 +623,7 @@ def tracking_summary(res: LoopResult, mass_kg: float) -> dict[str, Any]:
         "knee_max_flexion_under_load_deg": r(under_load, 2),
         "knee_max_flexion_while_flexing_under_load_deg": r(giving_way, 2),
         "knee_held_flexed_under_load_s": round(held_s, 3),
+        "flexion_under_load": res.flexion_under_load_graded(bw),
         "swings": int(swing.size),
         "knee_swing_peak_flexion_median_deg": (round(float(np.median(swing)), 2)
                                                if swing.size else None),
@@ -636,6 +661,11 @@ class ClosedLoopRecord:
     swings: int = 0
     swing_peak_median_deg: float = float("nan")
     baseline_swing_peak_median_deg: float = float("nan")
+    # the graded flexion under load (kneectl.evaluation.flexion_load): its two event counts
+    # and the worst event's description ("" without one)
+    loaded_swing_starts: int = 0
+    flexed_landings: int = 0
+    worst_flexion_event: str = ""
 
 
 def gaitpdb_body_masses_kg(gaitpdb: Path) -> dict[str, float]:
@@ -678,6 +708,10 @@ def _record(f: Path, mass_kg: float, side: str, baseline: bool) -> ClosedLoopRec
 
     s = run()
     b = run(stance_envelope=False) if baseline else None
+    fl = s["flexion_under_load"]
+    w = fl["worst"][0] if fl["worst"] else None
+    worst = ("" if w is None else f"{w['kind'].replace('_', ' ')} at {w['t_s']:.2f} s: "
+             f"{w['knee_deg']:.1f} deg on {w['load_bw']:.2f} body weight")
     starts = [x for x in s["faults"] if x["event"] == "start"
               and x["code"] != "implausible_event"]
     nan = float("nan")
@@ -691,7 +725,8 @@ def _record(f: Path, mass_kg: float, side: str, baseline: bool) -> ClosedLoopRec
         nan if b is None else float(b["knee_max_flexion_while_flexing_under_load_deg"] or nan),
         False if b is None else b["buckled"], mass_kg, side, int(s["swings"]),
         float(s["knee_swing_peak_flexion_median_deg"] or nan),
-        nan if b is None else float(b["knee_swing_peak_flexion_median_deg"] or nan))
+        nan if b is None else float(b["knee_swing_peak_flexion_median_deg"] or nan),
+        int(fl["loaded_swing_starts"]), int(fl["flexed_landings"]), worst)
 
 
 def _record_args(a: tuple[Path, float, str, bool]) -> ClosedLoopRecord:

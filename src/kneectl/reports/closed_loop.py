@@ -15,6 +15,9 @@ from kneectl.evaluation.closed_loop import (
     closed_loop_results,
     closed_loop_results_own_mass,
 )
+from kneectl.evaluation.flexion_load import FlexionUnderLoad
+
+FLEXION_CRITERION = FlexionUnderLoad(1.0).finish()["criterion"]
 
 
 def render_closed_loop(results: list[ClosedLoopRecord]) -> list[str]:
@@ -68,10 +71,11 @@ def render_own_mass(results: list[ClosedLoopRecord]) -> list[str]:
     names = sorted({r.name for r in results})
     rows = ["| recording | body mass (kg) | right: buckled | right: largest flexion under load "
             "/ while flexing (deg) | right: hazards (safe state) | right: time in safe state "
-            "(s) | right: median peak swing flexion (deg) | left: buckled | left: largest "
-            "flexion under load / while flexing (deg) | left: hazards (safe state) | left: time "
-            "in safe state (s) | left: median peak swing flexion (deg) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "(s) | right: median peak swing flexion (deg) | right: loaded swing starts / "
+            "flexed landings | left: buckled | left: largest flexion under load / while "
+            "flexing (deg) | left: hazards (safe state) | left: time in safe state (s) | left: "
+            "median peak swing flexion (deg) | left: loaded swing starts / flexed landings |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in names:
         cells = [n, f"{by[(n, 'right')].mass_kg:g}"]
         for side in ("right", "left"):
@@ -80,7 +84,8 @@ def render_own_mass(results: list[ClosedLoopRecord]) -> list[str]:
                       f"{r.max_flexion_under_load_deg:.1f} / "
                       f"{r.max_flexion_flexing_under_load_deg:.1f}",
                       "; ".join(r.hazards) or "-", f"{r.safe_state_s:.2f}",
-                      f"{r.swing_peak_median_deg:.1f}"]
+                      f"{r.swing_peak_median_deg:.1f}",
+                      f"{r.loaded_swing_starts} / {r.flexed_landings}"]
         rows.append("| " + " | ".join(cells) + " |")
     summary = []
     for side in ("right", "left"):
@@ -91,7 +96,10 @@ def render_own_mass(results: list[ClosedLoopRecord]) -> list[str]:
             f"{len(rs)}**; recordings that never needed the safe state: "
             f"{sum(1 for r in rs if not r.hazards)} of {len(rs)}; largest flexion while "
             f"flexing under load {worst.max_flexion_flexing_under_load_deg:.1f} deg "
-            f"({worst.name})")
+            f"({worst.name}); loaded swing starts {sum(r.loaded_swing_starts for r in rs)}, "
+            f"flexed landings {sum(r.flexed_landings for r in rs)}"
+            + "".join(f" ({r.name}: {r.worst_flexion_event})" for r in rs
+                      if r.worst_flexion_event))
     masses = [r.mass_kg for r in results]
     return ["### At each subject's own body mass, prosthesis on either side", "",
             "The same loop at the body mass in gaitpdb's `demographics.txt` (70 kg where it "
@@ -100,7 +108,13 @@ def render_own_mass(results: list[ClosedLoopRecord]) -> list[str]:
             "loads the same knee more, and the other foot's steps are another set of steps. "
             "The TG's thigh rule (`tg.toml` `toe_off_thigh_rate_rad_s`, docs/safety.md) was "
             "designed on these runs (GaCo07_01 at 95 kg; GaCo01_01, GaCo05_01 and GaCo09_01 "
-            "on the left), so they too are not held out.", ""] + summary + [""] + rows + [""]
+            "on the left), so they too are not held out.", "",
+            "The graded flexion under load (`summary.json` `flexion_under_load`, over every "
+            f"control period; {FLEXION_CRITERION}): a swing started on a loaded foot, or a "
+            "foot landing on a flexed knee, counts here though it stays under the buckle "
+            "criterion. The stance envelope's pre-swing knot (`safety.toml` "
+            "`envelope_preswing_load`, `preswing_max_flexion_rad`; docs/safety.md) is there "
+            "to keep the first at zero.", ""] + summary + [""] + rows + [""]
 
 
 def closed_loop_markdown(gaitpdb: Path) -> list[str]:

@@ -221,10 +221,12 @@ def render_safety_doc(cfg: SafetyConfig | None = None,
         "or hurried step does not move the whole next cycle |",
         f"| with the prosthetic foot carrying {lim.envelope_full_load:g} standing totals or "
         f"more, the set point is capped at {lim.stance_max_flexion_rad:g} rad; the cap rises "
-        f"linearly to none at {lim.envelope_free_load:g} | supervisor "
+        f"linearly to {lim.preswing_max_flexion_rad:g} rad at {lim.envelope_preswing_load:g} "
+        f"and to none at {lim.envelope_free_load:g} | supervisor "
         "(`SafetySupervisor.limit_setpoint`) | `safety.toml` `[limits]` | whatever the PRM "
         "and the TG decide (a portion change, a glitch), a loaded knee is not commanded into "
-        "swing flexion; pre-swing flexes it as the foot unloads |",
+        "swing flexion; pre-swing flexes it as the foot unloads, and a swing does not start "
+        "on a foot that still carries a tenth of the body |",
         f"| in normal control, a knee flexing while more than {lim.flexion_reflex_margin_rad:g} "
         "rad beyond its set point gets the one-way brake until it is back within the margin "
         "| supervisor (`SafetySupervisor.check`, `Command.brake`) | `safety.toml` "

@@ -73,6 +73,8 @@ class SafetyLimits(StrictModel):
     stance_max_flexion_rad: float = 0.26
     envelope_full_load: float = 0.3
     envelope_free_load: float = 0.05
+    envelope_preswing_load: float = 0.1
+    preswing_max_flexion_rad: float = 0.61
     flexion_reflex_margin_rad: float = 0.15
 
     @model_validator(mode="after")
@@ -81,8 +83,14 @@ class SafetyLimits(StrictModel):
             raise ValueError("min_angle_rad must be below max_angle_rad")
         if not 0 <= self.unloaded_fraction < self.loaded_fraction:
             raise ValueError("need 0 <= unloaded_fraction < loaded_fraction")
-        if not 0 <= self.envelope_free_load < self.envelope_full_load:
-            raise ValueError("need 0 <= envelope_free_load < envelope_full_load")
+        if not 0 <= self.envelope_free_load < self.envelope_preswing_load \
+                < self.envelope_full_load:
+            raise ValueError("need 0 <= envelope_free_load < envelope_preswing_load < "
+                             "envelope_full_load")
+        if not self.stance_max_flexion_rad <= self.preswing_max_flexion_rad \
+                <= self.max_angle_rad:
+            raise ValueError("need stance_max_flexion_rad <= preswing_max_flexion_rad <= "
+                             "max_angle_rad")
         return self
 
 
@@ -245,15 +253,25 @@ class FaultRecord:
 
 def stance_envelope_rad(load: float, limits: SafetyLimits, max_angle_rad: float) -> float:
     """The largest set point (rad) the stance envelope allows at this prosthetic-foot load
-    (standing totals): ``stance_max_flexion_rad`` at or above ``envelope_full_load``, no cap
-    (``max_angle_rad``) at or below ``envelope_free_load``, linear in between."""
-    full, free = limits.envelope_full_load, limits.envelope_free_load
+    (standing totals): ``stance_max_flexion_rad`` at or above ``envelope_full_load``,
+    ``preswing_max_flexion_rad`` at ``envelope_preswing_load``, no cap (``max_angle_rad``) at
+    or below ``envelope_free_load``, linear in between.
+
+    The middle knot keeps a swing from starting on a foot that still carries a tenth of the
+    body (a human knee is at 35-40 deg at toe-off, with the foot all but unloaded): the cap
+    had risen linearly from the stance's to none, 99 deg at 0.1 (issue 21 item 4)."""
+    full, mid, free = (limits.envelope_full_load, limits.envelope_preswing_load,
+                       limits.envelope_free_load)
     if load >= full:
         return limits.stance_max_flexion_rad
     if load <= free:
         return max_angle_rad
-    u = (full - load) / (full - free)
-    return limits.stance_max_flexion_rad + u * (max_angle_rad - limits.stance_max_flexion_rad)
+    lo = limits.preswing_max_flexion_rad
+    if load >= mid:
+        u = (full - load) / (full - mid)
+        return limits.stance_max_flexion_rad + u * (lo - limits.stance_max_flexion_rad)
+    u = (mid - load) / (mid - free)
+    return lo + u * (max_angle_rad - lo)
 
 
 class SafetySupervisor:
