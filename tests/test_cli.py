@@ -140,3 +140,15 @@ def test_run_shorter_than_one_control_period_is_refused(tmp_path: Path) -> None:
     r = kneectl("run", "--duration", "0.0001", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "less than one control period" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_python_dash_m_kneectl_is_the_command() -> None:
+    """``python -m kneectl`` runs the same command line (it had no ``__main__``)."""
+    import kneectl
+
+    ok = subprocess.run([sys.executable, "-m", "kneectl", "version"], capture_output=True,
+                        text=True, timeout=60)
+    assert ok.returncode == 0 and ok.stdout.strip() == kneectl.__version__, ok.stderr
+    bad = subprocess.run([sys.executable, "-m", "kneectl", "run", "--duration", "x"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr

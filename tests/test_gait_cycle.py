@@ -25,7 +25,12 @@ from kneectl.reports.gait_cycle import (
     stride_bounds,
     toe_off_percent,
 )
-from kneectl.reports.normative_band import NORMATIVE_BAND, build_band, load_band
+from kneectl.reports.normative_band import (
+    MAX_FILE_BYTES,
+    NORMATIVE_BAND,
+    build_band,
+    load_band,
+)
 
 
 def test_normalise_stride_recovers_a_known_cycle() -> None:
@@ -136,6 +141,8 @@ def test_packaged_band_rebuilds_from_the_data(shared_data: Path) -> None:
     ("percent,mean\n0,1\n100,2\n", "field 'sd': no such column"),
     ("percent,mean,sd\n0,1,1\n100,x,1\n", "field 'mean': line 3: not a number"),
     ("percent,mean,sd\n0,1,1\n90,2,1\n", "percent must increase from 0 to 100"),
+    ("percent,mean,sd\n0,1,1e6\n100,2,1\n", "sd must be at most 90 deg"),
+    ("percent,mean,sd\n0,1,1\n100,2000,1\n", "mean must be within -30-180 deg"),
 ])
 def test_bad_normative_file_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                         text: str, needle: str) -> None:
@@ -146,6 +153,14 @@ def test_bad_normative_file_is_one_line(tmp_path: Path, capsys: pytest.CaptureFi
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and str(bad) in err and needle in err, err
         assert not (tmp_path / cmd).exists()  # refused before any work
+
+
+def test_a_huge_normative_file_is_refused_before_it_is_read(tmp_path: Path) -> None:
+    big = tmp_path / "band.csv"
+    with big.open("wb") as f:
+        f.truncate(MAX_FILE_BYTES + 1)  # sparse: no time spent writing it
+    with pytest.raises(ConfigError, match="a normative band file is at most"):
+        load_band(big)
 
 
 def test_fault_labels_never_overlap() -> None:

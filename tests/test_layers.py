@@ -8,7 +8,8 @@ it (an arrow ``a <- b``: ``b`` may import ``a``)::
     plant <- runtime <- datasets <- evaluation <- reports <- apps, dashboard <- cli
 
 The root modules (``kneectl.errors``, ``kneectl._config``, ``kneectl.resources``,
-``kneectl._io``) are leaves every package may import; they import no package. The check runs
+``kneectl._io``) are leaves every package may import; they import no package
+(``kneectl.__main__``, ``python -m kneectl``, sits with ``cli`` at the top). The check runs
 on an import graph of every module of ``src/kneectl`` (every ``import`` statement, lazy ones
 inside functions included), so a lazy import cannot hide an upward arrow or a circle.
 """
@@ -71,6 +72,8 @@ def group_of(module: str) -> str | None:
     parts = module.split(".")
     if len(parts) < 2:
         return None
+    if module == "kneectl.__main__":
+        return "cli"  # ``python -m kneectl``: the console script's entry, the top of it all
     if len(parts) == 2 and parts[1] not in RANK:
         return None  # kneectl.errors, kneectl._config, ...: root leaves
     return parts[1]

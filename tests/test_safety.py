@@ -14,6 +14,7 @@ from kneectl.evaluation.closed_loop import LoopResult, run_closed_loop
 from kneectl.runtime.faults import FAULT_KINDS, Injection, list_faults, parse_injection
 from kneectl.runtime.safety import (
     HAZARDS,
+    SafeMode,
     SafetySupervisor,
     load_safety_config,
 )
@@ -135,14 +136,15 @@ def test_safe_state_latches_only_what_must_latch_and_reset_clears() -> None:
     sup.check(0.0, 0.1, 0.1, 0.0, 5.0)
     for k in range(1, 10):  # commanded 50, delivered 0: a dead motor
         sup.check(k * DT, 0.1, 0.1, 0.0, 50.0, measured_torque_nm=0.0)
-    assert sup.safe and sup.mode == "torque_off" and "actuator_disagreement" in sup.active_codes
+    assert sup.safe and sup.mode is SafeMode.TORQUE_OFF
+    assert "actuator_disagreement" in sup.active_codes
     for k in range(10, 3000):  # healthy again for 3 s: a latched hazard stays
         if k % 10 == 0 and k > 0:
             sup.frame(k * DT, k * DT, (0.1, 0.1, 0.3, 0.3))
         sup.check(k * DT, 0.1, 0.1, 0.0, 0.0, measured_torque_nm=0.0)
     assert sup.safe and "actuator_disagreement" in sup.active_codes
     sup.reset()
-    assert not sup.safe and sup.active_codes == [] and sup.mode == "ok"
+    assert not sup.safe and sup.active_codes == [] and sup.mode is SafeMode.OK
 
 
 def test_tracking_error_and_saturation_rules_fire_at_their_times() -> None:

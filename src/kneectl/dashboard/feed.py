@@ -40,6 +40,7 @@ from kneectl.recognition.portion import Portion
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import NAMES, RunLog, TailState
 from kneectl.runtime.loop import LoopStats
+from kneectl.runtime.safety import SAFE_MODE_LABELS
 
 __all__ = ["PLOT_RATE_HZ", "LogFeed", "LslFeed", "decimate"]
 
@@ -47,7 +48,7 @@ PLOT_RATE_HZ = 100.0  # the plotted traces: at most this many points a second
 RATE_WINDOW_S = 1.0  # the loop rate shown: periods per wall-clock second over this span
 STREAM_STALE_S = 2.0  # an LSL stream silent this long is shown as ended
 RESOLVE_SLICE_S = 0.5  # the LSL stream search, in slices (signals are handled between)
-_MODES = ("ok", "lock", "torque_off", "recovering")  # runtime.controller.MODES
+_MODES = SAFE_MODE_LABELS
 _PORTIONS = {int(p): p.name for p in Portion}
 _COL = {n: i for i, n in enumerate(NAMES)}
 

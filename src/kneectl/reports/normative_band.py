@@ -56,6 +56,14 @@ class BandSource(StrictModel):
     n_subjects: int = Field(ge=1)
 
 
+KNEE_RANGE_DEG = (-30.0, 180.0)
+"""The knee flexion a band's mean may take (deg)."""
+MAX_SD_DEG = 90.0
+MAX_POINTS = 10001
+MAX_FILE_BYTES = 10_000_000
+"""A band file larger than this is refused before it is read (a figure needs ~101 points)."""
+
+
 class NormativeBand(StrictModel):
     """Mean ± SD of a curve per % gait cycle (0 = heel strike; 100 = the same foot's next)."""
 
@@ -85,6 +93,16 @@ class NormativeBand(StrictModel):
             raise ValueError("percent must increase from 0 to 100")
         if min(self.sd) < 0:
             raise ValueError("sd must be >= 0")
+        # a knee-flexion band in deg: a band outside these is in other units or not a band
+        # (an SD of 1e6 deg had drawn an empty figure without a word)
+        lo, hi = KNEE_RANGE_DEG
+        if min(self.mean) < lo or max(self.mean) > hi:
+            raise ValueError(f"mean must be within {lo:g}-{hi:g} deg (knee flexion), got "
+                             f"{min(self.mean):g}-{max(self.mean):g}")
+        if max(self.sd) > MAX_SD_DEG:
+            raise ValueError(f"sd must be at most {MAX_SD_DEG:g} deg, got {max(self.sd):g}")
+        if n > MAX_POINTS:
+            raise ValueError(f"at most {MAX_POINTS} points, got {n}")
         return self
 
 
@@ -128,6 +146,13 @@ def _read_csv(path: Path) -> dict[str, object]:
 def load_band(path: str | Path | None = None) -> NormativeBand:
     """The packaged band (``path`` None) or a user's CSV/JSON (see the module docstring)."""
     p = Path(path) if path is not None else package_data_path(NORMATIVE_BAND)
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    if size > MAX_FILE_BYTES:
+        raise ConfigError(f"{p}: {size} bytes; a normative band file is at most "
+                          f"{MAX_FILE_BYTES} bytes (about 101 rows of percent, mean, sd)")
     if p.suffix.lower() == ".csv":
         data = _read_csv(p)
     elif p.suffix.lower() == ".json":

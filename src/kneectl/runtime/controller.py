@@ -54,7 +54,12 @@ from kneectl.recognition.prm import PhaseRecognizer, Recognition
 from kneectl.regulation.pid import RegulatorConfig
 from kneectl.regulation.protocol import Regulator, build_regulator
 from kneectl.runtime.config import ControlConfig, StartupConfig
-from kneectl.runtime.safety import FaultRecord, SafetyConfig, SafetySupervisor
+from kneectl.runtime.safety import (
+    SAFE_MODE_LABELS,
+    FaultRecord,
+    SafetyConfig,
+    SafetySupervisor,
+)
 from kneectl.sensing.calibration import Calibration, calibrate
 from kneectl.sensing.thigh import ThighRateMonitor
 from kneectl.trajectory.config import TGConfig
@@ -72,9 +77,8 @@ _PORTIONS = tuple(sorted(Portion, key=int))
 # frame less per control period; every field is given)
 _new_tuple = tuple.__new__
 _EVENT_FLAGS = STRIKE_REJECTED | CADENCE_LIMITED  # the TG's rejections, logged as events
-MODES = ("ok", "lock", "torque_off", "recovering")
+MODES = SAFE_MODE_LABELS
 """The supervisor's modes (``Command.safe_mode`` code = index; the log's ``safe_state``)."""
-_MODE_CODE = {m: i for i, m in enumerate(MODES)}
 # portions of level walking (the simulated leg's thigh walks only in these)
 _WALKING = frozenset(int(p) for p in (Portion.BTW, Portion.CTW, Portion.ETW, Portion.ECW))
 # start-up: collecting the calibration window, PRM/TG catching up, waiting for a bumpless
@@ -338,7 +342,7 @@ class Controller:
                                       frame.motor_torque_nm)
                 sup = self.supervisor
                 return Command(frame.t, tau, hold, self._tg_angle, 0.0, sup.safe, self._gait,
-                               sup.brake, _MODE_CODE[sup.mode] if sup.safe else 0)
+                               sup.brake, sup.mode if sup.safe else 0)
         j = self._j
         n = self._n_ramp
         self._j = j + 1
@@ -365,7 +369,7 @@ class Controller:
         sup = self.supervisor
         safe = sup.safe
         return _new_tuple(Command, (t, tau, sp, self._tg_angle, self._ff, safe, self._gait,
-                                    sup.brake, _MODE_CODE[sup.mode] if safe else 0))
+                                    sup.brake, sup.mode if safe else 0))
 
     def trip(self, t: float, code: str, detail: str) -> None:
         """Raise a hazard from outside the step (e.g. ``loop_overrun``)."""

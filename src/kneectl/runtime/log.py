@@ -36,6 +36,7 @@ import numpy as np
 
 from kneectl.plant.device import Command, SensorFrame
 from kneectl.recognition.portion import Portion
+from kneectl.runtime.safety import SAFE_MODE_LABELS
 
 # (name, arrow type) of the numeric block, in row order
 COLUMNS: tuple[tuple[str, str], ...] = (
@@ -66,7 +67,7 @@ _NCOL = len(COLUMNS)
 # the same C double conversion, so the bytes are the same)
 _ROW = struct.Struct(f"{_NCOL}d")
 _PORTION_NAMES = [p.name for p in sorted(Portion, key=int)]
-_MODES = ("ok", "lock", "torque_off", "recovering")  # runtime.controller.MODES
+_MODES = SAFE_MODE_LABELS
 
 
 def row(frame: SensorFrame, cmd: Command, compute_s: float, late_s: float, miss: bool,

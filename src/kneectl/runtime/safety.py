@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 from pathlib import Path
 from typing import Literal
 
@@ -61,6 +62,25 @@ from kneectl._config import StrictModel, load_model, package_data_path
 from kneectl.sensing.thigh import ThighGyroConfig
 
 Action = Literal["lock", "torque_off", "reject", "stop"]
+
+
+class SafeMode(IntEnum):
+    """The supervisor's mode: its code is ``Command.safe_mode`` and the log's ``safe_mode``
+    (0 outside the safe state), its :attr:`label` the log's ``safe_state`` text."""
+
+    OK = 0
+    LOCK = 1
+    TORQUE_OFF = 2
+    RECOVERING = 3
+
+    @property
+    def label(self) -> str:
+        """``"ok"``, ``"lock"``, ``"torque_off"`` or ``"recovering"``."""
+        return self.name.lower()
+
+
+SAFE_MODE_LABELS: tuple[str, ...] = tuple(m.label for m in SafeMode)
+"""The labels by code (the log's and the dashboard's text for a ``safe_mode`` code)."""
 
 
 class SafetyLimits(StrictModel):
@@ -303,8 +323,8 @@ class SafetySupervisor:
         Every hazard's start and end.
     safe : bool
         The safe state is active (a lock/torque-off hazard, or waiting for the resume band).
-    mode : str
-        ``"ok"``, ``"lock"``, ``"torque_off"`` or ``"recovering"``.
+    mode : SafeMode
+        OK, LOCK, TORQUE_OFF or RECOVERING.
     brake : bool
         The device's passive damping is requested (torque-off).
     resumed : bool
@@ -358,7 +378,7 @@ class SafetySupervisor:
         self._n_active = 0  # lock / torque-off hazards active
         self._n_off = 0  # torque-off hazards active
         self.safe = False
-        self.mode = "ok"
+        self.mode = SafeMode.OK
         self.brake = False
         self.resumed = False
         self._target = 0.0
@@ -964,12 +984,12 @@ class SafetySupervisor:
             if (math.isfinite(setpoint_rad) and not self._enc_bad
                     and abs(setpoint_rad - theta) < ss.resume_band_rad):
                 self.safe = False
-                self.mode = "ok"
+                self.mode = SafeMode.OK
                 self.brake = False
                 self.resumed = True
                 self._err_s = self._sat_s = 0.0
                 return self._last_out
-            self.mode = "recovering"
+            self.mode = SafeMode.RECOVERING
         known = t - self._load_t <= ss.load_memory_s
         # the device's stance brake (if it has one; it resists flexion only) carries the load
         # with the motor in stance (or with the load unknown); in the air it stays off so a
@@ -979,11 +999,11 @@ class SafetySupervisor:
         if self._n_off > 0:
             if theta < ss.torque_off_brake_below_rad:
                 self.brake = True
-            self.mode = "torque_off"
+            self.mode = SafeMode.TORQUE_OFF
             u = 1.0 - (t - self._off_t) / ss.torque_off_ramp_s
             return self._off_from * u if u > 0 else 0.0
         if self._n_active:
-            self.mode = "lock"
+            self.mode = SafeMode.LOCK
         if not math.isfinite(velocity):
             # no velocity: no damped hold is possible; hold by stiffness on the estimate only
             velocity = 0.0
