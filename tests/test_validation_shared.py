@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from kneectl.evaluation.prm import prm_cadence_section, prm_heel_strikes_section
-from kneectl.reports.validation import closed_loop_section, committed_section
+from kneectl.reports.validation import closed_loop_section, committed_section, tg_section
 
 REPORT = Path(__file__).resolve().parents[1] / "docs" / "validation.md"
 # Sections whose committed text must equal a fresh computation (other helpers add theirs).
 SYNCED_SECTIONS = {"prm-heel-strikes": prm_heel_strikes_section,
                    "prm-cadence": prm_cadence_section,
-                   "closed-loop": closed_loop_section}
+                   "closed-loop": closed_loop_section,
+                   "tg": tg_section}
 
 
 @pytest.mark.parametrize("key", sorted(SYNCED_SECTIONS))

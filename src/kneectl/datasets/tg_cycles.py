@@ -97,6 +97,8 @@ def c3d_cycles(path: Path) -> list[TrainingCycle]:
         cadence = 60.0 / float(np.median(np.diff(both)))
         valid = tr.moment_reference_valid()
         st = tr.strikes[side]
+        offs = (tr.data.event_times(side, "off") if tr.data is not None
+                else np.empty(0))
         for t0, t1 in zip(st[:-1], st[1:], strict=True):
             sel = (tr.t >= t0) & (tr.t < t1)
             ok = sel & np.isfinite(tr.knee_angle_deg)
@@ -107,8 +109,10 @@ def c3d_cycles(path: Path) -> list[TrainingCycle]:
             if (tr.knee_moment_nm_per_kg is not None and valid[ok].all()
                     and np.isfinite(tr.knee_moment_nm_per_kg[ok]).all()):
                 moment = tr.knee_moment_nm_per_kg[ok]
+            off = offs[(offs > t0) & (offs < t1)]  # the file's Foot Off event of this stride
             out.append(TrainingCycle(f"{path.name}:{side}:{t0:.2f}-{t1:.2f}s", "CTW", cadence,
-                                     cyc, tr.knee_angle_deg[ok], moment, None))
+                                     cyc, tr.knee_angle_deg[ok], moment, None,
+                                     float((off[0] - t0) / (t1 - t0)) if off.size else None))
     return out
 
 
@@ -189,8 +193,12 @@ def bmclab_cycles(data_dir: Path) -> list[TrainingCycle]:
         # trials a model: symmetric gait)
         p = cycle_pressures(cyc, fz / (bc.body_mass_kg * 9.81), bc.foot_off_fraction, 0.5, cop)
         knee = np.degrees(m.phi_t[: n + 1] - m.phi_s[: n + 1])
+        # toe-off: the first frame without contact after the strike (bc.foot_off_fraction is
+        # the last contact frame, which for walk1/walk2 is the next strike's: 1.0)
+        free = np.flatnonzero(m.inputs[: n + 1, 4] == 0)
         out.append(TrainingCycle(bc.label, "CTW", 120.0 / m.period_s, cyc, knee,
-                                 u1[: n + 1] / bc.body_mass_kg, p))
+                                 u1[: n + 1] / bc.body_mass_kg, p,
+                                 float(cyc[free[0]]) if free.size else None))
     return out
 
 

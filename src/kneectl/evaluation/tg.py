@@ -18,6 +18,11 @@ in the same fold:
   packaged table on the C3D trials it was not built from, without offset, with the offset from
   a standing calibration (biomechZoo's Static trials) and with the offset learned from the
   knee's first stride (scored on the later strides only);
+* **timing from the user** (issue 24): on the gait-lab folds, beside the shipped TG, the TG
+  with ``[timing] mode = "user_split"`` run as at run time - the streaming
+  :class:`~kneectl.trajectory.generator.TrajectoryGenerator` over each held-out knee's strides
+  in time order, fed the heel strikes, the files' toe-offs and the cadence, so that the stance
+  share it uses is learned from that knee's earlier strides only (:func:`stream_user_timed`);
 * **modelled entries**: the extended table's modelled cadences against Bovi and Schwartz at
   those cadences, beside the measured-only tables that clamp to their nearest entry.
 
@@ -59,6 +64,8 @@ from kneectl.trajectory.build import (
     modelled_cycles,
     pooled_cycle,
 )
+from kneectl.trajectory.config import GateConfig, TGConfig, TimingConfig
+from kneectl.trajectory.generator import TrajectoryGenerator
 from kneectl.trajectory.knee_zero import offset_from_standing, offset_from_strides
 from kneectl.trajectory.table import CompiledTable, SpeedFitInfo, TableFile, load_table
 
@@ -181,14 +188,16 @@ def landmark_errors(x: np.ndarray, pred: np.ndarray, ref: np.ndarray,
 
 
 def _fold(protocol: str, held: TrainingCycle, tab: CompiledTable,
-          train: list[TrainingCycle], offsets: dict[str, float] | None = None) -> Fold:
-    """The TG (``tab``) and the baselines from ``train`` (same portion) on ``held``."""
+          train: list[TrainingCycle], offsets: dict[str, float] | None = None,
+          extra: dict[str, np.ndarray] | None = None) -> Fold:
+    """The TG (``tab``) and the baselines from ``train`` (same portion) on ``held``;
+    ``extra``: further methods' angle predictions at ``held.cycle`` (scored on the angle)."""
     x = held.cycle
     same = [c for c in train if c.portion == held.portion]
     a, m, f = predict_cycle(tab, held.portion, held.cadence_steps_per_min, x)
     mean_a = np.mean([_at(c, x) for c in same], axis=0)
     near = min(same, key=lambda c: abs(c.cadence_steps_per_min - held.cadence_steps_per_min))
-    preds = {"TG": a, "mean curve": mean_a, "nearest curve": _at(near, x)}
+    preds = {"TG": a, "mean curve": mean_a, "nearest curve": _at(near, x), **(extra or {})}
     ang = {k: _rmse(v, held.knee_angle_deg) for k, v in preds.items()}
     shape = {k: _shape(v, held.knee_angle_deg) for k, v in preds.items()}
     bias = {k: _bias(v, held.knee_angle_deg) for k, v in preds.items()}
@@ -283,17 +292,69 @@ def gait_lab_pool(data_dir: Path) -> list[TrainingCycle]:
     return pool
 
 
+USER_TIMED = "TG, user timing"
+"""The TG with ``[timing] mode = "user_split"`` (issue 24), scored on the gait-lab folds."""
+USER_TIMING_FS_HZ = 200.0
+"""Frame rate (Hz) at which the evaluation streams the TG over a held-out stride."""
+USER_METHODS = (USER_TIMED, *METHODS)
+
+
+def user_timing_config(train: list[TrainingCycle],
+                       timing: TimingConfig | None = None) -> TGConfig:
+    """The packaged TG configuration with ``user_split`` timing and the table's toe-off (the
+    gate's ``stance_fraction``) at the training cycles' mean toe-off fraction: the table's
+    swing begins where its training curves' did (training data only)."""
+    from kneectl.trajectory.config import load_tg_config
+
+    offs = [c.foot_off_fraction for c in train if c.foot_off_fraction is not None]
+    if not offs:
+        raise ValueError("user_timing_config: no training cycle with a measured toe-off")
+    cfg = load_tg_config()
+    gate = GateConfig.model_validate({**cfg.gate.model_dump(),
+                                      "stance_fraction": float(np.mean(offs))})
+    tm = timing or TimingConfig.model_validate({**cfg.timing.model_dump(),
+                                                "mode": "user_split"})
+    return TGConfig(gate=gate, timing=tm, knee=cfg.knee, build=cfg.build)
+
+
+def stream_user_timed(tab: CompiledTable, strides: list[TrainingCycle], config: TGConfig,
+                      fs_hz: float = USER_TIMING_FS_HZ) -> list[np.ndarray]:
+    """The streaming TG over one knee's strides in time order, as the PRM would feed it: a
+    heel strike at each stride's start, a toe-off at its measured ``foot_off_fraction`` (none
+    where it is not measured) and the stride's cadence, at ``fs_hz`` frames a second (the
+    stride lasts 120 / cadence s). Returns per stride the knee angle (deg) at its
+    ``cycle`` samples. The generator's state carries over from stride to stride, so that what
+    it learns of the user comes from the earlier strides only."""
+    tg = TrajectoryGenerator.from_config(tab, fs_hz, "right", "time", config)
+    out = []
+    for c in strides:
+        n = max(2, int(round(120.0 / c.cadence_steps_per_min * fs_hz)))
+        k_off = (-1 if c.foot_off_fraction is None
+                 else int(np.ceil(c.foot_off_fraction * n)))
+        ang = np.empty(n)
+        for k in range(n):
+            ang[k] = tg.step(Portion.CTW, k == 0, c.cadence_steps_per_min,
+                             toe_off_prosthetic=k == k_off).knee_angle_deg
+        out.append(np.asarray(np.interp(c.cycle, np.arange(n) / n, ang), dtype=np.float64))
+    return out
+
+
 def _gaitlab_folds(pool: list[TrainingCycle], recipe: Recipe) -> list[Fold]:
     out = []
     for subj in dict.fromkeys(subject_of(c.label) for c in pool):
         train = [c for c in pool if subject_of(c.label) != subj]
         tab = CompiledTable(recipe_table(train, recipe))
+        cfg = user_timing_config(train)
+        held = [h for h in pool if subject_of(h.label) == subj]
+        user: dict[str, np.ndarray] = {}
+        for knee in dict.fromkeys(_knee_of(h.label) for h in held):
+            strides = [h for h in held if _knee_of(h.label) == knee]  # in time order
+            user.update(zip((h.label for h in strides),
+                            stream_user_timed(tab, strides, cfg), strict=True))
         learned: dict[str, dict[str, float]] = {}
-        for h in pool:
-            if subject_of(h.label) != subj:
-                continue
+        for h in held:
             knee = _knee_of(h.label)
-            f = _fold(GAITLAB, h, tab, train, learned.get(knee))
+            f = _fold(GAITLAB, h, tab, train, learned.get(knee), {USER_TIMED: user[h.label]})
             # the knee's first stride: every method learns its offset there (not scored)
             learned.setdefault(knee, {k: -b for k, b in f.angle_bias.items()})
             out.append(f)
@@ -545,6 +606,82 @@ def paired_comparison(folds: list[Fold]) -> list[Paired]:
     return out
 
 
+@dataclass(frozen=True)
+class MethodScore:
+    """One method over a protocol's held-out curves (angle, deg; swing-peak time, ms)."""
+
+    method: str
+    n: int
+    rmse_mean_deg: float
+    rmse_worst_deg: float
+    offset_mean_deg: float
+    """Mean over the curves of |the method's mean error| (its offset)."""
+    shape_mean_deg: float
+    """Mean over the curves of the RMSE left after removing that offset (RMSE^2 = offset^2 +
+    shape^2 per curve)."""
+    swing_peak_deg: float
+    swing_peak_ms: float
+    stance_peak_deg: float
+    worst_subject: str
+    worst_subject_rmse_deg: float
+    """The subject whose curves' mean RMSE is the largest, and that mean."""
+
+
+def method_scores(folds: list[Fold], protocol: str = GAITLAB,
+                  methods: tuple[str, ...] = USER_METHODS) -> list[MethodScore]:
+    """Per method (that every curve of ``protocol`` has): RMSE, offset and shape, landmark
+    errors (mean absolute) and the worst subject."""
+    fs = [f for f in folds if f.protocol == protocol]
+    out = []
+    for m in methods:
+        if not fs or any(m not in f.angle for f in fs):
+            continue
+        rm = np.array([f.angle[m] for f in fs])
+        per_subj: dict[str, list[float]] = {}
+        for f in fs:
+            per_subj.setdefault(f.subject, []).append(f.angle[m])
+        worst = max(per_subj, key=lambda s: float(np.mean(per_subj[s])))
+
+        def lm(key: str, name: str = m) -> float:
+            v = np.array([f.landmarks[name][key] for f in fs])
+            v = v[np.isfinite(v)]
+            return float(np.mean(np.abs(v))) if v.size else float("nan")
+
+        out.append(MethodScore(m, len(fs), float(np.mean(rm)), float(np.max(rm)),
+                               float(np.mean([abs(f.angle_bias[m]) for f in fs])),
+                               float(np.mean([f.angle_shape[m] for f in fs])),
+                               lm("swing_peak_deg"), lm("swing_peak_ms"), lm("stance_peak_deg"),
+                               worst, float(np.mean(per_subj[worst]))))
+    return out
+
+
+def paired_methods(folds: list[Fold], method: str, baseline: str, quantity: str = "angle",
+                   protocol: str = GAITLAB) -> Paired:
+    """``method`` against ``baseline`` over ``protocol``'s curves: per-curve RMSE differences
+    (``quantity``: 'angle' or 'angle_shape'), their mean and the exact sign-flip test."""
+    fs = [f for f in folds if f.protocol == protocol]
+    d = np.array([getattr(f, quantity)[method] - getattr(f, quantity)[baseline] for f in fs])
+    d = d[np.isfinite(d)]
+    d[np.abs(d) < PAIRED_TIE] = 0.0
+    return Paired(protocol, quantity, baseline, int(d.size),
+                  float(d.mean()) if d.size else float("nan"), int(np.count_nonzero(d < 0)),
+                  sign_flip_p(d))
+
+
+def user_timing_bar(folds: list[Fold]) -> dict[str, float]:
+    """Issue 24's bar for the user-timed TG on the gait-lab LOSO protocol (fixed before
+    measuring): mean RMSE below the mean curve's, paired test p < ``PAIRED_ALPHA``, mean
+    swing-peak timing error <= ``SWING_TIMING_BAR_MS``. 1.0 = met, 0.0 = not, per part."""
+    sc = {s.method: s for s in method_scores(folds)}
+    pr = paired_methods(folds, USER_TIMED, "mean curve")
+    below = sc[USER_TIMED].rmse_mean_deg < sc["mean curve"].rmse_mean_deg
+    sig = bool(np.isfinite(pr.p_value) and pr.p_value < PAIRED_ALPHA and pr.mean_difference < 0)
+    timing = sc[USER_TIMED].swing_peak_ms <= SWING_TIMING_BAR_MS
+    return {"rmse_below_mean_curve": float(below), "paired_p_below_alpha": float(sig),
+            "swing_timing_within_bar": float(timing), "met": float(below and sig and timing),
+            "p_value": pr.p_value}
+
+
 def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
     """Every TG protocol on ``data_dir`` (see the module docstring)."""
     from kneectl.resources import default_table_path
@@ -590,6 +727,9 @@ def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
             res.summary[f"modelled_{q}_{m}_mean"] = mean
             res.summary[f"modelled_{q}_{m}_worst"] = worst
     res.summary["modelled_curves"] = float(len(res.modelled))
+    if any(f.protocol == GAITLAB for f in folds):
+        for k, v in user_timing_bar(folds).items():
+            res.summary[f"gaitlab_user_timing_{k}"] = v
     return res
 
 
@@ -629,7 +769,8 @@ def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, floa
 
 
 
-__all__ = ["ANGLE_TARGET_DEG", "MOMENT_TARGET", "UNSEEN_ANGLE_TARGET_DEG", "Fold",
-           "ModelledCheck", "Recipe", "TGResults", "UnseenCycle",
-           "inverse_dynamics_check", "predict_cycle", "protocol_summary", "recipe_table",
-           "tg_results"]
+__all__ = ["ANGLE_TARGET_DEG", "MOMENT_TARGET", "UNSEEN_ANGLE_TARGET_DEG", "USER_TIMED",
+           "Fold", "MethodScore", "ModelledCheck", "Recipe", "TGResults", "UnseenCycle",
+           "inverse_dynamics_check", "method_scores", "paired_methods", "predict_cycle",
+           "protocol_summary", "recipe_table", "stream_user_timed", "tg_results",
+           "user_timing_bar", "user_timing_config"]

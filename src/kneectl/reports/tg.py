@@ -20,11 +20,16 @@ from kneectl.evaluation.tg import (
     SWING_WINDOW,
     UNSEEN_ANGLE_AIM_DEG,
     UNSEEN_ANGLE_TARGET_DEG,
+    USER_TIMED,
+    USER_TIMING_FS_HZ,
     TGResults,
     landmark_summary,
+    method_scores,
     paired_comparison,
+    paired_methods,
     protocol_summary,
     tg_results,
+    user_timing_bar,
 )
 from kneectl.trajectory.table import flag_names
 
@@ -75,6 +80,60 @@ def _landmark_lines(res: TGResults) -> list[str]:
         lines += ["", f"- gait-lab leave-one-subject-out: the TG's mean swing-peak timing error "
                   f"{_f(t, '.0f')} ms against the bar of {SWING_TIMING_BAR_MS:g} ms: "
                   + ("met" if np.isfinite(t) and t <= SWING_TIMING_BAR_MS else "**not met**")]
+    return lines
+
+
+def _user_timing_lines(res: TGResults) -> list[str]:
+    """Issue 24: the user-timed TG beside the shipped TG and the baselines (gait-lab LOSO)."""
+    scores = method_scores(res.folds)
+    if not any(sc.method == USER_TIMED for sc in scores):
+        return []
+    lines = ["", "### Timing from the user (issue 24), gait-lab leave-one-subject-out", "",
+             f"'{USER_TIMED}': the same fold's table with `[timing] mode = \"user_split\"` "
+             "(`tg.toml`; off by default): the streaming TG run over each held-out knee's "
+             "strides in time order at "
+             f"{USER_TIMING_FS_HZ:g} Hz, fed a heel strike at each stride's start, the file's "
+             "toe-off and the cadence. The table's stance is played over the stance share "
+             "learned from that knee's earlier strides (its first stride on the table's "
+             "clock), its swing over the time left of the stride after the measured toe-off "
+             "(piecewise-linear landmark registration, Helwig et al. 2011); the table's toe-off "
+             "is the training cycles' mean toe-off fraction. The shipped TG and the baselines "
+             "are placed by the cycle fraction between the file's own foot strikes (they know "
+             "where the stride ends; the streamed TG knows only the cadence). Per curve "
+             "RMSE^2 = offset^2 + shape^2 (offset: |mean error|; shape: the RMSE left once it "
+             "is removed); landmarks as above (mean absolute error); worst subject: the one "
+             "whose curves' mean RMSE is the largest. Bar (issue 24, fixed before measuring): "
+             "RMSE below the mean curve's with the paired test's p < "
+             f"{PAIRED_ALPHA:g}, and mean swing-peak timing error <= {SWING_TIMING_BAR_MS:g} "
+             "ms.", "",
+             "| method | curves | RMSE mean (worst) | offset | shape | swing peak (deg) | "
+             "swing peak time (ms) | stance-flexion peak (deg) | worst subject (mean RMSE) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for sc in scores:
+        lines.append(f"| {sc.method} | {sc.n} | {sc.rmse_mean_deg:.2f} "
+                     f"({sc.rmse_worst_deg:.2f}) | {sc.offset_mean_deg:.2f} | "
+                     f"{sc.shape_mean_deg:.2f} | {_f(sc.swing_peak_deg, '.1f')} | "
+                     f"{_f(sc.swing_peak_ms, '.0f')} | {_f(sc.stance_peak_deg, '.1f')} | "
+                     f"{sc.worst_subject} ({sc.worst_subject_rmse_deg:.2f}) |")
+    lines += ["", f"Paired ({USER_TIMED} minus the other; negative: {USER_TIMED} better; exact "
+              "sign-flip test as above):", "",
+              "| against | quantity | curves | mean difference | better on | p | verdict |",
+              "|---|---|---|---|---|---|---|"]
+    for base in ("mean curve", "nearest curve", "TG"):
+        for q, qn in (("angle", "angle"), ("angle_shape", "angle, own offset removed")):
+            pr = paired_methods(res.folds, USER_TIMED, base, q)
+            verdict = pr.verdict.replace("TG", USER_TIMED)
+            lines.append(f"| {base} | {qn} | {pr.n} | {pr.mean_difference:+.2f} | "
+                         f"{pr.tg_better} of {pr.n} | {_f(pr.p_value, '.3f')} | {verdict} |")
+    bar = user_timing_bar(res.folds)
+    parts = [("RMSE below the mean curve's", bar["rmse_below_mean_curve"]),
+             (f"paired test p < {PAIRED_ALPHA:g} (p = {_f(bar['p_value'], '.3f')})",
+              bar["paired_p_below_alpha"]),
+             (f"mean swing-peak timing error <= {SWING_TIMING_BAR_MS:g} ms",
+              bar["swing_timing_within_bar"])]
+    lines += ["", f"- issue 24's bar for {USER_TIMED}: "
+              + "; ".join(f"{name} {'yes' if ok else '**no**'}" for name, ok in parts)
+              + ": " + ("**met**" if bar["met"] else "**not met**")]
     return lines
 
 
@@ -144,6 +203,7 @@ def render_tg(res: TGResults) -> list[str]:
     lines += ["", "- over the " + str(sum(verdicts.values())) + " comparisons: "
               + ", ".join(f"{k} {v}" for k, v in sorted(verdicts.items()))]
     lines += _landmark_lines(res)
+    lines += _user_timing_lines(res)
     if res.speed_fits:
         lines += ["", "Cadence model chosen by each outer-fold table's inner cross-validation "
                   "(level walking; one portion with a single training curve keeps it: "

@@ -83,6 +83,9 @@ class TrainingCycle:
     knee_angle_deg: FloatArray
     knee_moment_nm_per_kg: FloatArray | None  # None: no valid moment for this cycle
     pressures: FloatArray | None = None   # (n, 4) or None
+    foot_off_fraction: float | None = None
+    """Where this foot's toe-off falls in the cycle (0..1; None: not measured): the user's
+    stance/swing split, which the evaluation's ``user_split`` TG reads as the PRM would."""
 
 
 def terminal_stance_extension_deg(cycles: Sequence[TrainingCycle]) -> float:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, model_validator
 
@@ -75,8 +76,36 @@ class SpeedFitConfig(StrictModel):
         return self
 
 
+class TimingConfig(StrictModel):
+    """Where the phase clock takes its stance/swing split from (see
+    :mod:`kneectl.trajectory.generator`, "Timing from the user", and docs/trajectory.md)."""
+
+    mode: Literal["table", "user_split"] = "table"
+    """``table``: the cycle fraction is the time since the heel strike over the stride time at
+    the cadence (the shipped behaviour). ``user_split``: the table's stance (up to the gate's
+    ``stance_fraction``) is stretched over this user's measured stance and the table's swing
+    over the time left of the stride after this step's measured toe-off (piecewise-linear
+    landmark registration, Helwig et al. 2011)."""
+    stance_share_min: float = Field(default=0.5, gt=0.0, lt=1.0)
+    """Least stance share of the stride (stance s / stride s) believed of a measurement:
+    level walking lies in 0.55-0.68 (Perry & Burnfield 2010); a shorter one is an event lost."""
+    stance_share_max: float = Field(default=0.72, gt=0.0, lt=1.0)
+    """Largest believed stance share; it also bounds how fast the swing may be played (the
+    swing lasts at least 1 - this of the stride)."""
+    max_stance_share_change_per_stride: float = Field(default=0.03, gt=0.0, le=0.2)
+    """Largest change of the learned stance share per stride (the adaptation's rate bound):
+    one odd step (a stumble, a turn) moves the next stance by at most this."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> TimingConfig:
+        if not self.stance_share_min < self.stance_share_max:
+            raise ValueError("need stance_share_min < stance_share_max")
+        return self
+
+
 class TGConfig(StrictModel):
     gate: GateConfig = GateConfig()
+    timing: TimingConfig = TimingConfig()
     knee: KneeZeroConfig = KneeZeroConfig()
     build: SpeedFitConfig = SpeedFitConfig()
 

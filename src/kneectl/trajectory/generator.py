@@ -72,7 +72,38 @@ A TG that ran on the clock into pre-swing or swing while the foot still carries 
 would command knee flexion under load: on the simulated walking leg the knee then buckles
 (13 of the 15 gaitpdb recordings before the gate).
 
+**Timing from the user** (``[timing] mode = "user_split"`` in ``tg.toml``; off by default,
+``"table"``): the clock above plays the table's stance (0 to ``stance_fraction``, the table's
+toe-off) and its swing in the table's proportions of a stride. A user whose stance takes 0.57 of
+the stride (the biomechZoo children) or 0.62 (BMClab) then meets the table's swing early or
+late. In ``user_split`` the clock is warped piecewise-linearly between the two gait events the
+PRM measures, as gait curves are registered between their landmarks (Helwig et al. 2011):
+
+* in stance, the table's stance is played over this user's **learned stance share** (stance
+  s / stride s from the previous strides' heel strikes and toe-offs, times the stride time at
+  the cadence), held just before the table's toe-off until this step's toe-off is seen (flag
+  ``stance_held``); before any measured stride, on the table's clock;
+* at the measured toe-off (the gate's accepted toe-off with contacts, else the
+  ``toe_off_prosthetic`` event) the fraction goes to the table's toe-off (``stance_fraction``;
+  forward only), and the table's swing is played over the time left of the stride at this
+  cadence, so that the swing peak's time follows this user's toe-off and cadence;
+* the learned share moves by at most ``max_stance_share_change_per_stride`` per stride, and
+  only measurements within ``stance_share_range`` are believed (a lost event makes a stride of
+  two steps); the swing is given at least ``1 - stance_share_range[1]`` of the stride.
+
+The state is three numbers (the share, this stride's toe-off frame and the fraction the swing
+started from); each frame costs O(1).
+
 The batch form :func:`generate_batch` loops over :meth:`TrajectoryGenerator.step`.
+
+References
+----------
+.. [1] Bédard S, Roy P-O. Actuated leg prosthesis for above-knee amputees. US patent
+   7,314,490 (FIG. 18-21, the time-dependent equations).
+.. [2] Helwig NE, Hong S, Hsiao-Wecksler ET, Polk JD. Methods to temporally align gait cycle
+   data. J Biomech 44 (2011) 561-566 (piecewise-linear landmark registration).
+.. [3] Perry J, Burnfield JM. Gait Analysis: Normal and Pathological Function, 2nd ed. (2010):
+   stance about 60 % and swing 40 % of the stride at free speed.
 """
 
 from __future__ import annotations
@@ -157,6 +188,13 @@ class TrajectoryGenerator:
     first_step_off_load : float
         Before any heel strike, with the PRM's contact still on, a foot whose load (standing
         totals) is at most this has left (a first step from standing).
+    timing_mode : {"table", "user_split"}
+        ``table``: the shipped clock; ``user_split``: the table's stance and swing warped to
+        this user's measured split (see the module docstring).
+    stance_share_range : (float, float)
+        Believed stance shares of a stride (stance s / stride s), ``user_split`` only.
+    max_stance_share_change_per_stride : float
+        Largest change of the learned stance share per stride, ``user_split`` only.
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
@@ -165,21 +203,24 @@ class TrajectoryGenerator:
                  "landing_load", "_cadence_ref", "toe_off_load", "min_stance_frames",
                  "hold_frames", "_load_run", "_took_load", "toe_off_thigh_rate", "_prev_thigh",
                  "thigh_window_frames", "_off_frames", "_first_swing", "_default_cadence",
-                 "first_step_off_load", "_unloaded_frames")
+                 "first_step_off_load", "_unloaded_frames", "user_split", "share_range",
+                 "share_step", "_share", "_off_at", "_f_off")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
                     prosthetic_side: str = "right", mode: str = "time",
                     config: TGConfig | None = None) -> TrajectoryGenerator:
-        """A TG with the gate of ``config`` (default: the packaged ``tg.toml``)."""
-        g = (config or load_tg_config()).gate
+        """A TG with the gate and timing of ``config`` (default: the packaged ``tg.toml``)."""
+        cfg = config or load_tg_config()
+        g, tm = cfg.gate, cfg.timing
         return cls(table, sampling_rate_hz, prosthetic_side, mode, g.stance_fraction,
                    g.terminal_stance_fraction,
                    (g.cadence_min_steps_per_min, g.cadence_max_steps_per_min),
                    g.landing_fraction, g.max_cadence_change_per_step, g.landing_load,
                    g.toe_off_load, g.min_stance_s, g.landing_hold_s,
                    g.toe_off_thigh_rate_rad_s, g.toe_off_thigh_window_s,
-                   g.first_step_off_load)
+                   g.first_step_off_load, tm.mode, (tm.stance_share_min, tm.stance_share_max),
+                   tm.max_stance_share_change_per_stride)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
@@ -190,7 +231,9 @@ class TrajectoryGenerator:
                  min_stance_s: float = 0.25, landing_hold_s: float = 0.05,
                  toe_off_thigh_rate_rad_s: float = 0.3,
                  toe_off_thigh_window_s: float = 0.1,
-                 first_step_off_load: float = 0.05) -> None:
+                 first_step_off_load: float = 0.05, timing_mode: str = "table",
+                 stance_share_range: tuple[float, float] = (0.5, 0.72),
+                 max_stance_share_change_per_stride: float = 0.03) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
@@ -228,6 +271,17 @@ class TrajectoryGenerator:
             raise ValueError(f"first_step_off_load must be in (0, toe_off_load], got "
                              f"{first_step_off_load}")
         self.first_step_off_load = float(first_step_off_load)
+        if timing_mode not in ("table", "user_split"):
+            raise ValueError(f"timing_mode must be 'table' or 'user_split', got '{timing_mode}'")
+        self.user_split = timing_mode == "user_split"
+        lo_s, hi_s = float(stance_share_range[0]), float(stance_share_range[1])
+        if not 0.0 < lo_s < hi_s < 1.0:
+            raise ValueError(f"stance_share_range must satisfy 0 < min < max < 1, got "
+                             f"{stance_share_range}")
+        self.share_range = (lo_s, hi_s)
+        if not max_stance_share_change_per_stride > 0.0:
+            raise ValueError("max_stance_share_change_per_stride must be > 0")
+        self.share_step = float(max_stance_share_change_per_stride)
         self.cadence_range = (float(cadence_range_steps_per_min[0]),
                               float(cadence_range_steps_per_min[1]))
         self.table = table
@@ -257,6 +311,34 @@ class TrajectoryGenerator:
         self._off_frames = 0  # frames since the prosthetic foot's contact ended
         self._first_swing = False  # in a first swing from standing (before any strike)
         self._unloaded_frames = -1  # frames since the load fell to first_step_off_load
+        self._share = math.nan  # user_split: learned stance share of a stride (NaN: none yet)
+        self._off_at = -1  # user_split: this stride's toe-off frame (-1: still in stance)
+        self._f_off = 0.0  # user_split: the cycle fraction the swing started from
+
+    def _learn_share(self) -> None:
+        """At an accepted heel strike (before the count restarts): this stride's stance share,
+        believed within ``share_range``, moves the learned one by at most ``share_step``."""
+        if self._off_at <= 0 or self._since < 0 or self._first_swing:
+            return  # no toe-off measured in a whole stride (or a first step from standing)
+        share = self._off_at / (self._since + 1)  # the stride: frames from strike to strike
+        if not self.share_range[0] <= share <= self.share_range[1]:
+            return
+        old = self._share
+        if old != old:
+            self._share = share  # the first measured stride: no earlier belief of this user
+        else:
+            d = share - old
+            step = self.share_step
+            self._share = old + (step if d > step else -step if d < -step else d)
+
+    def _user_rate(self, stride_frames: float) -> float:
+        """user_split: the cycle fraction's increment per frame (see the module docstring)."""
+        if self._off_at < 0:  # stance: the table's stance over the user's
+            sh = self._share
+            return 1.0 / stride_frames if sh != sh else self.stance / (sh * stride_frames)
+        left = stride_frames - self._off_at  # the swing: over what is left of the stride
+        least = (1.0 - self.share_range[1]) * stride_frames
+        return (1.0 - self._f_off) / (left if left > least else least)
 
     def _count_load(self, load: float) -> None:
         """A loaded-foot sample: the run of samples at or above ``landing_load``; a stance
@@ -273,12 +355,15 @@ class TrajectoryGenerator:
              pressures: tuple[float, float, float, float] | None = None,
              contact: tuple[bool, bool] | None = None,
              load_prosthetic: float | None = None,
-             thigh_rate_rad_s: float = math.nan) -> TGOutput:
+             thigh_rate_rad_s: float = math.nan,
+             toe_off_prosthetic: bool = False) -> TGOutput:
         """One frame. ``contact`` (the PRM's contacts: prosthetic foot, other foot) switches
         the contact gate on for this frame; ``load_prosthetic`` (the prosthetic foot's load,
         any unit, e.g. its heel + MP normalized pressures) paces pre-swing;
         ``thigh_rate_rad_s`` (a thigh gyro, forward positive; NaN: none) lets the swing start
-        only with the thigh swinging (see the module docstring)."""
+        only with the thigh swinging (see the module docstring); ``toe_off_prosthetic`` (the
+        PRM's toe-off of the prosthetic foot) is read by ``user_split`` without contacts only
+        (with contacts the gate's accepted toe-off is the event)."""
         flags = 0
         cad = cadence_steps_per_min
         if cad == cad:
@@ -355,11 +440,16 @@ class TrajectoryGenerator:
                 self._since = 0
                 self._frac = self.stance
                 self._swing = self._loaded = self._first_swing = True
+                self._off_at = 0
+                self._f_off = self.stance
                 self._load_run = 0
                 self._took_load = False
                 started = True
                 flags |= SWING_FROM_STANDING
         if heel_strike_prosthetic:
+            if self.user_split:
+                self._learn_share()
+                self._off_at = -1
             if cad == cad:
                 self._cadence_ref = cad
             self._since = 0
@@ -383,11 +473,28 @@ class TrajectoryGenerator:
                 flags |= SWING_FROM_STANDING
             else:
                 stride_frames = math.inf
-            if contact is None:
+            user = self.user_split and stride_frames < math.inf
+            rate = self._user_rate(stride_frames) if user else 1.0 / stride_frames
+            if contact is None and not user:
                 frac = self._since / stride_frames
+            elif contact is None:
+                # user_split without contacts: the PRM's toe-off event ends the stance
+                frac = self._frac + (rate if self._since > 0 else 0.0)
+                if self._off_at < 0 and toe_off_prosthetic and self._since > 0:
+                    self._off_at = self._since
+                    # the swing starts at the table's toe-off, or where the clock already is
+                    # (forward only: a knee does not go back into stance)
+                    frac = self._frac if self._frac > self.stance else self.stance
+                    self._f_off = frac
+                elif self._off_at < 0 and self._share == self._share \
+                        and frac > self.stance - 1e-9:
+                    # a measured user's stance lasts until the toe-off: wait before the swing
+                    frac = self.stance - 1e-9
+                    flags |= STANCE_HELD
+                self._frac = frac
             else:
                 # contact gate: the clock moves the fraction, the feet decide the sub-phase
-                frac = self._frac + (1.0 / stride_frames if self._since > 0 else 0.0)
+                frac = self._frac + (rate if self._since > 0 else 0.0)
                 own, other = contact
                 if not self._swing and own:
                     self._loaded = True
@@ -425,6 +532,9 @@ class TrajectoryGenerator:
                     if frac < self.stance:
                         frac = self.stance
                         flags |= SWING_EARLY
+                    if self._off_at < 0:
+                        self._off_at = self._since
+                        self._f_off = frac
                 elif not self._swing:
                     # the contact is gone but no toe-off was accepted (the foot still loaded,
                     # the stance too short, or never loaded: a strike found in the noise of a
@@ -465,10 +575,13 @@ def generate_batch(table: CompiledTable, sampling_rate_hz: float, portion: np.nd
                    contact: np.ndarray | None = None,
                    load_prosthetic: np.ndarray | None = None,
                    config: TGConfig | None = None,
-                   thigh_rate_rad_s: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                   thigh_rate_rad_s: np.ndarray | None = None,
+                   toe_off_prosthetic: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The TG over whole arrays (a loop over :meth:`TrajectoryGenerator.step`); ``contact``
     (n, 2): prosthetic foot, other foot; ``load_prosthetic`` (n,); ``thigh_rate_rad_s`` (n,)
-    the thigh gyro (rad/s). Gate from ``config`` (default: the packaged ``tg.toml``)."""
+    the thigh gyro (rad/s); ``toe_off_prosthetic`` (n,) the PRM's toe-off events (read by
+    ``[timing] mode = "user_split"`` without contacts). Gate and timing from ``config``
+    (default: the packaged ``tg.toml``)."""
     tg = TrajectoryGenerator.from_config(table, sampling_rate_hz, prosthetic_side, mode, config)
     n = portion.shape[0]
     out: dict[str, np.ndarray] = {
@@ -482,11 +595,13 @@ def generate_batch(table: CompiledTable, sampling_rate_hz: float, portion: np.nd
     ct = contact.tolist() if contact is not None else None
     ld = load_prosthetic.tolist() if load_prosthetic is not None else None
     th = thigh_rate_rad_s.tolist() if thigh_rate_rad_s is not None else None
+    to = toe_off_prosthetic.tolist() if toe_off_prosthetic is not None else None
     nan = math.nan
     for k in range(n):
         o = tg.step(por[k], hs[k], cad[k], None if pr is None else pr[k],
                     None if ct is None else (bool(ct[k][0]), bool(ct[k][1])),
-                    None if ld is None else float(ld[k]), nan if th is None else float(th[k]))
+                    None if ld is None else float(ld[k]), nan if th is None else float(th[k]),
+                    False if to is None else bool(to[k]))
         out["knee_angle_deg"][k] = o.knee_angle_deg
         out["knee_moment_nm_per_kg"][k] = o.knee_moment_nm_per_kg
         out["phase"][k] = o.phase

@@ -1,0 +1,214 @@
+"""Timing from the user (issue 24): the TG's ``[timing] mode = "user_split"``, off by default,
+its streaming step and batch face, and its leave-one-subject-out scores on ../shared/data."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kneectl.errors import ConfigError
+from kneectl.recognition.portion import Portion
+from kneectl.trajectory.build import build_table
+from kneectl.trajectory.config import TGConfig, TimingConfig, load_tg_config
+from kneectl.trajectory.generator import TrajectoryGenerator, generate_batch
+from kneectl.trajectory.table import PHASE_OVERRUN, STANCE_HELD, CompiledTable
+
+from .test_trajectory import SRC, synthetic
+
+FS_HZ = 100.0
+CADENCE = 100.0  # steps/min: a stride of 1.2 s, 120 frames
+STRIDE = 120
+
+
+@pytest.fixture
+def table() -> CompiledTable:
+    return CompiledTable(build_table([synthetic(90.0, 50.0), synthetic(120.0, 60.0)], [SRC]))
+
+
+def user_split(**kw: float) -> TGConfig:
+    return TGConfig(timing=TimingConfig(mode="user_split", **kw))
+
+
+def strides(shares: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Heel strikes, toe-offs and cadence of consecutive strides with these stance shares."""
+    hs, to = [], []
+    for sh in shares:
+        h = np.zeros(STRIDE, dtype=bool)
+        t = np.zeros(STRIDE, dtype=bool)
+        h[0] = True
+        t[int(round(sh * STRIDE))] = True
+        hs.append(h)
+        to.append(t)
+    n = STRIDE * len(shares)
+    return np.concatenate(hs), np.concatenate(to), np.full(n, CADENCE)
+
+
+def test_default_timing_is_the_table_and_the_toml_says_so() -> None:
+    cfg = load_tg_config()
+    assert cfg.timing.mode == "table"
+    assert TGConfig().timing.mode == "table"
+
+
+def test_bad_timing_field_names_file_and_field(tmp_path: Path) -> None:
+    p = tmp_path / "tg.toml"
+    p.write_text('[timing]\nmode = "phase_variable"\n')
+    with pytest.raises(ConfigError, match=r"tg\.toml: field 'timing\.mode'"):
+        load_tg_config(p)
+    p.write_text("[timing]\nstance_share_min = 0.7\nstance_share_max = 0.6\n")
+    with pytest.raises(ConfigError, match="stance_share_min < stance_share_max"):
+        load_tg_config(p)
+
+
+def test_table_mode_ignores_toe_offs(table: CompiledTable) -> None:
+    """The default behaviour does not change: toe-off events are not read by 'table'."""
+    hs, to, cad = strides([0.66, 0.66, 0.66])
+    por = np.full(hs.size, int(Portion.CTW))
+    a = generate_batch(table, FS_HZ, por, hs, cad, config=TGConfig())
+    b = generate_batch(table, FS_HZ, por, hs, cad, config=TGConfig(), toe_off_prosthetic=to)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_batch_is_the_step_loop_exactly(table: CompiledTable) -> None:
+    hs, to, cad = strides([0.62, 0.66, 0.55, 0.7])
+    por = np.full(hs.size, int(Portion.CTW))
+    cfg = user_split()
+    out = generate_batch(table, FS_HZ, por, hs, cad, config=cfg, toe_off_prosthetic=to)
+    tg = TrajectoryGenerator.from_config(table, FS_HZ, config=cfg)
+    for k in range(hs.size):
+        o = tg.step(Portion.CTW, bool(hs[k]), float(cad[k]), toe_off_prosthetic=bool(to[k]))
+        assert out["knee_angle_deg"][k] == o.knee_angle_deg
+        assert out["cycle_fraction"][k] == o.cycle_fraction
+        assert out["flags"][k] == o.flags
+
+
+def test_swing_starts_at_the_users_toe_off_and_fills_the_stride(table: CompiledTable) -> None:
+    """A user whose stance takes 0.66 of the stride (the table's 0.6): from the second stride
+    on the table's stance lasts until the toe-off and its swing ends with the stride."""
+    hs, to, cad = strides([0.66, 0.66, 0.66])
+    por = np.full(hs.size, int(Portion.CTW))
+    user = generate_batch(table, FS_HZ, por, hs, cad, config=user_split(),
+                          toe_off_prosthetic=to)
+    shipped = generate_batch(table, FS_HZ, por, hs, cad, config=TGConfig())
+    k_off = int(round(0.66 * STRIDE))
+    for s in (1, 2):
+        f = user["cycle_fraction"][s * STRIDE: (s + 1) * STRIDE]
+        # the stance plays the table's 0-0.6 over the user's 0-0.66 (no swing before toe-off)
+        assert f[k_off - 1] < 0.6 <= f[k_off]
+        assert f[k_off - 1] > 0.58
+        assert f[k_off] == pytest.approx(0.6)
+        # and the swing the table's 0.6-1 over what is left: it ends with the stride
+        assert f[-1] == pytest.approx(1.0 - 0.4 / (STRIDE - k_off), abs=1e-9)
+        assert not user["flags"][s * STRIDE: (s + 1) * STRIDE].any() & PHASE_OVERRUN
+    # the table's clock reaches the table's toe-off 0.06 of a stride before the user's
+    g = shipped["cycle_fraction"][STRIDE: 2 * STRIDE]
+    assert g[k_off - 1] > 0.6
+
+
+def test_stance_waits_for_the_toe_off(table: CompiledTable) -> None:
+    """A learned user whose toe-off comes late in this stride: the stance is held before the
+    table's swing (flag stance_held), as a gate would."""
+    hs, to, cad = strides([0.6, 0.6])
+    to[STRIDE + int(0.6 * STRIDE)] = False
+    late = STRIDE + int(0.7 * STRIDE)
+    to[late] = True
+    por = np.full(hs.size, int(Portion.CTW))
+    out = generate_batch(table, FS_HZ, por, hs, cad, config=user_split(),
+                         toe_off_prosthetic=to)
+    f = out["cycle_fraction"]
+    held = slice(STRIDE + int(0.61 * STRIDE), late)
+    assert (f[held] < 0.6).all()
+    assert (out["flags"][held] & STANCE_HELD).all()
+    assert f[late] == pytest.approx(0.6)
+
+
+def test_learned_share_is_rate_bounded_and_believes_plausible_strides(
+        table: CompiledTable) -> None:
+    tg = TrajectoryGenerator.from_config(table, FS_HZ, config=user_split(
+        max_stance_share_change_per_stride=0.02))
+    hs, to, cad = strides([0.6, 0.7, 0.7, 0.3, 0.6])
+    shares = []
+    for k in range(hs.size):
+        tg.step(Portion.CTW, bool(hs[k]), CADENCE, toe_off_prosthetic=bool(to[k]))
+        if k % STRIDE == 0:
+            shares.append(tg._share)
+    assert math.isnan(shares[0])  # nothing measured before the first whole stride
+    assert shares[1] == pytest.approx(0.6)  # the first measured stride is taken as it is
+    assert shares[2] == pytest.approx(0.62)  # 0.7 measured: moved by the bound only
+    assert shares[3] == pytest.approx(0.64)
+    assert shares[4] == pytest.approx(0.64)  # 0.3: an event lost, not believed
+
+
+def test_user_split_with_contacts_ends_the_swing_with_the_stride(table: CompiledTable) -> None:
+    """With the contact gate (a foot that leaves at 0.68 of the stride), the table's clock
+    has played 0.32 of its 0.4 swing when the foot lands (the knee still flexed for the
+    landing); the user's split plays all of it over the 0.32 left of the stride."""
+    n = STRIDE * 3
+    k = np.arange(n) % STRIDE
+    own = k < int(0.68 * STRIDE)
+    other = (k < int(0.1 * STRIDE)) | (k >= int(0.5 * STRIDE))
+    hs = k == 0
+    por = np.full(n, int(Portion.CTW))
+    cad = np.full(n, CADENCE)
+    ct = np.stack([own, other], axis=1)
+    shipped = generate_batch(table, FS_HZ, por, hs, cad, contact=ct, config=TGConfig())
+    user = generate_batch(table, FS_HZ, por, hs, cad, contact=ct, config=user_split())
+    last = slice(2 * STRIDE, 3 * STRIDE)
+    end = 3 * STRIDE - 1
+    assert shipped["cycle_fraction"][end] < 0.93
+    assert user["cycle_fraction"][end] > 0.98  # 1 - 0.4 / 39: one frame before the strike
+    assert not (user["flags"][last] & PHASE_OVERRUN).any()
+    assert user["knee_angle_deg"][end] < shipped["knee_angle_deg"][end] - 2.0
+
+
+def test_stream_in_table_mode_is_the_offline_prediction(table: CompiledTable) -> None:
+    """The evaluation's streamed TG with the table's timing places each frame where the
+    offline prediction does (so that only the timing differs between the two TG columns)."""
+    from kneectl.evaluation.tg import predict_cycle, stream_user_timed
+
+    c = synthetic(100.0, 55.0)
+    n = int(round(120.0 / 100.0 * 200.0))
+    grid = np.arange(n) / n
+    c = type(c)(c.label, c.portion, 100.0, grid, np.interp(grid, c.cycle, c.knee_angle_deg),
+                None, None, 0.6)
+    streamed = stream_user_timed(table, [c, c], TGConfig(), 200.0)
+    offline, _, _ = predict_cycle(table, "CTW", 100.0, grid)
+    for s in streamed:
+        np.testing.assert_allclose(s, offline, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def gait_lab_folds() -> list:  # type: ignore[type-arg]
+    from kneectl.datasets.tg_cycles import load_wbds, speed_model
+    from kneectl.evaluation.tg import Recipe, _gaitlab_folds, gait_lab_pool
+
+    from .conftest import SHARED_DATA
+
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"shared data not found at {SHARED_DATA}")
+    wbds = load_wbds(SHARED_DATA)
+    recipe = Recipe(speed_model(SHARED_DATA, "schwartz"), wbds.cadence_steps_per_min,
+                    wbds.leg_length_m)
+    return _gaitlab_folds(gait_lab_pool(SHARED_DATA), recipe)
+
+
+def test_gait_lab_scores_the_user_timed_tg(gait_lab_folds: list) -> None:  # type: ignore[type-arg]
+    """Every gait-lab LOSO curve has the user-timed TG scored beside the others, its RMSE
+    split exactly into offset and shape, and the bar's parts computed from the folds."""
+    from kneectl.evaluation.tg import USER_TIMED, method_scores, user_timing_bar
+
+    assert gait_lab_folds and all(USER_TIMED in f.angle for f in gait_lab_folds)
+    for f in gait_lab_folds:
+        assert f.angle[USER_TIMED] ** 2 == pytest.approx(
+            f.angle_bias[USER_TIMED] ** 2 + f.angle_shape[USER_TIMED] ** 2, rel=1e-9)
+    scores = method_scores(gait_lab_folds)
+    assert [s.method for s in scores] == [USER_TIMED, "TG", "mean curve", "nearest curve"]
+    # the learned timing moves the swing: not the shipped TG's prediction on every curve
+    assert any(abs(f.angle[USER_TIMED] - f.angle["TG"]) > 0.1 for f in gait_lab_folds)
+    bar = user_timing_bar(gait_lab_folds)
+    assert bar["met"] == float(bar["rmse_below_mean_curve"] and bar["paired_p_below_alpha"]
+                               and bar["swing_timing_within_bar"])
+    assert 0.0 < bar["p_value"] <= 1.0
