@@ -11,7 +11,7 @@ import pytest
 
 from kneectl.errors import ConfigError
 from kneectl.recognition.portion import Portion
-from kneectl.trajectory.build import build_table
+from kneectl.trajectory.build import TrainingCycle, build_table
 from kneectl.trajectory.config import TGConfig, TimingConfig, load_tg_config
 from kneectl.trajectory.generator import TrajectoryGenerator, generate_batch
 from kneectl.trajectory.table import PHASE_OVERRUN, STANCE_HELD, CompiledTable
@@ -180,6 +180,60 @@ def test_stream_in_table_mode_is_the_offline_prediction(table: CompiledTable) ->
         np.testing.assert_allclose(s, offline, atol=1e-9)
 
 
+def swing_peaks(out: dict[str, np.ndarray]) -> list[float]:
+    f, a = out["cycle_fraction"], out["knee_angle_deg"]
+    return [float(a[s * STRIDE:(s + 1) * STRIDE][f[s * STRIDE:(s + 1) * STRIDE] >= 0.6].max())
+            for s in range(f.size // STRIDE)]
+
+
+def swing_table() -> CompiledTable:
+    """A table whose swing peak (0.8 of the cycle; toe-off at 0.6) is 45 deg at 90 and 55 deg
+    at 120 steps/min."""
+    cyc = []
+    for cadence, amp in ((90.0, 45.0), (120.0, 55.0)):
+        c = np.linspace(0, 1, 201)
+        ang = np.where(c < 0.6, 10.0 * np.sin(np.pi * c / 0.6) ** 2,
+                       amp * np.sin(np.pi * (c - 0.6) / 0.4) ** 2)
+        cyc.append(TrainingCycle(f"swing{cadence}", "CTW", cadence, c, ang, 0.0 * c, None))
+    return CompiledTable(build_table(cyc, [SRC]))
+
+
+def test_swing_floor_lifts_a_low_swing_peak_at_a_bounded_rate() -> None:
+    """At 100 steps/min the table's swing peak is about 48 deg: with a floor of 55 it rises
+    to 55 by at most the scale's step per stride; stance untouched, no jump at toe-off."""
+    table = swing_table()
+    hs, to, cad = strides([0.6] * 12)
+    por = np.full(hs.size, int(Portion.CTW))
+    off = generate_batch(table, FS_HZ, por, hs, cad, config=TGConfig())
+    cfg = TGConfig(timing=TimingConfig(swing_peak_min_deg=55.0,
+                                       max_swing_gain_change_per_stride=0.02))
+    on = generate_batch(table, FS_HZ, por, hs, cad, config=cfg)
+    p_off, p_on = swing_peaks(off), swing_peaks(on)
+    assert 46.0 < max(p_off) < 51.0
+    # the scale moves at the first heel strike (frame 0) by one step, then one per stride
+    assert all(b >= a - 1e-9 for a, b in zip(p_on, p_on[1:], strict=False))  # monotone
+    assert p_on[0] - p_off[0] < 0.02 * p_off[0] + 0.05
+    assert np.diff(p_on).max() < 0.02 * max(p_off) + 0.05  # bounded: about 1 deg per stride
+    assert p_on[-1] == pytest.approx(55.0, abs=0.5)  # reached within the twelve strides
+    assert p_on[3] < 54.0  # ... but not at once
+    st = off["cycle_fraction"] < 0.6
+    np.testing.assert_array_equal(on["knee_angle_deg"][st], off["knee_angle_deg"][st])
+    assert np.abs(np.diff(on["knee_angle_deg"])).max() <= \
+        np.abs(np.diff(off["knee_angle_deg"])).max() * 1.2 + 1e-9
+
+
+def test_swing_floor_is_off_below_its_cadence() -> None:
+    table = swing_table()
+    hs, to, _ = strides([0.6] * 6)
+    cad = np.full(hs.size, 80.0)
+    por = np.full(hs.size, int(Portion.CTW))
+    cfg = TGConfig(timing=TimingConfig(swing_peak_min_deg=55.0,
+                                       swing_floor_min_cadence_steps_per_min=90.0))
+    a = generate_batch(table, FS_HZ, por, hs, cad, config=cfg)
+    b = generate_batch(table, FS_HZ, por, hs, cad, config=TGConfig())
+    np.testing.assert_array_equal(a["knee_angle_deg"], b["knee_angle_deg"])
+
+
 @pytest.fixture(scope="module")
 def gait_lab_folds() -> list:  # type: ignore[type-arg]
     from kneectl.datasets.tg_cycles import load_wbds, speed_model
@@ -198,14 +252,15 @@ def gait_lab_folds() -> list:  # type: ignore[type-arg]
 def test_gait_lab_scores_the_user_timed_tg(gait_lab_folds: list) -> None:  # type: ignore[type-arg]
     """Every gait-lab LOSO curve has the user-timed TG scored beside the others, its RMSE
     split exactly into offset and shape, and the bar's parts computed from the folds."""
-    from kneectl.evaluation.tg import USER_TIMED, method_scores, user_timing_bar
+    from kneectl.evaluation.tg import USER_FLOOR, USER_TIMED, method_scores, user_timing_bar
 
     assert gait_lab_folds and all(USER_TIMED in f.angle for f in gait_lab_folds)
     for f in gait_lab_folds:
         assert f.angle[USER_TIMED] ** 2 == pytest.approx(
             f.angle_bias[USER_TIMED] ** 2 + f.angle_shape[USER_TIMED] ** 2, rel=1e-9)
     scores = method_scores(gait_lab_folds)
-    assert [s.method for s in scores] == [USER_TIMED, "TG", "mean curve", "nearest curve"]
+    assert [s.method for s in scores] == [USER_TIMED, USER_FLOOR, "TG", "mean curve",
+                                          "nearest curve"]
     # the learned timing moves the swing: not the shipped TG's prediction on every curve
     assert any(abs(f.angle[USER_TIMED] - f.angle["TG"]) > 0.1 for f in gait_lab_folds)
     bar = user_timing_bar(gait_lab_folds)

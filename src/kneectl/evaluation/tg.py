@@ -294,9 +294,12 @@ def gait_lab_pool(data_dir: Path) -> list[TrainingCycle]:
 
 USER_TIMED = "TG, user timing"
 """The TG with ``[timing] mode = "user_split"`` (issue 24), scored on the gait-lab folds."""
+USER_FLOOR = "TG, user timing + swing floor"
+"""The same with the swing-peak floor (``swing_peak_min_deg``) at :data:`SWING_PEAK_FLOOR_DEG`."""
+SWING_PEAK_FLOOR_DEG = 55.0  # issue 24: the swing peak that clears the toe (fixed, not fitted)
 USER_TIMING_FS_HZ = 200.0
 """Frame rate (Hz) at which the evaluation streams the TG over a held-out stride."""
-USER_METHODS = (USER_TIMED, *METHODS)
+USER_METHODS = (USER_TIMED, USER_FLOOR, *METHODS)
 
 
 def user_timing_config(train: list[TrainingCycle],
@@ -345,16 +348,19 @@ def _gaitlab_folds(pool: list[TrainingCycle], recipe: Recipe) -> list[Fold]:
         train = [c for c in pool if subject_of(c.label) != subj]
         tab = CompiledTable(recipe_table(train, recipe))
         cfg = user_timing_config(train)
+        cfg_floor = cfg.model_copy(update={"timing": cfg.timing.model_copy(
+            update={"swing_peak_min_deg": SWING_PEAK_FLOOR_DEG})})
         held = [h for h in pool if subject_of(h.label) == subj]
-        user: dict[str, np.ndarray] = {}
+        user: dict[str, dict[str, np.ndarray]] = {h.label: {} for h in held}
         for knee in dict.fromkeys(_knee_of(h.label) for h in held):
             strides = [h for h in held if _knee_of(h.label) == knee]  # in time order
-            user.update(zip((h.label for h in strides),
-                            stream_user_timed(tab, strides, cfg), strict=True))
+            for name, c in ((USER_TIMED, cfg), (USER_FLOOR, cfg_floor)):
+                for h, a in zip(strides, stream_user_timed(tab, strides, c), strict=True):
+                    user[h.label][name] = a
         learned: dict[str, dict[str, float]] = {}
         for h in held:
             knee = _knee_of(h.label)
-            f = _fold(GAITLAB, h, tab, train, learned.get(knee), {USER_TIMED: user[h.label]})
+            f = _fold(GAITLAB, h, tab, train, learned.get(knee), user[h.label])
             # the knee's first stride: every method learns its offset there (not scored)
             learned.setdefault(knee, {k: -b for k, b in f.angle_bias.items()})
             out.append(f)
@@ -668,15 +674,15 @@ def paired_methods(folds: list[Fold], method: str, baseline: str, quantity: str 
                   sign_flip_p(d))
 
 
-def user_timing_bar(folds: list[Fold]) -> dict[str, float]:
-    """Issue 24's bar for the user-timed TG on the gait-lab LOSO protocol (fixed before
-    measuring): mean RMSE below the mean curve's, paired test p < ``PAIRED_ALPHA``, mean
-    swing-peak timing error <= ``SWING_TIMING_BAR_MS``. 1.0 = met, 0.0 = not, per part."""
+def user_timing_bar(folds: list[Fold], method: str = USER_TIMED) -> dict[str, float]:
+    """Issue 24's bar for ``method`` on the gait-lab LOSO protocol (fixed before measuring):
+    mean RMSE below the mean curve's, paired test p < ``PAIRED_ALPHA``, mean swing-peak timing
+    error <= ``SWING_TIMING_BAR_MS``. 1.0 = met, 0.0 = not, per part."""
     sc = {s.method: s for s in method_scores(folds)}
-    pr = paired_methods(folds, USER_TIMED, "mean curve")
-    below = sc[USER_TIMED].rmse_mean_deg < sc["mean curve"].rmse_mean_deg
+    pr = paired_methods(folds, method, "mean curve")
+    below = sc[method].rmse_mean_deg < sc["mean curve"].rmse_mean_deg
     sig = bool(np.isfinite(pr.p_value) and pr.p_value < PAIRED_ALPHA and pr.mean_difference < 0)
-    timing = sc[USER_TIMED].swing_peak_ms <= SWING_TIMING_BAR_MS
+    timing = sc[method].swing_peak_ms <= SWING_TIMING_BAR_MS
     return {"rmse_below_mean_curve": float(below), "paired_p_below_alpha": float(sig),
             "swing_timing_within_bar": float(timing), "met": float(below and sig and timing),
             "p_value": pr.p_value}
@@ -728,8 +734,9 @@ def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
             res.summary[f"modelled_{q}_{m}_worst"] = worst
     res.summary["modelled_curves"] = float(len(res.modelled))
     if any(f.protocol == GAITLAB for f in folds):
-        for k, v in user_timing_bar(folds).items():
-            res.summary[f"gaitlab_user_timing_{k}"] = v
+        for method, tag in ((USER_TIMED, "user_timing"), (USER_FLOOR, "user_floor")):
+            for k, v in user_timing_bar(folds, method).items():
+                res.summary[f"gaitlab_{tag}_{k}"] = v
     return res
 
 
@@ -769,7 +776,8 @@ def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, floa
 
 
 
-__all__ = ["ANGLE_TARGET_DEG", "MOMENT_TARGET", "UNSEEN_ANGLE_TARGET_DEG", "USER_TIMED",
+__all__ = ["ANGLE_TARGET_DEG", "MOMENT_TARGET", "UNSEEN_ANGLE_TARGET_DEG", "USER_FLOOR",
+           "USER_TIMED",
            "Fold", "MethodScore", "ModelledCheck", "Recipe", "TGResults", "UnseenCycle",
            "inverse_dynamics_check", "method_scores", "paired_methods", "predict_cycle",
            "protocol_summary", "recipe_table", "stream_user_timed", "tg_results",

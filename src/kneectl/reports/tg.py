@@ -16,10 +16,12 @@ from kneectl.evaluation.tg import (
     MOMENT_TARGET,
     PAIRED_ALPHA,
     STANCE_WINDOW,
+    SWING_PEAK_FLOOR_DEG,
     SWING_TIMING_BAR_MS,
     SWING_WINDOW,
     UNSEEN_ANGLE_AIM_DEG,
     UNSEEN_ANGLE_TARGET_DEG,
+    USER_FLOOR,
     USER_TIMED,
     USER_TIMING_FS_HZ,
     TGResults,
@@ -85,9 +87,12 @@ def _landmark_lines(res: TGResults) -> list[str]:
 
 def _user_timing_lines(res: TGResults) -> list[str]:
     """Issue 24: the user-timed TG beside the shipped TG and the baselines (gait-lab LOSO)."""
+    from kneectl.trajectory.config import load_tg_config
+
     scores = method_scores(res.folds)
     if not any(sc.method == USER_TIMED for sc in scores):
         return []
+    tm = load_tg_config().timing  # the evaluation's timing settings (besides the mode)
     lines = ["", "### Timing from the user (issue 24), gait-lab leave-one-subject-out", "",
              f"'{USER_TIMED}': the same fold's table with `[timing] mode = \"user_split\"` "
              "(`tg.toml`; off by default): the streaming TG run over each held-out knee's "
@@ -97,9 +102,15 @@ def _user_timing_lines(res: TGResults) -> list[str]:
              "learned from that knee's earlier strides (its first stride on the table's "
              "clock), its swing over the time left of the stride after the measured toe-off "
              "(piecewise-linear landmark registration, Helwig et al. 2011); the table's toe-off "
-             "is the training cycles' mean toe-off fraction. The shipped TG and the baselines "
-             "are placed by the cycle fraction between the file's own foot strikes (they know "
-             "where the stride ends; the streamed TG knows only the cadence). Per curve "
+             "is the training cycles' mean toe-off fraction. "
+             f"'{USER_FLOOR}': the same with `swing_peak_min_deg = {SWING_PEAK_FLOOR_DEG:g}` "
+             f"(level walking from {tm.swing_floor_min_cadence_steps_per_min:g} steps/min on: "
+             "where the table's swing peak at the cadence is lower, the swing above the toe-off "
+             "angle is scaled up to it, the scale moving by at most "
+             f"{tm.max_swing_gain_change_per_stride:g} per stride from 1). The shipped TG and "
+             "the baselines are placed by the cycle fraction between the file's own foot "
+             "strikes (they know where the stride ends; the streamed TG knows only the "
+             "cadence). Per curve "
              "RMSE^2 = offset^2 + shape^2 (offset: |mean error|; shape: the RMSE left once it "
              "is removed); landmarks as above (mean absolute error); worst subject: the one "
              "whose curves' mean RMSE is the largest. Bar (issue 24, fixed before measuring): "
@@ -115,25 +126,30 @@ def _user_timing_lines(res: TGResults) -> list[str]:
                      f"{sc.shape_mean_deg:.2f} | {_f(sc.swing_peak_deg, '.1f')} | "
                      f"{_f(sc.swing_peak_ms, '.0f')} | {_f(sc.stance_peak_deg, '.1f')} | "
                      f"{sc.worst_subject} ({sc.worst_subject_rmse_deg:.2f}) |")
-    lines += ["", f"Paired ({USER_TIMED} minus the other; negative: {USER_TIMED} better; exact "
+    lines += ["", "Paired (the method minus the other; negative: the method is better; exact "
               "sign-flip test as above):", "",
-              "| against | quantity | curves | mean difference | better on | p | verdict |",
-              "|---|---|---|---|---|---|---|"]
-    for base in ("mean curve", "nearest curve", "TG"):
-        for q, qn in (("angle", "angle"), ("angle_shape", "angle, own offset removed")):
-            pr = paired_methods(res.folds, USER_TIMED, base, q)
-            verdict = pr.verdict.replace("TG", USER_TIMED)
-            lines.append(f"| {base} | {qn} | {pr.n} | {pr.mean_difference:+.2f} | "
-                         f"{pr.tg_better} of {pr.n} | {_f(pr.p_value, '.3f')} | {verdict} |")
-    bar = user_timing_bar(res.folds)
-    parts = [("RMSE below the mean curve's", bar["rmse_below_mean_curve"]),
-             (f"paired test p < {PAIRED_ALPHA:g} (p = {_f(bar['p_value'], '.3f')})",
-              bar["paired_p_below_alpha"]),
-             (f"mean swing-peak timing error <= {SWING_TIMING_BAR_MS:g} ms",
-              bar["swing_timing_within_bar"])]
-    lines += ["", f"- issue 24's bar for {USER_TIMED}: "
-              + "; ".join(f"{name} {'yes' if ok else '**no**'}" for name, ok in parts)
-              + ": " + ("**met**" if bar["met"] else "**not met**")]
+              "| method | against | quantity | curves | mean difference | method better on | p "
+              "| verdict |", "|---|---|---|---|---|---|---|---|"]
+    methods = [m for m in (USER_TIMED, USER_FLOOR) if any(sc.method == m for sc in scores)]
+    for method in methods:
+        for base in ("mean curve", "nearest curve", "TG"):
+            for q, qn in (("angle", "angle"), ("angle_shape", "angle, own offset removed")):
+                pr = paired_methods(res.folds, method, base, q)
+                verdict = pr.verdict.replace("TG", "method")
+                lines.append(f"| {method} | {base} | {qn} | {pr.n} | "
+                             f"{pr.mean_difference:+.2f} | {pr.tg_better} of {pr.n} | "
+                             f"{_f(pr.p_value, '.3f')} | {verdict} |")
+    lines.append("")
+    for method in methods:
+        bar = user_timing_bar(res.folds, method)
+        parts = [("RMSE below the mean curve's", bar["rmse_below_mean_curve"]),
+                 (f"paired test p < {PAIRED_ALPHA:g} (p = {_f(bar['p_value'], '.3f')})",
+                  bar["paired_p_below_alpha"]),
+                 (f"mean swing-peak timing error <= {SWING_TIMING_BAR_MS:g} ms",
+                  bar["swing_timing_within_bar"])]
+        lines.append(f"- issue 24's bar for {method}: "
+                     + "; ".join(f"{name} {'yes' if ok else '**no**'}" for name, ok in parts)
+                     + ": " + ("**met**" if bar["met"] else "**not met**"))
     return lines
 
 

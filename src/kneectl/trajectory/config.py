@@ -95,6 +95,14 @@ class TimingConfig(StrictModel):
     max_stance_share_change_per_stride: float = Field(default=0.03, gt=0.0, le=0.2)
     """Largest change of the learned stance share per stride (the adaptation's rate bound):
     one odd step (a stumble, a turn) moves the next stance by at most this."""
+    swing_peak_min_deg: float | None = Field(default=None, ge=30.0, le=80.0)
+    """Level walking: the least swing peak (deg) the TG commands, for toe clearance (issue 24:
+    55); the table's swing above its toe-off angle is scaled up to reach it. None: off."""
+    swing_floor_min_cadence_steps_per_min: float = Field(default=90.0, gt=0.0)
+    """Below this cadence the floor is off: slow walking's own swing peak is lower (the user's
+    cadence says otherwise)."""
+    max_swing_gain_change_per_stride: float = Field(default=0.05, gt=0.0, le=0.5)
+    """Largest change per stride of the swing's scale factor (1 = the table's swing)."""
 
     @model_validator(mode="after")
     def _ordered(self) -> TimingConfig:

@@ -94,6 +94,16 @@ PRM measures, as gait curves are registered between their landmarks (Helwig et a
 The state is three numbers (the share, this stride's toe-off frame and the fraction the swing
 started from); each frame costs O(1).
 
+**Swing-peak floor** (``[timing] swing_peak_min_deg``, either timing mode; off by default):
+in level walking at cadences from ``swing_floor_min_cadence_steps_per_min`` on, where the
+table's swing peak at the cadence is below the floor (the shipped table's is 49-55 deg below
+110 steps/min; the toe needs about 55 to clear), the swing's flexion above the table's toe-off
+angle is scaled by a factor that reaches the floor - continuous at toe-off and once the knee has
+extended below that angle again. The factor moves by at most
+``max_swing_gain_change_per_stride`` per accepted heel strike (a change the user feels over
+several strides, not within one). The table's peak and toe-off angle per speed bin are found
+once, at construction; per frame it is a multiply.
+
 The batch form :func:`generate_batch` loops over :meth:`TrajectoryGenerator.step`.
 
 References
@@ -108,6 +118,7 @@ References
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import NamedTuple
 
@@ -195,6 +206,12 @@ class TrajectoryGenerator:
         Believed stance shares of a stride (stance s / stride s), ``user_split`` only.
     max_stance_share_change_per_stride : float
         Largest change of the learned stance share per stride, ``user_split`` only.
+    swing_peak_min_deg : float or None
+        Level walking's least swing peak (deg; None: off).
+    swing_floor_min_cadence_steps_per_min : float
+        No floor below this cadence (steps/min).
+    max_swing_gain_change_per_stride : float
+        Largest change of the swing's scale factor per stride.
     """
 
     __slots__ = ("table", "fs", "mode", "ipsi", "contra", "_since", "n_phases", "stance",
@@ -204,7 +221,8 @@ class TrajectoryGenerator:
                  "hold_frames", "_load_run", "_took_load", "toe_off_thigh_rate", "_prev_thigh",
                  "thigh_window_frames", "_off_frames", "_first_swing", "_default_cadence",
                  "first_step_off_load", "_unloaded_frames", "user_split", "share_range",
-                 "share_step", "_share", "_off_at", "_f_off")
+                 "share_step", "_share", "_off_at", "_f_off", "floor_deg", "floor_min_cadence",
+                 "gain_step", "_floor_curve", "_gain", "_floor_ref")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -220,7 +238,9 @@ class TrajectoryGenerator:
                    g.toe_off_load, g.min_stance_s, g.landing_hold_s,
                    g.toe_off_thigh_rate_rad_s, g.toe_off_thigh_window_s,
                    g.first_step_off_load, tm.mode, (tm.stance_share_min, tm.stance_share_max),
-                   tm.max_stance_share_change_per_stride)
+                   tm.max_stance_share_change_per_stride, tm.swing_peak_min_deg,
+                   tm.swing_floor_min_cadence_steps_per_min,
+                   tm.max_swing_gain_change_per_stride)
 
     def __init__(self, table: CompiledTable, sampling_rate_hz: float,
                  prosthetic_side: str = "right", mode: str = "time",
@@ -233,7 +253,10 @@ class TrajectoryGenerator:
                  toe_off_thigh_window_s: float = 0.1,
                  first_step_off_load: float = 0.05, timing_mode: str = "table",
                  stance_share_range: tuple[float, float] = (0.5, 0.72),
-                 max_stance_share_change_per_stride: float = 0.03) -> None:
+                 max_stance_share_change_per_stride: float = 0.03,
+                 swing_peak_min_deg: float | None = None,
+                 swing_floor_min_cadence_steps_per_min: float = 90.0,
+                 max_swing_gain_change_per_stride: float = 0.05) -> None:
         if mode not in ("time", "static", "linear"):
             raise ValueError(f"mode must be 'time', 'static' or 'linear', got '{mode}'")
         if not 0.0 < terminal_stance_fraction < stance_fraction < 1.0:
@@ -282,6 +305,14 @@ class TrajectoryGenerator:
         if not max_stance_share_change_per_stride > 0.0:
             raise ValueError("max_stance_share_change_per_stride must be > 0")
         self.share_step = float(max_stance_share_change_per_stride)
+        if swing_peak_min_deg is not None and not 0.0 < swing_peak_min_deg < 120.0:
+            raise ValueError(f"swing_peak_min_deg must be in (0, 120) deg, got "
+                             f"{swing_peak_min_deg}")
+        if not max_swing_gain_change_per_stride > 0.0:
+            raise ValueError("max_swing_gain_change_per_stride must be > 0")
+        self.floor_deg = None if swing_peak_min_deg is None else float(swing_peak_min_deg)
+        self.floor_min_cadence = float(swing_floor_min_cadence_steps_per_min)
+        self.gain_step = float(max_swing_gain_change_per_stride)
         self.cadence_range = (float(cadence_range_steps_per_min[0]),
                               float(cadence_range_steps_per_min[1]))
         self.table = table
@@ -294,6 +325,7 @@ class TrajectoryGenerator:
         self._default_cadence = float(speeds[len(speeds) // 2])
         self.ipsi = (2, 3) if prosthetic_side == "right" else (0, 1)
         self.contra = (0, 1) if prosthetic_side == "right" else (2, 3)
+        self._floor_curve = self._swing_curve(table) if self.floor_deg is not None else None
         self.reset()
 
     def reset(self) -> None:
@@ -314,6 +346,54 @@ class TrajectoryGenerator:
         self._share = math.nan  # user_split: learned stance share of a stride (NaN: none yet)
         self._off_at = -1  # user_split: this stride's toe-off frame (-1: still in stance)
         self._f_off = 0.0  # user_split: the cycle fraction the swing started from
+        self._gain = 1.0  # swing floor: the swing's scale above the toe-off angle (1: table's)
+        self._floor_ref = 0.0  # swing floor: the toe-off angle (deg) it scales from
+
+    def _swing_curve(self, table: CompiledTable,
+                     ) -> tuple[list[float], list[float], list[float]] | None:
+        """Per speed bin of level walking: (cadences, swing peaks deg, toe-off angles deg) of
+        the table between ``stance_fraction`` and ``landing_fraction`` (once, off the hot
+        path; None: no level-walking cell)."""
+        key = (Portion.CTW, int(self.stance * self.n_phases))
+        if key not in table.cells:
+            return None
+        speeds = list(table.cells[key][0])
+        peaks, refs = [], []
+        n = self.n_phases
+        for sp in speeds:
+            vals = []
+            for i in range(41):
+                pos = (self.stance + (self.landing - self.stance) * i / 40.0) * n
+                ph = min(int(pos), n - 1)
+                vals.append(table.evaluate(Portion.CTW, ph, pos - ph, sp)[0])
+            peaks.append(max(vals))
+            refs.append(vals[0])
+        return speeds, peaks, refs
+
+    def _update_gain(self, cad: float) -> None:
+        """At an accepted heel strike: the swing's scale factor toward the one that brings the
+        table's swing peak at ``cad`` to the floor (1 below the floor's cadence), by at most
+        ``gain_step``."""
+        curve = self._floor_curve
+        if curve is None or self.floor_deg is None or cad != cad:
+            return
+        speeds, peaks, refs = curve
+        if cad <= speeds[0] or len(speeds) == 1:
+            peak, ref = peaks[0], refs[0]
+        elif cad >= speeds[-1]:
+            peak, ref = peaks[-1], refs[-1]
+        else:
+            i = bisect.bisect_right(speeds, cad)
+            w = (cad - speeds[i - 1]) / (speeds[i] - speeds[i - 1])
+            peak = peaks[i - 1] + w * (peaks[i] - peaks[i - 1])
+            ref = refs[i - 1] + w * (refs[i] - refs[i - 1])
+        target = 1.0
+        if cad >= self.floor_min_cadence and ref + 1.0 < peak < self.floor_deg:
+            target = (self.floor_deg - ref) / (peak - ref)
+        self._floor_ref = ref
+        d = target - self._gain
+        step = self.gain_step
+        self._gain += step if d > step else -step if d < -step else d
 
     def _learn_share(self) -> None:
         """At an accepted heel strike (before the count restarts): this stride's stance share,
@@ -452,6 +532,8 @@ class TrajectoryGenerator:
                 self._off_at = -1
             if cad == cad:
                 self._cadence_ref = cad
+            if self.floor_deg is not None:
+                self._update_gain(cad)
             self._since = 0
             self._frac = 0.0
             self._swing = False
@@ -565,6 +647,11 @@ class TrajectoryGenerator:
             # walk's beginning (BTW) already
             portion = Portion.BTW
         a, m, f = self.table.evaluate(portion, phase, tau, cad, p, self.mode)
+        g = self._gain
+        if g != 1.0 and frac >= self.stance and portion == Portion.CTW and a > self._floor_ref:
+            # swing floor: the flexion above the toe-off angle scaled (continuous at toe-off
+            # and once the knee is back below that angle for the landing)
+            a = self._floor_ref + g * (a - self._floor_ref)
         return TGOutput(a, m, phase, frac, flags | f, cad)
 
 
