@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -706,3 +707,24 @@ def test_the_prm_gets_the_aux_channels_a_device_declares(tmp_path: Path) -> None
     with pytest.raises(ValueError, match="aux channels"):
         build_controller(type("D", (WithShank,), {"aux_channels": property(
             lambda self: frozenset({"knee_angle"}))})(plain), RATE)
+
+
+def test_the_knee_angle_reaches_the_prm_only_when_prm_toml_says_so() -> None:
+    """prm.toml ``knee_angle_input`` (off as shipped): the controller feeds the encoder to the
+    PRM as ``knee_angle``, and the sit/stand rules that need it are compiled (issue 20)."""
+    from kneectl.recognition.config import load_prm_config
+    from kneectl.runtime.compose import plan_run
+    from kneectl.runtime.session import run_session
+
+    for on in (False, True):
+        prm = load_prm_config().model_copy(update={"knee_angle_input": on})
+        plan = plan_run(None, None, None, duration_s=12.0, prm=prm)
+        ctrl = plan.controller
+        with tempfile.TemporaryDirectory() as d:
+            run_session(ctrl, plan.device, Path(d), plan.manifest, plan.n_periods, False,
+                        plan.loop)
+        rec = ctrl._prm
+        assert rec is not None
+        disabled = " ".join(rec.report.disabled_rules)
+        assert ("STA->SDW" in disabled) is not on, disabled
+        assert ("SDW->SIT" in disabled) is not on, disabled

@@ -41,6 +41,11 @@ class PRMConfig(StrictModel):
     """The curve-walking rules (``curve = true`` in portions.toml: CTW <-> ECW on the pelvis's
     turning rate). Off unless the TOML says so; the packaged prm.toml turns them on (validated on
     the biomechZoo turning trials, docs/turns.md)."""
+    knee_angle_input: bool = False
+    """The runtime feeds the prosthetic knee's encoder angle (rad, flexion +) to the PRM as its
+    ``knee_angle`` channel: the sit/stand rules' PKA_* events and the stairs/ramps'
+    strike-angle events then have their input (without it they are disabled). Off until those
+    rules are validated (issue 20; docs/prm.md lists them)."""
     calibration: CalibrationConfig
     preprocess: PreprocessConfig
     gait_events: ContactParams

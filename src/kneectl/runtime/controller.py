@@ -102,7 +102,9 @@ period)."""
 
 
 PRM_AUX_CHANNELS = frozenset({"gyro_shank_sound"})
-"""The auxiliary channels the controller feeds its PRM from the sensor frame."""
+"""The auxiliary channels a device may declare that the controller feeds its PRM from the
+sensor frame (the knee angle, which every frame carries, is fed when prm.toml's
+``knee_angle_input`` says so)."""
 
 
 class Controller:
@@ -180,6 +182,12 @@ class Controller:
         self.aux_channels = frozenset(aux_channels)
         self._use_shank = "gyro_shank_sound" in self.aux_channels
         self._shank = math.nan  # the present sample's sound-shank rate (rad/s), NaN if none
+        # the knee encoder as the PRM's knee_angle (prm.toml knee_angle_input): the channels
+        # the PRM is built with
+        self._use_knee = prm_config.knee_angle_input
+        self._prm_aux = self.aux_channels | (
+            frozenset({"knee_angle"}) if self._use_knee else frozenset())
+        self._knee = math.nan  # the present sample's knee angle for the PRM (rad), NaN if none
         self.control_rate_hz = float(control_rate_hz)
         self.pressure_rate_hz = fs = float(pressure_rate_hz)
         self.period_s = 1.0 / self.control_rate_hz
@@ -214,7 +222,7 @@ class Controller:
         self._side = 1 if prm_config.prosthetic_side == "right" else 0
         self._hc, self._mc = (2, 3) if self._side == 1 else (0, 1)
         # the first PhaseRecognizer pays one-off costs (imports, caches): pay them here
-        PhaseRecognizer(prm_config, _PLACEHOLDER, fs, available, self.aux_channels)
+        PhaseRecognizer(prm_config, _PLACEHOLDER, fs, available, self._prm_aux)
         self._tg = TrajectoryGenerator.from_config(table, fs, prm_config.prosthetic_side,
                                                    tg_mode, tg_config)
         # the thigh rate the TG's swing rule may use (the gyro while plausible)
@@ -245,7 +253,7 @@ class Controller:
         self._prm: PhaseRecognizer | None = (
             None if self._given is None else
             PhaseRecognizer(self.prm_config, self._given, self.pressure_rate_hz, self.available,
-                            self.aux_channels))
+                            self._prm_aux))
         self._cal_m = 0
         self._cal_t0 = math.nan
         self._mode = _LIVE if self._prm is not None else _STANDBY
@@ -435,7 +443,7 @@ class Controller:
         self.calibrated_at_s = frame.t
         self.supervisor.calibrated(cal.zero, cal.weight)
         self._prm = PhaseRecognizer(self.prm_config, cal, self.pressure_rate_hz, self.available,
-                                    self.aux_channels)
+                                    self._prm_aux)
         self._caught = 0
         self._mode = _CATCHUP
 
@@ -515,6 +523,8 @@ class Controller:
         t = frame.t
         if self._use_shank:
             self._shank = frame.gyro_shank_sound_rad_s
+        if self._use_knee:
+            self._knee = frame.knee_angle_rad
         sup = self.supervisor
         mon = self.thigh
         self._pending_thigh = mon.step(t, frame.gyro_thigh_rad_s, frame.thigh_angle_rad)
@@ -542,7 +552,7 @@ class Controller:
                     sup.axial_load(t, g_n / self._bw)  # the pylon load cell's axial force
                 self._stage = 1
                 return
-            rec = prm.step(raw, self._shank)
+            rec = prm.step(raw, self._shank, math.nan, self._knee)
             self._sample_tg(t, rec)
             if g_n == g_n:
                 sup.axial_load(t, g_n / self._bw)
@@ -587,7 +597,7 @@ class Controller:
         elif piece == _FINISH:
             prm = self._prm
             if self._begun and prm is not None:
-                self._pending = prm.finish(self._shank)
+                self._pending = prm.finish(self._shank, math.nan, self._knee)
             self._begun = False
         elif piece == _TG:
             rec = self._pending
