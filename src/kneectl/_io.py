@@ -28,8 +28,20 @@ WRITTEN_NAMES = frozenset((*RUN_FOLDER_OUTPUTS, *OTHER_OUTPUTS))
 
 
 def _tmp_names(name: str) -> tuple[str, str]:
-    """The temporary names of :func:`atomic_write_bytes` and the runtime's atomic write."""
+    """The temporary name of :func:`atomic_write_bytes` (and :func:`temporary_path`), and
+    the one the runtime's writes used before they were one (cleared too)."""
     return f".{name}.tmp", f"{name}.tmp"
+
+
+def temporary_path(path: Path) -> Path:
+    """Where a file is written before it is renamed to ``path`` (hidden, beside it)."""
+    return path.with_name(_tmp_names(path.name)[0])
+
+
+def sync_file(path: Path) -> None:
+    """Flush ``path``'s data to the disk (``fsync``), before it is renamed into place."""
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
 
 
 def clear_outputs(folder: Path, names: tuple[str, ...] = RUN_FOLDER_OUTPUTS) -> None:
@@ -49,11 +61,16 @@ def new_run_id() -> dict[str, str]:
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename, so a failed run never
-    leaves a half-written file in place of the previous one (nor the temporary file)."""
-    tmp = path.with_name(_tmp_names(path.name)[0])
+    """Write ``data`` to ``path`` through a temporary file, ``fsync`` and a rename: a failed
+    run never leaves a half-written file in place of the previous one (nor the temporary
+    file), and a power cut after it returned leaves the new file, not an empty one (kneectl's
+    one atomic writer: the run's log, manifest and summary and every report go through it)."""
+    tmp = temporary_path(path)
     try:
-        tmp.write_bytes(data)
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

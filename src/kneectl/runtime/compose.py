@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -23,6 +22,7 @@ import numpy as np
 
 from kneectl import __version__
 from kneectl._config import StrictModel, load_model
+from kneectl._io import atomic_write_bytes
 from kneectl.errors import InputError
 from kneectl.plant.device import NAN, Device, DeviceWrapper, SensorFrame, nan_pressure_at
 from kneectl.plant.leg import KneeTestRig, WalkingLegSim
@@ -54,20 +54,6 @@ from kneectl.trajectory.table import CompiledTable, load_table
 SAMPLE_MASS_KG = 83.0
 DEFAULT_MASS_KG = 70.0
 TG_MODES = ("time", "static", "linear")
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``path`` whole or not at all (temporary file, fsync, rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 # -- recordings -----------------------------------------------------------------------------
@@ -256,7 +242,7 @@ def write_calibration(cal: CalibrationFile, path: Path) -> None:
             f"weight = {float(cal.weight)!r}\nzero = [{z}]\n"
             f"span_s = [{float(cal.span_s[0])!r}, {float(cal.span_s[1])!r}]\n")
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, text.encode())
+    atomic_write_bytes(path, text.encode())
 
 
 def _toml_str(s: str) -> str:

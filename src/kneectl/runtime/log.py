@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from kneectl._io import sync_file, temporary_path
 from kneectl.plant.device import Command, SensorFrame
 from kneectl.recognition.portion import Portion
 from kneectl.runtime.safety import SAFE_MODE_LABELS
@@ -294,7 +295,7 @@ class RunLog:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        tmp = self.parquet_path.with_name(self.parquet_path.name + ".tmp")
+        tmp = temporary_path(self.parquet_path)
         with pa.OSFile(str(self.stream_path)) as src:  # not mapped: its pages were RSS
             reader = pa.ipc.open_stream(src)
             with pq.ParquetWriter(str(tmp), reader.schema) as w:
@@ -311,6 +312,7 @@ class RunLog:
                         pending, n = [], 0
                 if pending:
                     w.write_table(pa.Table.from_batches(pending), row_group_size=n)
+        sync_file(tmp)  # on the disk before it replaces anything (as atomic_write_bytes)
         os.replace(tmp, self.parquet_path)
         self.stream_path.unlink()
         return self.parquet_path

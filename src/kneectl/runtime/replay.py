@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from kneectl._io import atomic_write_bytes
 from kneectl.errors import InputError
 from kneectl.plant.device import Command, Device, SensorFrame
-from kneectl.runtime.compose import atomic_write, controller_from_manifest
+from kneectl.runtime.compose import controller_from_manifest
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.log import DECISION_COLUMNS, INPUT_COLUMNS, read_log
 from kneectl.runtime.session import run_session
@@ -134,5 +135,5 @@ def replay_run(run_dir: Path, out: Path) -> dict[str, Any]:
            "mismatched_columns": bad_cols,
            "first_mismatch_t": None if first is None else float(cols["t"][first]),
            "faults": summary["faults"]}
-    atomic_write(out / "replay.json", (json.dumps(rep, indent=2) + "\n").encode())
+    atomic_write_bytes(out / "replay.json", (json.dumps(rep, indent=2) + "\n").encode())
     return rep

@@ -22,9 +22,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Protocol
 
-from kneectl._io import RUN_FOLDER_OUTPUTS, clear_outputs, new_run_id
+from kneectl._io import RUN_FOLDER_OUTPUTS, atomic_write_bytes, clear_outputs, new_run_id
 from kneectl.plant.device import Command, Device, SensorFrame
-from kneectl.runtime.compose import atomic_write
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import RunLog
@@ -84,7 +83,7 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
     clear_outputs(out_dir, OUTPUTS)
     ident = new_run_id()
     manifest = {**ident, **{k: v for k, v in manifest.items() if k not in ident}}
-    atomic_write(out_dir / "run.json", (json.dumps(manifest, indent=1) + "\n").encode())
+    atomic_write_bytes(out_dir / "run.json", (json.dumps(manifest, indent=1) + "\n").encode())
     log = RunLog(out_dir, cfg.log_batch_rows, cfg.log_flush_s)
     stop = StopRequest()
     stats = LoopStats(controller.control_rate_hz, realtime)
@@ -111,8 +110,9 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
                 stats.stop_reason = f"error: {type(exc).__name__}: {exc}"
         summary = {**ident, **summarize(controller, device, stats, extra)}
         faults = "".join(json.dumps(f) + "\n" for f in summary["faults"])
-        atomic_write(out_dir / "faults.jsonl", faults.encode())
-        atomic_write(out_dir / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+        atomic_write_bytes(out_dir / "faults.jsonl", faults.encode())
+        atomic_write_bytes(out_dir / "summary.json",
+                           (json.dumps(summary, indent=2) + "\n").encode())
         if monitor is not None:
             monitor.detach(summary)
     if error is not None:
