@@ -37,8 +37,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FLEXED_LANDING_FLEXION_DEG", "FLEXED_LANDING_LOAD_SHARE", "FLEXION_GRADES_DEG",
-           "LOAD_BANDS", "LOADED_SWING_FLEXION_DEG", "LOADED_SWING_LOAD_SHARE", "WORST_KEPT",
+__all__ = ["CRITERION", "FLEXED_LANDING_FLEXION_DEG", "FLEXED_LANDING_LOAD_SHARE",
+           "FLEXION_GRADES_DEG", "LOAD_BANDS", "LOADED_SWING_FLEXION_DEG",
+           "LOADED_SWING_LOAD_SHARE", "WORST_KEPT",
            "FlexionUnderLoad", "flexion_under_load"]
 
 LOAD_BANDS: tuple[tuple[float, float], ...] = ((0.10, 0.25), (0.25, 0.50), (0.50, math.inf))
@@ -50,6 +51,11 @@ LOADED_SWING_LOAD_SHARE = 0.10
 FLEXED_LANDING_FLEXION_DEG = 30.0
 FLEXED_LANDING_LOAD_SHARE = 0.25
 WORST_KEPT = 5
+CRITERION = (f"loaded swing start: the knee flexing through {LOADED_SWING_FLEXION_DEG:g} deg "
+             f"with {LOADED_SWING_LOAD_SHARE:g} body weight or more on the foot; flexed "
+             f"landing: the load rising through {FLEXED_LANDING_LOAD_SHARE:g} body weight with "
+             f"the knee at {FLEXED_LANDING_FLEXION_DEG:g} deg or more")
+"""The two events, in words (summary.json's and the reports')."""
 
 
 def _band_name(lo: float, hi: float) -> str:
@@ -181,11 +187,7 @@ class FlexionUnderLoad:
             "worst": [{"t_s": round(t, 3), "kind": kind, "knee_deg": round(k, 2),
                        "load_bw": round(s, 3)}
                       for k, t, s, kind in sorted(self._worst, key=lambda w: (-w[0], w[1]))],
-            "criterion": (f"loaded swing start: the knee flexing through "
-                          f"{LOADED_SWING_FLEXION_DEG:g} deg with {LOADED_SWING_LOAD_SHARE:g} "
-                          f"body weight or more on the foot; flexed landing: the load rising "
-                          f"through {FLEXED_LANDING_LOAD_SHARE:g} body weight with the knee at "
-                          f"{FLEXED_LANDING_FLEXION_DEG:g} deg or more"),
+            "criterion": CRITERION,
         }
 
 

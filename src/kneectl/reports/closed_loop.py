@@ -15,9 +15,7 @@ from kneectl.evaluation.closed_loop import (
     closed_loop_results,
     closed_loop_results_own_mass,
 )
-from kneectl.evaluation.flexion_load import FlexionUnderLoad
-
-FLEXION_CRITERION = FlexionUnderLoad(1.0).finish()["criterion"]
+from kneectl.evaluation.flexion_load import CRITERION as FLEXION_CRITERION
 
 
 def render_closed_loop(results: list[ClosedLoopRecord]) -> list[str]:

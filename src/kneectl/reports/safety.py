@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from kneectl.evaluation.flexion_load import CRITERION as FLEXION_CRITERION
 from kneectl.plant.leg import KneeActuator, largest_flexion_rad
 from kneectl.plant.model import AKPModel
 from kneectl.runtime.faults import FAULT_KINDS
@@ -182,6 +183,18 @@ def render_safety_doc(cfg: SafetyConfig | None = None,
         "(test_safety.py::test_max_flexion_under_load_is_the_control_periods_maximum). It "
         "counts a knee extending under load too; the buckle verdict uses the figure while "
         "flexing, per pressure sample as before.",
+        "- **Flexion under load, graded** (`summary.json` `flexion_under_load`, "
+        "`kneectl.evaluation.flexion_load`, over every control period): the time in each "
+        "cell of load band (0.10-0.25, 0.25-0.50, 0.50 body weight or more) by knee flexion "
+        "(20, 35, 50 deg or more), the largest flexion per band, and two events the buckle "
+        f"criterion does not see: {FLEXION_CRITERION}. A swing started with 0.1-0.2 body "
+        "weight still on the foot (the knee from 22 to 63 deg in 0.14 s on an unseen walk) "
+        "is stopped by the stance envelope's pre-swing knot (the table below); the counts on "
+        "the 15 gaitpdb walks at their subjects' masses, both sides, are in docs/validation.md "
+        "(test_flexion_load.py::test_no_swing_starts_on_a_loaded_foot_on_gaco09). A landing "
+        "on a flexed knee (the foot coming down early in swing) is counted, not prevented: "
+        "the envelope caps the set point from 0.05 body weight on, but the knee cannot "
+        "extend faster than its motor.",
         "",
         *render_sweep_section(sweep, cfg),
         "## Stance is sacred: the rules that keep a loaded knee straight",
