@@ -122,6 +122,9 @@ class StressRun:
     hazards: tuple[str, ...]
     baseline_buckled: bool
     baseline_max_flexion_flexing_under_load_deg: float
+    # the graded flexion under load (kneectl.evaluation.flexion_load): kneectl's run
+    loaded_swing_starts: int = 0
+    flexed_landings: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -157,7 +160,9 @@ def run_variant(gaitpdb: Path, record: str, variant: str, workdir: Path) -> Stre
                      bool(s["buckled"]), _num(s["knee_max_flexion_under_load_deg"]),
                      _num(s["knee_max_flexion_while_flexing_under_load_deg"]),
                      float(s["safe_state_s"]), tuple(codes), bool(b["buckled"]),
-                     _num(b["knee_max_flexion_while_flexing_under_load_deg"]))
+                     _num(b["knee_max_flexion_while_flexing_under_load_deg"]),
+                     int(s["flexion_under_load"]["loaded_swing_starts"]),
+                     int(s["flexion_under_load"]["flexed_landings"]))
 
 
 def stress_results(gaitpdb: Path, records: Iterable[str] = RECORDS,

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from kneectl.evaluation.closed_loop import buckle_criterion
+from kneectl.evaluation.flexion_load import CRITERION as FLEXION_CRITERION
 from kneectl.evaluation.stress import RECORDS, VARIANTS, StressRun, stress_results
 
 
@@ -32,7 +33,10 @@ def render_stress(runs: list[StressRun]) -> str:
         "",
         f"- runs: {n} ({len(RECORDS)} recordings x {len(VARIANTS)} variants); buckles: "
         f"**{len(buckles)} of {n}** (envelope off: {base} of {n}); the simulated plant "
-        f"diverged in {len(diverged)}.",
+        f"diverged in {len(diverged)}; swings started on a loaded foot "
+        f"{sum(r.loaded_swing_starts for r in runs)}, landings on a flexed knee "
+        f"{sum(r.flexed_landings for r in runs)} (the graded flexion under load: "
+        f"{FLEXION_CRITERION}; docs/safety.md).",
     ]
     if buckles:
         out.append("- buckled: " + "; ".join(
@@ -42,8 +46,8 @@ def render_stress(runs: list[StressRun]) -> str:
         "",
         "| recording | variant | duration (s) | stop | buckled: kneectl / envelope off | "
         "largest flexion under load (deg) | ... while flexing: kneectl / envelope off (deg) "
-        "| time in safe state (s) | hazards |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| time in safe state (s) | hazards | loaded swing starts / flexed landings |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
         out.append(
@@ -51,7 +55,7 @@ def render_stress(runs: list[StressRun]) -> str:
             f"{'yes' if r.buckled else 'no'} / {'yes' if r.baseline_buckled else 'no'} | "
             f"{r.max_flexion_under_load_deg:.1f} | {r.max_flexion_flexing_under_load_deg:.1f} "
             f"/ {r.baseline_max_flexion_flexing_under_load_deg:.1f} | {r.safe_state_s:.2f} | "
-            f"{', '.join(r.hazards) or '-'} |")
+            f"{', '.join(r.hazards) or '-'} | {r.loaded_swing_starts} / {r.flexed_landings} |")
     out.append("")
     return "\n".join(out)
 
