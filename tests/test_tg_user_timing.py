@@ -14,7 +14,12 @@ from kneectl.recognition.portion import Portion
 from kneectl.trajectory.build import TrainingCycle, build_table
 from kneectl.trajectory.config import TGConfig, TimingConfig, load_tg_config
 from kneectl.trajectory.generator import TrajectoryGenerator, generate_batch
-from kneectl.trajectory.table import PHASE_OVERRUN, STANCE_HELD, CompiledTable
+from kneectl.trajectory.table import (
+    PHASE_OVERRUN,
+    STANCE_HELD,
+    SWING_FROM_STANDING,
+    CompiledTable,
+)
 
 from .test_trajectory import SRC, synthetic
 
@@ -106,6 +111,25 @@ def test_swing_starts_at_the_users_toe_off_and_fills_the_stride(table: CompiledT
     # the table's clock reaches the table's toe-off 0.06 of a stride before the user's
     g = shipped["cycle_fraction"][STRIDE: 2 * STRIDE]
     assert g[k_off - 1] > 0.6
+
+
+def test_a_first_step_from_standing_is_on_the_tables_timing(table: CompiledTable) -> None:
+    """A first step from standing (the default cadence's clock, nothing measured): the table's
+    swing. Stretched over the rest of a default stride it had landed the foot on a knee flexed
+    52 deg in MuJoCo (red team)."""
+    n = 200
+    contact = np.ones((n, 2), dtype=bool)
+    contact[60:, 0] = False  # the prosthetic foot leaves at 60 and stays up
+    load = np.where(np.arange(n) < 55, 0.5, 0.0)
+    thigh = np.where(np.arange(n) >= 58, 1.0, 0.0)  # the thigh swings forward
+    args = (table, FS_HZ, np.full(n, int(Portion.STA)), np.zeros(n, dtype=bool),
+            np.full(n, np.nan))
+    user = generate_batch(*args, contact=contact, load_prosthetic=load, config=user_split(),
+                          thigh_rate_rad_s=thigh)
+    shipped = generate_batch(*args, contact=contact, load_prosthetic=load, config=TGConfig(),
+                             thigh_rate_rad_s=thigh)
+    assert (shipped["flags"] & SWING_FROM_STANDING).any()  # the case is a first step
+    np.testing.assert_array_equal(user["cycle_fraction"], shipped["cycle_fraction"])
 
 
 def test_stance_waits_for_the_toe_off(table: CompiledTable) -> None:

@@ -413,8 +413,13 @@ class TrajectoryGenerator:
 
     def _user_rate(self, stride_frames: float) -> float:
         """user_split: the cycle fraction's increment per frame (see the module docstring)."""
+        if self._first_swing:
+            # a first step from standing, on the default cadence's clock (nothing measured):
+            # the table's timing. Its swing stretched over the rest of a default stride had
+            # landed the foot on a knee flexed 52 deg (MuJoCo, red team)
+            return 1.0 / stride_frames
+        sh = self._share
         if self._off_at < 0:  # stance: the table's stance over the user's
-            sh = self._share
             return 1.0 / stride_frames if sh != sh else self.stance / (sh * stride_frames)
         left = stride_frames - self._off_at  # the swing: over what is left of the stride
         least = (1.0 - self.share_range[1]) * stride_frames
@@ -566,7 +571,7 @@ class TrajectoryGenerator:
                     self._off_at = self._since
                     # the swing starts at the table's toe-off, or where the clock already is
                     # (forward only: a knee does not go back into stance)
-                    frac = self._frac if self._frac > self.stance else self.stance
+                    frac = frac if self._frac >= self.stance else self.stance
                     self._f_off = frac
                 elif self._off_at < 0 and self._share == self._share \
                         and frac > self.stance - 1e-9:
