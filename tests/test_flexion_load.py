@@ -137,3 +137,26 @@ def test_no_swing_starts_on_a_loaded_foot_on_gaco09(shared_data: Path) -> None:
     assert fl["flexed_landings"] == 0, fl["worst"]
     assert not s["buckled"]
     assert s["knee_swing_peak_flexion_median_deg"] >= 55.0
+
+
+def test_broken_readings_count_as_none_and_a_crossing_over_a_lost_sample_counts() -> None:
+    """Red team: an infinite knee reading had made a loaded swing start at inf deg (and
+    summary.json invalid JSON); a knee passing 40 deg across a lost sample was not counted."""
+    t = np.arange(4) * 0.001
+    f = np.full(4, 500.0)
+    r = flexion_under_load(t, np.array([38.0, math.inf, 45.0, 45.0]), f, BW)
+    assert r["loaded_swing_starts"] == 1 and r["worst"][0]["knee_deg"] == 45.0
+    assert all(v is None or math.isfinite(v) for v in r["max_flexion_deg"].values())
+    r = flexion_under_load(t, np.array([38.0, math.nan, 45.0, 45.0]), f, BW)
+    assert r["loaded_swing_starts"] == 1
+    r = flexion_under_load(t, np.array([38.0, 45.0, 45.0, 45.0]),
+                           np.array([500.0, math.inf, -math.inf, 500.0]), BW)
+    assert all(math.isfinite(w["load_bw"]) for w in r["worst"])
+    # chunked across the lost sample: the same
+    g = FlexionUnderLoad(BW)
+    g.add(t[:2], np.array([38.0, math.nan]), f[:2])
+    g.add(t[2:], np.array([45.0, 45.0]), f[2:])
+    assert g.finish() == flexion_under_load(t, np.array([38.0, math.nan, 45.0, 45.0]), f, BW)
+    # plain lists are arrays too
+    assert flexion_under_load([0.0, 0.001], [38.0, 45.0], [500.0, 500.0],  # type: ignore[arg-type]
+                              BW)["loaded_swing_starts"] == 1

@@ -4,6 +4,7 @@ fault labels (issue 23 item 3)."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -142,7 +143,7 @@ def test_packaged_band_rebuilds_from_the_data(shared_data: Path) -> None:
     ("percent,mean,sd\n0,1,1\n100,x,1\n", "field 'mean': line 3: not a number"),
     ("percent,mean,sd\n0,1,1\n90,2,1\n", "percent must increase from 0 to 100"),
     ("percent,mean,sd\n0,1,1e6\n100,2,1\n", "sd must be at most 90 deg"),
-    ("percent,mean,sd\n0,1,1\n100,2000,1\n", "mean must be within -30-180 deg"),
+    ("percent,mean,sd\n0,1,1\n100,2000,1\n", "mean must be within -30 to 180 deg"),
 ])
 def test_bad_normative_file_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                         text: str, needle: str) -> None:
@@ -161,6 +162,16 @@ def test_a_huge_normative_file_is_refused_before_it_is_read(tmp_path: Path) -> N
         f.truncate(MAX_FILE_BYTES + 1)  # sparse: no time spent writing it
     with pytest.raises(ConfigError, match="a normative band file is at most"):
         load_band(big)
+    # a device or a pipe has no size and may never end (red team: /dev/zero read without
+    # bound, a FIFO hung the command)
+    zero = tmp_path / "z.csv"
+    zero.symlink_to("/dev/zero")
+    with pytest.raises(ConfigError, match="not a regular file"):
+        load_band(zero)
+    fifo = tmp_path / "f.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(ConfigError, match="not a regular file"):
+        load_band(fifo)
 
 
 def test_fault_labels_never_overlap() -> None:

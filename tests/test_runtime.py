@@ -728,3 +728,28 @@ def test_the_knee_angle_reaches_the_prm_only_when_prm_toml_says_so() -> None:
         disabled = " ".join(rec.report.disabled_rules)
         assert ("STA->SDW" in disabled) is not on, disabled
         assert ("SDW->SIT" in disabled) is not on, disabled
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_while_the_log_is_converted_ends_the_command(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sig: int, code: int) -> None:
+    """A SIGINT/SIGTERM after the loop, while loop.parquet is converted: the run's files are
+    whole and say so (``signal_after_loop``), and the command exits as the signal says - it
+    had been swallowed (exit 0, the figures drawn; red team)."""
+    from kneectl.cli._guard import run_app
+    from kneectl.cli.app import app
+    from kneectl.runtime.log import RunLog
+
+    close = RunLog.close
+
+    def close_with_signal(self: RunLog) -> Path:
+        os.kill(os.getpid(), sig)
+        return close(self)
+
+    monkeypatch.setattr(RunLog, "close", close_with_signal)
+    out = tmp_path / "run"
+    assert run_app(app, ["run", "--fast", "--duration", "3", "--out", str(out)]) == code
+    s = json.loads((out / "summary.json").read_text())
+    assert s["signal_after_loop"] == signal.Signals(sig).name
+    assert s["stop_reason"] == "duration"
+    assert (out / "loop.parquet").exists() and not (out / "report.html").exists()

@@ -2,4 +2,5 @@
 
 from kneectl.cli.app import main
 
-main()
+if __name__ == "__main__":  # importing the module (a tool that imports every one) runs nothing
+    main()

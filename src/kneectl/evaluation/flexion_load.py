@@ -127,14 +127,16 @@ class FlexionUnderLoad:
     def add(self, t_s: np.ndarray, knee_deg: np.ndarray, grf_vertical_n: np.ndarray) -> None:
         """The next control periods: time (s), the knee where each left it (deg, flexion
         positive) and the foot's vertical force (N; NaN counts as unloaded)."""
-        n = t_s.size
+        t = np.asarray(t_s, dtype=np.float64)
+        n = t.size
         if n == 0:
             return
-        t = np.asarray(t_s, dtype=np.float64)
         knee = np.asarray(knee_deg, dtype=np.float64)
-        share = np.nan_to_num(np.asarray(grf_vertical_n, dtype=np.float64)) / self.body_weight_n
-        # each period's duration: to the next period's time (the chunk's last gets the
-        # previous period's, the first chunk's first none)
+        knee = np.where(np.isfinite(knee), knee, np.nan)  # a lost or broken reading: none
+        f = np.asarray(grf_vertical_n, dtype=np.float64)
+        share = np.where(np.isfinite(f), f, 0.0) / self.body_weight_n  # ... counts as unloaded
+        # each period's duration: the time since the period before it (the run's first
+        # period none)
         prev_t = np.concatenate(([self._prev_t], t[:-1]))
         dt = np.nan_to_num(t - prev_t)
         for b, (lo, hi) in enumerate(LOAD_BANDS):
@@ -146,7 +148,12 @@ class FlexionUnderLoad:
                                            if np.isfinite(kb).any() else -np.inf)
                 for g, deg in enumerate(FLEXION_GRADES_DEG):
                     self._time_s[b, g] += float(np.sum(dt[in_band & (knee >= deg)]))
-        prev_knee = np.concatenate(([self._prev_knee], knee[:-1]))
+        # the knee before each period: the last reading there was (a knee that passes 40 deg
+        # across a lost sample has still passed it)
+        filled = np.concatenate(([self._prev_knee], knee))
+        ok = np.isfinite(filled)
+        filled = filled[np.maximum.accumulate(np.where(ok, np.arange(n + 1), 0))]
+        prev_knee = filled[:-1]
         prev_share = np.concatenate(([self._prev_share], share[:-1]))
         with np.errstate(invalid="ignore"):
             swing = ((knee >= LOADED_SWING_FLEXION_DEG) & (prev_knee < LOADED_SWING_FLEXION_DEG)
@@ -167,7 +174,7 @@ class FlexionUnderLoad:
         if l_at.size:
             self._keep(t, knee, share, l_at, "flexed_landing")
         self.periods_ += n
-        self._prev_t, self._prev_knee, self._prev_share = float(t[-1]), float(knee[-1]), \
+        self._prev_t, self._prev_knee, self._prev_share = float(t[-1]), float(filled[-1]), \
             float(share[-1])
 
     def finish(self) -> dict[str, Any]:

@@ -28,6 +28,7 @@ import argparse
 import csv
 import io
 import json
+import stat
 from pathlib import Path
 from typing import Literal
 
@@ -97,7 +98,7 @@ class NormativeBand(StrictModel):
         # (an SD of 1e6 deg had drawn an empty figure without a word)
         lo, hi = KNEE_RANGE_DEG
         if min(self.mean) < lo or max(self.mean) > hi:
-            raise ValueError(f"mean must be within {lo:g}-{hi:g} deg (knee flexion), got "
+            raise ValueError(f"mean must be within {lo:g} to {hi:g} deg (knee flexion), got "
                              f"{min(self.mean):g}-{max(self.mean):g}")
         if max(self.sd) > MAX_SD_DEG:
             raise ValueError(f"sd must be at most {MAX_SD_DEG:g} deg, got {max(self.sd):g}")
@@ -147,9 +148,13 @@ def load_band(path: str | Path | None = None) -> NormativeBand:
     """The packaged band (``path`` None) or a user's CSV/JSON (see the module docstring)."""
     p = Path(path) if path is not None else package_data_path(NORMATIVE_BAND)
     try:
-        size = p.stat().st_size
+        st = p.stat()
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(st.st_mode):
+        # a device or a pipe has no size to check and may never end (/dev/zero, a FIFO)
+        raise ConfigError(f"{p}: not a regular file (a normative band is a .csv or .json file)")
+    size = st.st_size
     if size > MAX_FILE_BYTES:
         raise ConfigError(f"{p}: {size} bytes; a normative band file is at most "
                           f"{MAX_FILE_BYTES} bytes (about 101 rows of percent, mean, sd)")

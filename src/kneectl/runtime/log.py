@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from kneectl._io import sync_file, temporary_path
+from kneectl._io import sync_file, sync_folder, temporary_path
 from kneectl.plant.device import Command, SensorFrame
 from kneectl.recognition.portion import Portion
 from kneectl.runtime.safety import SAFE_MODE_LABELS
@@ -314,6 +314,7 @@ class RunLog:
                     w.write_table(pa.Table.from_batches(pending), row_group_size=n)
         sync_file(tmp)  # on the disk before it replaces anything (as atomic_write_bytes)
         os.replace(tmp, self.parquet_path)
+        sync_folder(self.parquet_path.parent)
         self.stream_path.unlink()
         return self.parquet_path
 

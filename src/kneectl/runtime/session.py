@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from kneectl._io import RUN_FOLDER_OUTPUTS, atomic_write_bytes, clear_outputs, new_run_id
+from kneectl.errors import Terminated
 from kneectl.plant.device import Command, Device, SensorFrame
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
@@ -109,6 +110,11 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
                 error = exc
                 stats.stop_reason = f"error: {type(exc).__name__}: {exc}"
         summary = {**ident, **summarize(controller, device, stats, extra)}
+        late_signal = stop.reason if stop.reason != stats.stop_reason else ""
+        if late_signal:
+            # a SIGINT/SIGTERM after the loop had ended (while the log was converted): the run
+            # is whole, and says so; the signal is delivered once its files are written
+            summary["signal_after_loop"] = late_signal
         faults = "".join(json.dumps(f) + "\n" for f in summary["faults"])
         atomic_write_bytes(out_dir / "faults.jsonl", faults.encode())
         atomic_write_bytes(out_dir / "summary.json",
@@ -117,6 +123,11 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
             monitor.detach(summary)
     if error is not None:
         raise error
+    if stop.reason and stop.reason != stats.stop_reason:
+        # a signal after the loop (while its files were written): the command ends as the
+        # signal ends it (130/143, one line), not with exit 0 and its figures drawn (red
+        # team: swallowed before)
+        raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
     return summary
 
 
