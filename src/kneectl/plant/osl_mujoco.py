@@ -47,6 +47,18 @@ configuration is ``kneectl/data/mujoco.toml`` (:class:`MuJoCoConfig`).
   smoothing of the tables (``smooth_cycles``) exist, off: they calmed the sound foot under
   the oracle knee but cost kneectl's strikes or safe state.
 
+**Terrain** (``[terrain]``, :mod:`kneectl.plant.terrain`; issue 20 item 3): besides level
+ground, a ramp up or down or a flight of stairs up or down after a level run-in, built into
+the model at load as static boxes with the floor's contact parameters. The human side then
+follows a :class:`TerrainPattern`: the same inverse kinematics solved, per sample over the
+non-periodic stretch, for the footfalls the terrain gives (a heel strike every half cycle;
+on stairs one tread per foot, step over step, the swing foot lifted over the nosing), the
+pelvis's forward path through the footfalls and its height solved, the prosthetic knee's
+nominal curve per portion (``terrain.*_knee_knots``). ``level`` keeps :class:`WalkPattern`
+as it is (the same floats). Measured limit: the solved pattern does not reach every target
+on the terrain (residual up to about 8 cm in a few samples a stride, the trailing leg at its
+knee's extension limit; ``tests/test_terrain_mujoco.py``).
+
 **The sensor frame** carries what the real OSL with insoles gives (``[insoles]``, ``[sensors]``,
 noise from ``random.Random(seed)``): heel and MP pressures of both feet at 100 Hz (each foot
 contact's normal force split between the heel and MP sites by where it acts along the foot,
@@ -58,8 +70,10 @@ downward vertical, knee forward positive; gyro with 0.01 rad/s noise) and the so
 sagittal rate.
 
 **The simulator's truth** is kept per control period beside the sensors (:meth:`truth`): each
-foot's total ground force and contact, the knee angle as it is, the pelvis height - so the
-PRM's heel strikes can be scored against the simulator's contacts, and a fall is seen.
+foot's total ground force and contact, the knee angle as it is, the pelvis height (above the
+surface under it), what the user is doing (``terrain_portion_code``: standing, level, ramp or
+stairs up or down, from the footfalls) - so the PRM's heel strikes and portions can be scored
+against the simulator's, and a fall is seen.
 
 A NaN or exploding state (MuJoCo's bad-acceleration warning, a non-finite ``qpos``) ends the
 run with :class:`~kneectl.errors.PlantDivergedError` (``stop_reason`` ``plant_diverged``).
@@ -80,6 +94,7 @@ from pydantic import Field
 from kneectl._config import StrictModel, load_model, package_data_path
 from kneectl.errors import ConfigError, InputError, PlantDivergedError
 from kneectl.plant.device import NAN, Command, Device, SensorFrame
+from kneectl.plant.terrain import TERRAIN_PORTIONS, Footfall, Terrain, TerrainSection
 
 KNEE_JOINT = "osl_knee_angle_r"
 ANKLE_JOINT = "osl_ankle_angle_r"
@@ -111,7 +126,8 @@ INTEGRATORS = {"implicitfast": "mjINT_IMPLICITFAST", "implicit": "mjINT_IMPLICIT
                "euler": "mjINT_EULER", "rk4": "mjINT_RK4"}
 ANKLE_MODES = ("two_stage", "pattern")
 TRUTH_COLUMNS = ("t", "pelvis_height_m", "knee_true_rad", "grf_left_n", "grf_right_n",
-                 "knee_torque_applied_nm", "gait_cycles")
+                 "knee_torque_applied_nm", "gait_cycles", "terrain_portion_code")
+# terrain_portion_code: what the user is doing, an index into plant.terrain.TERRAIN_PORTIONS
 
 
 # -- configuration ---------------------------------------------------------------------------
@@ -232,6 +248,13 @@ class MuJoCoConfig(StrictModel):
     insoles: InsoleSection = InsoleSection()
     sensors: SensorSection = SensorSection()
     outcome: OutcomeSection = OutcomeSection()
+    terrain: TerrainSection = TerrainSection()
+
+
+def _knots_ok(knots: list[tuple[float, float]]) -> bool:
+    return (all(0.0 <= u < 1.0 for u, _ in knots)
+            and all(a[0] < b[0] for a, b in itertools.pairwise(knots))
+            and all(-10.0 <= d <= 130.0 for _, d in knots))
 
 
 def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
@@ -242,6 +265,9 @@ def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
     checks = (
         (cfg.insoles.heel_site < cfg.insoles.mp_site, "insoles.heel_site",
          "must be below mp_site"),
+        *((_knots_ok(getattr(cfg.terrain, f"{k}_knee_knots")), f"terrain.{k}_knee_knots",
+           "phases must rise, from 0 up to below 1, angles -10 to 130 deg")
+          for k in ("ramp_up", "ramp_down", "stairs_up", "stairs_down")),
         (g.foot_flat_at < g.heel_rise_at < g.stance_share, "gait.heel_rise_at",
          "must lie between foot_flat_at and stance_share"),
         (all(0.0 <= u < 1.0 for u, _ in g.knee_knots)
@@ -434,6 +460,21 @@ class WalkPattern:
     def _couple(self) -> None:
         self._couple_into(self.d)
 
+    # what the level pattern and the terrain's (TerrainPattern) differ in
+    def _foot(self, f: int, u: float, ph: float
+              ) -> tuple[tuple[float, float], tuple[float, float], bool]:
+        """Foot ``f``'s (0 sound, 1 prosthetic) heel and toe targets at its phase ``u`` (the
+        cycle's phase ``ph``), as :func:`foot_targets`."""
+        return foot_targets(self.g, u, self.foot_m[f], self.heel_strike_s)
+
+    def _knee_rad(self, ph: float) -> float:
+        """The prosthetic knee's nominal angle (rad) at the cycle's phase ``ph``."""
+        return knee_nominal_rad(self.g.knee_knots, ph)
+
+    def _swing_height_m(self, ph: float) -> float:
+        """The pelvis height (m) pulled softly towards while the prosthesis swings."""
+        return self.g.swing_height_m
+
     def _couple_into(self, d: Any) -> None:
         """Set the sound knee's coupled joints of ``d`` from its flexion (the model's
         joint-equality polynomials, which forward kinematics alone does not apply)."""
@@ -447,13 +488,13 @@ class WalkPattern:
         d.qpos[2] = x[0]
         for j, q in enumerate(self.jq):
             d.qpos[q] = x[1 + j]
-        d.qpos[self.knee_q] = knee_nominal_rad(g.knee_knots, ph)
+        d.qpos[self.knee_q] = self._knee_rad(ph)
         self._couple()
         self._mj.mj_kinematics(self.m, d)
         r = []
         swing_r = False
         for f, u in ((0, (ph - 0.5) % 1.0), (1, ph % 1.0)):
-            heel, toe, stance = foot_targets(g, u, self.foot_m[f], self.heel_strike_s)
+            heel, toe, stance = self._foot(f, u, ph)
             if f == 0 and stance and self._depth_m > 0:
                 dz = self._depth_m * sound_depth_share(g, u)
                 heel, toe = (heel[0], heel[1] - dz), (toe[0], toe[1] - dz)
@@ -465,7 +506,7 @@ class WalkPattern:
                 r.append((0.0 if k else 0.05) * (-float(d.site_xpos[site][1]) - tgt[0]) if soft
                          else -float(d.site_xpos[site][1]) - tgt[0])
                 r.append(float(d.site_xpos[site][2]) - tgt[1])
-        r.append(g.swing_height_weight * (x[0] - g.swing_height_m) if swing_r else 0.0)
+        r.append(g.swing_height_weight * (x[0] - self._swing_height_m(ph)) if swing_r else 0.0)
         if g.sound_knee_knots and g.sound_knee_weight > 0:
             us = (ph - 0.5) % 1.0
             w = g.sound_knee_weight if (us < g.stance_share or not g.sound_knee_stance_only) \
@@ -517,6 +558,315 @@ class WalkPattern:
         return t[i % self.n] * (1.0 - f) + t[(i + 1) % self.n] * f
 
 
+class TerrainPattern(WalkPattern):
+    """The walking pattern over a terrain (``[terrain]``, :class:`~kneectl.plant.terrain.
+    Terrain`): the level pattern (:class:`WalkPattern`) and, from the start until two cycles
+    after the last footfall that is not level-periodic, the same inverse kinematics solved
+    per sample (not periodic) for the footfalls the terrain gives
+    (:meth:`~kneectl.plant.terrain.Terrain.footfalls`: a heel strike every half cycle, on
+    stairs one tread each, step over step).
+
+    Per foot and stride: stance as :func:`foot_targets` but on the landing's surface (its
+    height, the foot pitched as the surface); swing from the toe-off pose to the next landing
+    (forward and pitch by minimum jerk, the height rising early when the next landing is
+    higher, late when lower) lifted by the least ``lift * sin(pi w)`` that keeps the foot's
+    lowest point ``clearance`` above the highest surface under it (the step nosing; the
+    clearance ``gait.clearance_m`` on level and ramps, ``terrain.stair_clearance_m`` on
+    stairs). The pelvis goes forward from footfall to footfall (each heel strike at the
+    level pattern's place relative to it), its height solved; the prosthetic knee's nominal
+    curve the terrain's (``terrain.stairs_up_knee_knots``, ...; blended over the swing into
+    the next landing's). After the solved span, the level pattern raised to the terrain's end
+    height: the same targets relative to the pelvis.
+    """
+
+    def __init__(self, model: Any, qpos: np.ndarray, g: GaitSection, terrain: Terrain,
+                 n: int = 100) -> None:
+        self.terrain = terrain
+        self._plan: list[Footfall] | None = None
+        super().__init__(model, qpos, g, n)
+        t = terrain.t
+        foot_m = max(self.foot_m)
+        step_m = g.stride_m / 2.0
+        # far enough past the terrain's end that the last strides are level ones
+        last_m = terrain.end_m + 12.0 * step_m
+        plan = terrain.footfalls(self.heel_strike_s, step_m, foot_m, -2, last_m)
+        self._first_j = plan[0].j
+        after = next(f.j for f in plan if f.s_m > terrain.end_m + step_m)
+        # the first footfall the level pattern does not make: the span starts a cycle before
+        # the swing into it (the pelvis path changes from the footfall before it)
+        z0 = terrain.start_height_m
+        first = next(b.j for a, b in itertools.pairwise(plan)
+                     if abs(b.s_m - a.s_m - step_m) > 1e-9 or b.z_m != z0 or b.pitch_rad != 0.0)
+        self.span_start = max(0, (first - 2) // 2 - 1)
+        self.span_cycles = int(math.ceil(after / 2.0)) + 2 - self.span_start
+        if plan[-1].j < 2 * (self.span_start + self.span_cycles) + 2:
+            raise ConfigError("terrain: the plan ends before its solved span")  # a bug
+        self.plan = plan
+        self._knots = {"ramp_up": t.ramp_up_knee_knots, "ramp_down": t.ramp_down_knee_knots,
+                       "stairs_up": t.stairs_up_knee_knots,
+                       "stairs_down": t.stairs_down_knee_knots}
+        self._lift: dict[int, float] = {}
+        self._plan = plan
+        self.forward_end_m = plan[-1].s_m - self._strike_ahead_m(len(plan) - 1)
+        self.level_table = self.table
+        self.level_setpoints = self.setpoints
+        self.level_residual_m = self.residual_m
+        m_rows = n * self.span_cycles
+        self.table = np.empty((m_rows, self.level_table.shape[1]))
+        self.residual_m = np.empty(m_rows)
+        self._solve_span(self.table, self.residual_m)
+        self.setpoints = self.table
+        if g.sound_stance_depth_m > 0:
+            self._depth_m = g.sound_stance_depth_m
+            self.setpoints = np.empty_like(self.table)
+            self._solve_span(self.setpoints, np.empty(m_rows))
+            self._depth_m = 0.0
+        self._span_slope = np.gradient(self.setpoints, axis=0) * n
+        lv = self.level_setpoints
+        self._level_slope = (np.roll(lv, -1, axis=0) - np.roll(lv, 1, axis=0)) * (0.5 * n)
+        self._z_end = np.zeros(self.level_table.shape[1])
+        self._z_end[0] = terrain.end_height_m
+        self._z_start = np.zeros(self.level_table.shape[1])
+        self._z_start[0] = terrain.start_height_m
+
+    def _solve_span(self, table: np.ndarray, residual_m: np.ndarray) -> None:
+        lvl = self.level_setpoints if self._depth_m > 0 else self.level_table
+        x = lvl[0].copy()
+        x[0] += self.terrain.start_height_m
+        for k in range(table.shape[0]):
+            x, r = self._solve(self.span_start + k / self.n, x)
+            table[k] = x
+            residual_m[k] = float(np.max(np.abs(r)))
+
+    def _solve(self, ph: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._plan is not None:
+            # the pelvis height's bounds follow the ground under the feet
+            zs = [self._landing(f, ph)[0].z_m for f in (0, 1)]
+            self.lo[0] = 0.5 + min(zs)
+            self.hi[0] = 1.2 + max(zs)
+        return super()._solve(ph, x)
+
+    # -- the plan ---------------------------------------------------------------------------
+    def _landing(self, f: int, ph: float) -> tuple[Footfall, Footfall, float]:
+        """Foot ``f``'s last footfall at the cycle's phase ``ph``, its next one, and the
+        foot's own phase (cycles since that footfall, 0-1)."""
+        assert self._plan is not None
+        j = 2 * math.floor(ph) if f == 1 else 2 * math.floor(ph - 0.5) + 1
+        i = j - self._first_j
+        return self._plan[i], self._plan[i + 2], ph - j / 2.0
+
+    def _strike_ahead_m(self, i: int) -> float:
+        """How far the heel of plan entry ``i`` lands ahead of the pelvis (m): the level
+        pattern's ``heel_strike_s`` less half of what its step is shorter than the level
+        step (the pelvis then stays between the feet as the steps shorten on stairs)."""
+        assert self._plan is not None
+        if i <= 0 or self._plan[i].portion == "stairs_up":
+            # up a step the pelvis stays behind the leading foot: above it, the leading
+            # leg's flexed knee would hold the pelvis higher than the trailing leg reaches
+            return self.heel_strike_s
+        step = self._plan[i].s_m - self._plan[i - 1].s_m
+        return self.heel_strike_s - 0.5 * (0.5 * self.g.stride_m - step)
+
+    def forward_m(self, ph: float) -> tuple[float, float]:
+        """The pelvis's forward position (m from its start) at ``ph`` and its rate (m per
+        cycle): through each footfall's place less :meth:`_strike_ahead_m`."""
+        assert self._plan is not None
+        k = 2.0 * ph - self._first_j
+        i = int(math.floor(k))
+        if i >= len(self._plan) - 1:
+            vt = self.g.stride_m
+            return self.forward_end_m + vt * (ph - self._plan[-1].j / 2.0), vt
+        i = max(0, i)
+        pa = self._plan[i].s_m - self._strike_ahead_m(i)
+        pb = self._plan[i + 1].s_m - self._strike_ahead_m(i + 1)
+        return pa + (pb - pa) * (k - i), (pb - pa) * 2.0
+
+    def portion(self, ph: float) -> str:
+        """What the user is doing at ``ph`` (:data:`~kneectl.plant.terrain.TERRAIN_PORTIONS`):
+        the portion of the latest footfall (``standing`` before the first step)."""
+        if ph <= 0.0 or self._plan is None:
+            return "standing"
+        j = math.floor(2.0 * ph)
+        return self._plan[min(len(self._plan) - 1, j - self._first_j)].portion
+
+    def _strike_pitch(self, f: Footfall) -> float:
+        if f.portion == "stairs_up":
+            return self.terrain.t.stairs_up_strike_pitch_rad
+        if f.portion == "stairs_down":
+            return self.terrain.t.stairs_down_strike_pitch_rad
+        return self.g.heel_strike_pitch_rad
+
+    def _knee_rad(self, ph: float) -> float:
+        if self._plan is None or not (self.span_start <= ph
+                                      < self.span_start + self.span_cycles):
+            return super()._knee_rad(ph)
+        land, nxt, u = self._landing(1, ph)
+        kn = self.g.knee_knots
+        # the stance leg lowers the body onto the next tread down: its stride is a
+        # descending one from the other foot's first step down on
+        assert self._plan is not None
+        other = self._plan[land.j + 1 - self._first_j].portion
+        what = "stairs_down" if other == "stairs_down" else land.portion
+        here = knee_nominal_rad(self._knots.get(what, kn), u)
+        b = self.g.stance_share
+        if u < b:
+            return here
+        mw = _min_jerk((u - b) / (1.0 - b))
+        return here + mw * (knee_nominal_rad(self._knots.get(nxt.portion, kn), u) - here)
+
+    def _swing_height_m(self, ph: float) -> float:
+        if self._plan is None:
+            return super()._swing_height_m(ph)
+        return self.g.swing_height_m + self._landing(0, ph)[0].z_m
+
+    def _foot(self, f: int, u: float, ph: float
+              ) -> tuple[tuple[float, float], tuple[float, float], bool]:
+        if self._plan is None:
+            return super()._foot(f, u, ph)
+        g = self.g
+        land, nxt, u = self._landing(f, ph)
+        pelvis, _ = self.forward_m(ph)
+        fm = self.foot_m[f]
+        b = g.stance_share
+        sig = land.pitch_rad
+        if u < b:
+            sh = land.s_m - pelvis
+            z = land.z_m
+            toe = (sh + fm * math.cos(sig), z + fm * math.sin(sig))
+            if u < g.foot_flat_at:
+                p = sig + self._strike_pitch(land) * (1.0 - _min_jerk(u / g.foot_flat_at))
+                if p < sig:  # toes first (down stairs): the foot rolls down about its toe
+                    return (toe[0] - fm * math.cos(p), toe[1] - fm * math.sin(p)), toe, True
+                return (sh, z), (sh + fm * math.cos(p), z + fm * math.sin(p)), True
+            if u < g.heel_rise_at:
+                return (sh, z), toe, True
+            # the heel rises to the level pattern's toe-off pitch, not the surface's plus it:
+            # up a ramp the trailing leg then reaches its lower toe
+            p = sig + (g.toe_off_pitch_rad - sig) * _min_jerk((u - g.heel_rise_at)
+                                                              / (b - g.heel_rise_at))
+            return (toe[0] - fm * math.cos(p), toe[1] - fm * math.sin(p)), toe, True
+        w = (u - b) / (1.0 - b)
+        (hs, hz), p = self._swing_base(f, land, nxt, w)
+        if self._stairs(land, nxt):
+            lift = self._lift.get(land.j)
+            if lift is None:
+                lift = self._lift[land.j] = self._swing_lift(f, land, nxt)
+            hz += lift * math.sin(math.pi * w)
+        else:
+            # as on level ground (foot_targets): the lower of heel and toe lifted to the
+            # clearance above the surface under the foot
+            ts = hs + fm * math.cos(p)
+            low = min(hz, hz + fm * math.sin(p))
+            ground = self.terrain.max_height_m(pelvis + min(hs, ts), pelvis + max(hs, ts))
+            need = ground + g.clearance_m * math.sin(math.pi * w)
+            if low < need:
+                hz += need - low
+        return (hs, hz), (hs + fm * math.cos(p), hz + fm * math.sin(p)), False
+
+    @staticmethod
+    def _stairs(land: Footfall, nxt: Footfall) -> bool:
+        return land.portion.startswith("stairs") or nxt.portion.startswith("stairs")
+
+    def _swing_base(self, f: int, land: Footfall, nxt: Footfall, w: float
+                    ) -> tuple[tuple[float, float], float]:
+        """The swinging heel (forward of the pelvis, height; m) and the foot's pitch (rad)
+        before the lift, at swing phase ``w`` (0-1): as :func:`foot_targets`, from the
+        toe-off pose to the landing in the pelvis's frame; up a step the foot rises first
+        and goes forward after, down a step the reverse."""
+        g, fm = self.g, self.foot_m[f]
+        p0 = g.toe_off_pitch_rad
+        toe0 = (land.s_m + fm * math.cos(land.pitch_rad), land.z_m + fm * math.sin(land.pitch_rad))
+        off_m, _ = self.forward_m(land.j / 2.0 + g.stance_share)
+        h0 = (toe0[0] - fm * math.cos(p0) - off_m, toe0[1] - fm * math.sin(p0))
+        wx = wz = w
+        step = self._stairs(land, nxt) and abs(nxt.z_m - land.z_m) > 0.01
+        if step:
+            if nxt.z_m > land.z_m:    # the toe leaves next to the riser ahead
+                wx = min(1.0, max(0.0, (w - 0.2) / 0.8))
+                wz = min(1.0, w / 0.5)
+            else:                            # the nosing is behind the heel at the landing
+                wx = min(1.0, w / 0.8)
+                wz = min(1.0, max(0.0, (w - 0.4) / 0.6))
+        mw = _min_jerk(wx)
+        sig = nxt.pitch_rad
+        p_land = sig + self._strike_pitch(nxt)
+        p = p0 + (p_land - p0) * _min_jerk(w)
+        # the heel at the landing: on the surface, or above it when the toes land first
+        land_s, land_z = nxt.s_m, nxt.z_m
+        if p_land < sig:
+            land_s += fm * (math.cos(sig) - math.cos(p_land))
+            land_z += fm * (math.sin(sig) - math.sin(p_land))
+        hz = h0[1] + (land_z - h0[1]) * _min_jerk(wz)
+        if not step:
+            ahead = self._strike_ahead_m(nxt.j - self._first_j)
+            return (h0[0] + (ahead + land_s - nxt.s_m - h0[0]) * mw, hz), p
+        # on stairs, from the toe-off place to the landing over the ground (not carried
+        # forward with the pelvis while it rises or drops)
+        pelvis, _ = self.forward_m(land.j / 2.0 + g.stance_share + w * (1.0 - g.stance_share))
+        hs = h0[0] + off_m
+        return (hs + (land_s - hs) * mw - pelvis, hz), p
+
+    def _swing_lift(self, f: int, land: Footfall, nxt: Footfall) -> float:
+        """The least lift (m) of a stair swing from ``land`` to ``nxt`` that keeps the
+        foot's lowest point ``stair_clearance_m`` (times sin(pi w)) above the highest
+        surface under it (sampled over the swing)."""
+        clear = self.terrain.t.stair_clearance_m
+        fm = self.foot_m[f]
+        b = self.g.stance_share
+        need = 0.0
+        for w in np.linspace(0.02, 0.98, 49).tolist():
+            (hs, hz), p = self._swing_base(f, land, nxt, w)
+            pelvis, _ = self.forward_m(land.j / 2.0 + b + w * (1.0 - b))
+            ts, tz = hs + fm * math.cos(p), hz + fm * math.sin(p)
+            ground = self.terrain.max_height_m(pelvis + min(hs, ts) - 0.01,
+                                               pelvis + max(hs, ts) + 0.01)
+            s = math.sin(math.pi * w)
+            need = max(need, (ground + clear * s - min(hz, tz)) / s)
+        return min(0.5, need)
+
+    # -- what the servos follow ---------------------------------------------------------------
+    def _row(self, phase: float) -> tuple[int, float] | None:
+        """The solved span's row and fraction at ``phase`` (None outside it)."""
+        xk = (phase - self.span_start) * self.n
+        if xk < 0.0 or xk >= self.setpoints.shape[0] - 1:
+            return None
+        i = int(xk)
+        return i, xk - i
+
+    def _level(self, tab: np.ndarray, phase: float) -> np.ndarray:
+        """The level pattern's table ``tab`` (or its slopes) at ``phase``, periodic."""
+        xk = (phase % 1.0) * self.n
+        i = int(xk)
+        f = xk - i
+        return tab[i % self.n] * (1.0 - f) + tab[(i + 1) % self.n] * f
+
+    def at(self, phase: float) -> np.ndarray:
+        r = self._row(phase)
+        if r is None:
+            lvl = self._level(self.level_setpoints, phase)
+            return lvl + (self._z_start if phase < self.span_start else self._z_end)
+        i, f = r
+        t = self.setpoints
+        return t[i] * (1.0 - f) + t[i + 1] * f
+
+    def slope(self, phase: float) -> np.ndarray:
+        r = self._row(phase)
+        if r is None:
+            return self._level(self._level_slope, phase)
+        i, f = r
+        s = self._span_slope
+        return s[i] * (1.0 - f) + s[i + 1] * f
+
+    def dz_dphase(self, phase: float) -> float:
+        r = self._row(phase)
+        if r is None:
+            t = self.level_setpoints
+            i = int((phase % 1.0) * self.n)
+            return float(t[(i + 1) % self.n, 0] - t[i % self.n, 0]) * self.n
+        i, _ = r
+        t = self.setpoints
+        return float(t[i + 1, 0] - t[i, 0]) * self.n
+
 def _model_file(cfg: MuJoCoConfig, override: Path | None) -> Path:
     if override is not None:
         return override
@@ -560,6 +910,7 @@ def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
     except Exception as exc:  # mujoco raises ValueError with the parser's message
         msg = " ".join(ln.strip() for ln in str(exc).splitlines() if ln.strip())
         raise InputError(f"{path}: MuJoCo cannot load it: {msg}") from None
+    floor = None
     for g in spec.geoms:
         if g.name == "terrain":
             g.type = mj.mjtGeom.mjGEOM_PLANE
@@ -567,6 +918,9 @@ def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
             g.pos = [0.0, 0.0, 0.0]
             g.hfieldname = ""
             g.rgba = [0.35, 0.35, 0.38, 1.0]  # seen in the rendered frames
+            floor = g
+    if floor is not None:
+        _add_terrain(spec, floor, Terrain(cfg.terrain))
     spec.option.integrator = getattr(mj.mjtIntegrator, INTEGRATORS[cfg.model.integrator])
     spec.option.timestep = cfg.model.timestep_s
     gains = cfg.servo.model_dump()
@@ -634,6 +988,22 @@ def build_model(cfg: MuJoCoConfig, model_path: Path | None = None) -> Any:
     model.actuator_gaintype[muscle] = mj.mjtGain.mjGAIN_FIXED
     model.actuator_biastype[muscle] = mj.mjtBias.mjBIAS_NONE
     return model
+
+
+def _add_terrain(spec: Any, floor: Any, terrain: Terrain) -> None:
+    """The terrain's static boxes added to the world, with the floor's contact parameters
+    (the feet then meet a step as they meet the floor). Forward is the world's -y; a box
+    pitched toes-up by p is turned by -p about the world's x."""
+    mj = _mujoco()
+    for k, ((s, x, z), (hs, hx, hz), pitch) in enumerate(terrain.boxes()):
+        g = spec.worldbody.add_geom(name=f"kneectl_terrain_{k}", type=mj.mjtGeom.mjGEOM_BOX,
+                                    pos=[x, -s, z], size=[hx, hs, hz],
+                                    quat=[math.cos(-pitch / 2.0), math.sin(-pitch / 2.0),
+                                          0.0, 0.0])
+        for attr in ("contype", "conaffinity", "condim", "friction", "solref", "solimp",
+                     "solmix", "margin", "gap", "priority", "group"):
+            setattr(g, attr, getattr(floor, attr))
+        g.rgba = [0.55, 0.50, 0.42, 1.0] if k % 2 else [0.50, 0.46, 0.40, 1.0]
 
 
 class _Truth:
@@ -806,7 +1176,9 @@ class OSLMuJoCo(Device):
         mj.mj_forward(m, d)
         self._guide_zero = [float(d.actuator_length[a]) for a in self._guide]
         self._z_offset = float(d.qpos[2]) - self._guide_zero[5]  # root z - guide length
-        self.pattern = WalkPattern(m, d.qpos, self.cfg.gait)
+        terrain = self._terrain = Terrain(self.cfg.terrain)
+        self.pattern = (WalkPattern(m, d.qpos, self.cfg.gait) if terrain.kind == "level"
+                        else TerrainPattern(m, d.qpos, self.cfg.gait, terrain))
         p = self.pattern.at(0.0)
         for n, _g, col in SERVOS:
             if col is not None:
@@ -818,6 +1190,8 @@ class OSLMuJoCo(Device):
         mj.mj_forward(m, d)
         lowest = min(float(d.site_xpos[s][2]) for pair in self._sites for s in pair)
         d.qpos[2] -= lowest  # feet on the floor
+        if terrain.start_height_m:
+            d.qpos[2] += terrain.start_height_m  # ... on the terrain's start platform
         mj.mj_forward(m, d)
         # and not in it: the feet's collision geoms may reach below their sites (a first
         # step out of a penetration kicks like an impact of tens of body weights)
@@ -1007,7 +1381,12 @@ class OSLMuJoCo(Device):
         z = self._guide_zero
         d.ctrl[self._guide[0]] = z[0]
         g1 = self._guide[1]
-        d.ctrl[g1] = z[1] - gc.stride_m * (ph + (self._lead[g1] * rate_cycles_s if ff else 0.0))
+        if isinstance(self.pattern, TerrainPattern):
+            fwd_m, fwd_rate = self.pattern.forward_m(ph)
+            d.ctrl[g1] = z[1] - fwd_m - (self._lead[g1] * fwd_rate * rate_cycles_s if ff else 0.0)
+        else:
+            d.ctrl[g1] = z[1] - gc.stride_m * (ph + (self._lead[g1] * rate_cycles_s
+                                                     if ff else 0.0))
         for j in (2, 3, 4):
             d.ctrl[self._guide[j]] = z[j]
         d.ctrl[self._guide[5]] = p[0] - self._z_offset
@@ -1073,9 +1452,22 @@ class OSLMuJoCo(Device):
             self._snap_q[k] = d.qpos
             self._snap_t[k] = t + 1.0 / self.rate
             self._snap_n += 1
-        self.truth_log.add(t + 1.0 / self.rate, float(d.xpos[self._pelvis][2]),
-                           float(d.qpos[self._knee_q]), self._grf[0], self._grf[1], tau, ph)
+        pelvis = d.xpos[self._pelvis]
+        # the pelvis's height above the surface under it (a fall on a flight of stairs is
+        # as low above its tread as one on the floor)
+        ground = self._terrain.height_m(-float(pelvis[1])) if self._terrain.kind != "level" \
+            else 0.0
+        self.truth_log.add(t + 1.0 / self.rate, float(pelvis[2]) - ground,
+                           float(d.qpos[self._knee_q]), self._grf[0], self._grf[1], tau, ph,
+                           self._portion_code(ph))
         self._i += 1
+
+    def _portion_code(self, ph: float) -> int:
+        """What the user is doing at the cycle's phase ``ph``: an index into
+        :data:`~kneectl.plant.terrain.TERRAIN_PORTIONS` (standing until the first step)."""
+        if isinstance(self.pattern, TerrainPattern):
+            return TERRAIN_PORTIONS.index(self.pattern.portion(ph))
+        return 0 if ph <= 0.0 else 1
 
     def snapshots(self) -> tuple[np.ndarray, np.ndarray]:
         """The last states kept (times in s, ``qpos`` rows), oldest first."""
@@ -1103,5 +1495,8 @@ class OSLMuJoCo(Device):
 
     def truth(self) -> dict[str, np.ndarray]:
         """The simulator's state after each period (columns :data:`TRUTH_COLUMNS`; forces in
-        N, angles in rad, heights in m, ``gait_cycles`` the human's cycles so far)."""
+        N, angles in rad, heights in m, ``gait_cycles`` the human's cycles so far;
+        ``pelvis_height_m`` above the terrain's surface under the pelvis,
+        ``terrain_portion_code`` an index into :data:`~kneectl.plant.terrain.
+        TERRAIN_PORTIONS`, what the user is doing)."""
         return self.truth_log.table()
