@@ -186,6 +186,10 @@ def run(
     duration: Annotated[float | None, typer.Option(
         help="Seconds to run; default: the recording's length (sim repeats it when longer); "
              "osl/lsl: until Ctrl-C.", show_default=False)] = None,
+    terrain: Annotated[str | None, typer.Option(
+        help="--device mujoco: what the human walks on after a level run-in: level, ramp-up, "
+             "ramp-down, stairs-up or stairs-down (slope, rise and tread: data/mujoco.toml "
+             "[terrain]); default level.", show_default=False)] = None,
     rate: Annotated[float | None, typer.Option(
         help="Control rate (Hz); default: data/runtime.toml's (1000).", show_default=False)
     ] = None,
@@ -283,6 +287,13 @@ def run(
     injections = [parse_injection(x) for x in inject or []]
     from kneectl.errors import InputError
 
+    if terrain is not None:
+        from kneectl.plant.terrain import TERRAIN_KINDS
+
+        if terrain not in TERRAIN_KINDS:
+            raise InputError(f"--terrain {terrain}: need one of {', '.join(TERRAIN_KINDS)}")
+        if device != DeviceKind.mujoco:
+            raise InputError(f"--terrain {terrain}: only with --device mujoco")
     if controller == ControllerKind.osl_fsm:
         if device != DeviceKind.mujoco:
             raise InputError("--controller osl-fsm: only with --device mujoco")
@@ -308,7 +319,7 @@ def run(
         from kneectl.evaluation.mujoco_peer import run_osl_fsm
 
         summary = run_osl_fsm(out, 30.0 if duration is None else duration,
-                              1000.0 if rate is None else rate)
+                              1000.0 if rate is None else rate, terrain=terrain)
         summary["pictures"] = _mujoco_pictures(out)
         (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
         typer.echo(f"  wrote {out}/summary.json, truth.parquet, peer.parquet")
@@ -396,7 +407,7 @@ def run(
                                        calibration=calibration, rate_hz=rate,
                                        duration_s=duration, realtime=bool(realtime),
                                        status=cb, prm=prm, time_unit=time_unit.value,
-                                       nan_policy=nan.value, monitor=feed)
+                                       nan_policy=nan.value, monitor=feed, terrain=terrain)
     if win is not None and res.t.size:
         win = check_window(win, res.t)
     if device == DeviceKind.mujoco:
@@ -489,6 +500,12 @@ def _mujoco_note(summary: dict[str, Any]) -> None:
                f"prosthetic strikes recall {st.get('recall')} precision {st.get('precision')} "
                f"(within {summary.get('strikes', {}).get('tolerance_s')} s of the simulator's "
                "contacts)")
+    tp = summary.get("terrain_portions")
+    if tp and set(tp.get("truth_s", {})) - {"standing", "level"}:
+        typer.echo(f"mujoco: terrain: PRM portion agrees with the simulator's on "
+                   f"{tp['agreement']} of the frames (outside {tp['grace_strides']:g} stride "
+                   f"after each change), longest transition delay {tp['max_delay_strides']} "
+                   f"strides, {tp['false_transitions']} false transitions")
 
 
 VALIDATED_BODY_MASS_KG = (51.0, 105.0)

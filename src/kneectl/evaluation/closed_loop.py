@@ -474,14 +474,18 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                     runtime: RuntimeConfig | None = None, stance_envelope: bool = True,
                     prm: PRMConfig | None = None, time_unit: str = "s",
                     nan_policy: Literal["error", "hold"] = "hold",
-                    monitor: Monitor | None = None,
+                    monitor: Monitor | None = None, terrain: str | None = None,
                     ) -> tuple[LoopResult, dict[str, Any]]:
     """Run the controller on a recording and judge it: the run composed by
     :func:`kneectl.runtime.compose.plan_run` (every argument but ``out``, ``realtime`` and
     ``status`` is its), run by :func:`kneectl.runtime.session.run_session`, its log read back
     per pressure sample (:class:`LoopResult`) and the tracking and buckling figures added to
     the summary. ``out``: where the run's outputs go (``None``: a temporary directory,
-    removed); ``monitor``: watches it live (:class:`kneectl.runtime.session.Monitor`)."""
+    removed); ``monitor``: watches it live (:class:`kneectl.runtime.session.Monitor`);
+    ``terrain``: what the human walks on, ``--device mujoco`` only (:func:`kneectl.runtime.
+    compose.plan_mujoco_run`)."""
+    if terrain is not None and device != "mujoco":
+        raise InputError(f"--terrain {terrain}: only with --device mujoco")
     if device == "mujoco":
         if path is not None or inject_nan_at_s is not None:
             raise InputError("--device mujoco: the simulator makes its own sensor frames "
@@ -501,7 +505,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                 (out / name).unlink(missing_ok=True)
         plan = plan_mujoco_run(duration_s, table, regulator, tg_mode, injections,
                                calibration=calibration, rate_hz=rate_hz, runtime=runtime,
-                               stance_envelope=stance_envelope, prm=prm)
+                               stance_envelope=stance_envelope, prm=prm, terrain=terrain)
     else:
         plan = plan_run(path, mass_kg, inject_nan_at_s, fmt, layout, table, leg, regulator,
                         tg_mode, injections, max_duration_s, device=device,

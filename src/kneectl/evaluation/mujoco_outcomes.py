@@ -116,6 +116,11 @@ def mujoco_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: floa
             "raw_threshold": score(match_events(base, ref, STRIKE_TOLERANCE_S, "mujoco",
                                                  foot))}
     res["strikes"] = strikes
+    if "terrain_portion_code" in truth:
+        from kneectl.evaluation.terrain import score_run
+
+        # what the PRM said the user was doing, per control period, against the truth's
+        res["terrain_portions"] = score_run(truth, tab.column("portion").to_pylist())
     return res
 
 

@@ -102,25 +102,27 @@ def locked_knee_law(angle_rad: float = math.radians(5.0), stiffness_nm_per_rad: 
 def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
             states: tuple[str, ...] = (),
             duration_s: float = 30.0, rate_hz: float = 1000.0, seed: int | None = None,
-            description: str = "") -> dict[str, Any]:
+            description: str = "", terrain: str | None = None) -> dict[str, Any]:
     """Run a torque law (``make_law(device)``, once the device has started) on the MuJoCo OSL
     for ``duration_s``; outputs into ``out``; returns the summary (also ``out/summary.json``).
     ``states``: the names of the law's state codes (its stance onsets, the last state -> the
-    first, are scored as strikes)."""
+    first, are scored as strikes); ``terrain``: what the human walks on (None: level)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from kneectl._io import clear_outputs, new_run_id
     from kneectl.errors import PlantDivergedError
-    from kneectl.plant.osl_mujoco import OSLMuJoCo
+    from kneectl.plant.osl_mujoco import OSLMuJoCo, mujoco_config_for
     from kneectl.runtime.loop import StopRequest
     from kneectl.runtime.session import OUTPUTS, stop_on_signals
 
     check_mujoco_duration(duration_s)
+    mj_cfg = mujoco_config_for(terrain)
     out.mkdir(parents=True, exist_ok=True)
     clear_outputs(out, (*OUTPUTS, *PEER_OUTPUTS))  # no file of an earlier run stays beside these
     ident = new_run_id()
-    dev = OSLMuJoCo(rate_hz, seed=seed)
+    dev = OSLMuJoCo(rate_hz, cfg=mj_cfg, seed=seed)
+    cfg = dev.cfg
     dev.start()
     law = make_law(dev)
     n = int(round(duration_s * rate_hz))
@@ -158,12 +160,12 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
                              "state": state[:k], "compute_us": compute_us[:k]}),
                    out / "peer.parquet")
     truth = dev.truth()
-    cfg = dev.cfg
     skip = cfg.gait.stand_s + cfg.gait.ramp_s
     ref = onsets(truth["t"], truth["grf_right_n"] > cfg.outcome.contact_force_n)
     summary: dict[str, Any] = {
         **ident,
         "controller": name, "description": description, "device": dev.tag,
+        "terrain": cfg.terrain.kind,
         "input": dev.source, "rate_hz": rate_hz, "frames": k,
         "duration_s": round(k / rate_hz, 3), "stop_reason": stop_reason,
         "stop_detail": detail, "wall_s": round(wall, 3),
@@ -197,8 +199,9 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
 
 
 def run_osl_fsm(out: Path, duration_s: float = 30.0, rate_hz: float = 1000.0,
-                seed: int | None = None) -> dict[str, Any]:
+                seed: int | None = None, terrain: str | None = None) -> dict[str, Any]:
     """The OSL FSM on the MuJoCo OSL (``kneectl run --device mujoco --controller osl-fsm``)."""
     return run_law(out, lambda dev: osl_fsm_law(dev.mass_kg)[0], "osl-fsm", STATES,
                    duration_s, rate_hz, seed,
-                   "MyoSuite 3.0.0 MyoOSLController (vendored, Apache-2.0), default parameters")
+                   "MyoSuite 3.0.0 MyoOSLController (vendored, Apache-2.0), default parameters",
+                   terrain)

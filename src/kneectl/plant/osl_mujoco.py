@@ -94,7 +94,13 @@ from pydantic import Field
 from kneectl._config import StrictModel, load_model, package_data_path
 from kneectl.errors import ConfigError, InputError, PlantDivergedError
 from kneectl.plant.device import NAN, Command, Device, SensorFrame
-from kneectl.plant.terrain import TERRAIN_PORTIONS, Footfall, Terrain, TerrainSection
+from kneectl.plant.terrain import (
+    TERRAIN_KINDS,
+    TERRAIN_PORTIONS,
+    Footfall,
+    Terrain,
+    TerrainSection,
+)
 
 KNEE_JOINT = "osl_knee_angle_r"
 ANKLE_JOINT = "osl_ankle_angle_r"
@@ -293,6 +299,17 @@ def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
         if not ok:
             raise ConfigError(f"{src}: field '{field}': {what}")
     return cfg
+
+
+def mujoco_config_for(terrain: str | None = None) -> MuJoCoConfig:
+    """The packaged configuration, with ``[terrain] kind`` set to ``terrain`` (``kneectl run
+    --device mujoco --terrain``; None: the file's)."""
+    cfg = load_mujoco_config()
+    if terrain is None:
+        return cfg
+    if terrain not in TERRAIN_KINDS:
+        raise InputError(f"--terrain {terrain}: need one of {', '.join(TERRAIN_KINDS)}")
+    return cfg.model_copy(update={"terrain": cfg.terrain.model_copy(update={"kind": terrain})})
 
 
 # -- the human's walking pattern -----------------------------------------------------------------

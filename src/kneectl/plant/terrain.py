@@ -186,9 +186,9 @@ class Terrain:
         ``heel_m``: the line from the heel's surface point to the toe's."""
         z0 = self.height_m(heel_m)
         p = 0.0
-        for _ in range(2):
-            z1 = self.height_m(heel_m + foot_m * math.cos(p))
-            p = math.atan2(z1 - z0, foot_m)
+        for _ in range(3):  # the toe's place depends on the pitch (converged on a ramp)
+            dx = foot_m * math.cos(p)
+            p = math.atan2(self.height_m(heel_m + dx) - z0, dx)
         return p
 
     def footfalls(self, heel_strike_m: float, step_m: float, foot_m: float, first_j: int,

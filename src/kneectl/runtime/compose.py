@@ -496,16 +496,18 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
                     calibration: Path | None = None, rate_hz: float | None = None,
                     runtime: RuntimeConfig | None = None, stance_envelope: bool = True,
                     prm: PRMConfig | None = None, model_path: Path | None = None,
-                    seed: int | None = None) -> RunPlan:
+                    seed: int | None = None, terrain: str | None = None) -> RunPlan:
     """Compose a run of the controller on the Open-Source Leg in MuJoCo
     (:class:`~kneectl.plant.osl_mujoco.OSLMuJoCo`, ``kneectl run --device mujoco``): the
     body mass is the model's (73.7 kg), the prosthetic side its right, the pressures the
     simulated insoles' (N, calibrated by construction: zero 0 N, the model's weight) unless
-    ``calibration`` is given.
+    ``calibration`` is given; ``terrain``: what the human walks on (``mujoco.toml``
+    ``[terrain] kind``; None: the file's, level).
     The device is started here (the model loaded), so that a missing package or a bad model
     file fails before any output is written."""
-    from kneectl.plant.osl_mujoco import OSLMuJoCo
+    from kneectl.plant.osl_mujoco import OSLMuJoCo, mujoco_config_for
 
+    mj_cfg = mujoco_config_for(terrain)  # a bad --terrain before the model is loaded
     prm = prm or load_prm_config()
     if prm.prosthetic_side != "right":
         raise InputError("--side left: the MuJoCo model's prosthesis is on the right")
@@ -515,7 +517,7 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
     inj = list(injections or [])
     check_injections(inj, dur)  # the cheap checks first: starting the model takes ~2 s
     cal_file = load_calibration(calibration) if calibration is not None else None
-    dev = OSLMuJoCo(rate, model_path=model_path, seed=seed)
+    dev = OSLMuJoCo(rate, cfg=mj_cfg, model_path=model_path, seed=seed)
     dev.start()
     mass = dev.mass_kg
     # the simulated insoles measure newtons with no offset: their calibration is known (zero
@@ -525,6 +527,7 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
                                       calibration=cal, table=table, runtime=rt, prm=prm)
     ctrl.stance_envelope = stance_envelope
     manifest["device"] = {"kind": "mujoco", "model": dev.source, "seed": dev.seed,
+                          "terrain": mj_cfg.terrain.kind,
                           "config": dev.cfg.model_dump(mode="json")}
     dev_w = inject_faults(dev, ctrl, inj, cal) if inj else dev
     extra: dict[str, Any] = {

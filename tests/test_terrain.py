@@ -1,0 +1,122 @@
+"""Terrain for the MuJoCo OSL without MuJoCo: the geometry (kneectl.plant.terrain), its
+configuration's errors, and the PRM portion scoring (kneectl.evaluation.terrain)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kneectl.errors import ConfigError
+from kneectl.evaluation.terrain import portion_family, score_portions
+from kneectl.plant.terrain import TERRAIN_KINDS, Terrain, TerrainSection
+
+HEEL_M = 0.146   # the level pattern's heel strike ahead of the pelvis (about)
+FOOT_M = 0.23
+
+
+def test_stairs_up_heights_and_footfalls_one_tread_each() -> None:
+    t = TerrainSection(kind="stairs-up", run_in_m=3.0, stair_rise_m=0.17, stair_tread_m=0.29,
+                       steps=6)
+    ter = Terrain(t)
+    assert ter.height_m(2.99) == 0.0
+    assert ter.height_m(3.01) == pytest.approx(0.17)
+    assert ter.height_m(3.0 + 4 * 0.29 + 0.01) == pytest.approx(5 * 0.17)
+    assert ter.height_m(50.0) == pytest.approx(6 * 0.17)
+    plan = ter.footfalls(HEEL_M, 0.45, FOOT_M, -2, 12.0)
+    stairs = [f for f in plan if f.portion == "stairs_up"]
+    assert len(stairs) == 6                       # one footfall per riser
+    assert [f.j for f in stairs] == list(range(stairs[0].j, stairs[0].j + 6))  # alternating
+    for f in stairs:
+        # heel and toe on the same tread (or the landing): the foot fits
+        assert ter.height_m(f.s_m) == ter.height_m(f.s_m + FOOT_M) == pytest.approx(f.z_m)
+    steps = np.diff([f.s_m for f in plan])
+    assert steps.max() == pytest.approx(0.45) and steps.min() >= 0.29 - 1e-9
+
+
+def test_stairs_down_and_ramps_end_where_they_should() -> None:
+    down = Terrain(TerrainSection(kind="stairs-down", steps=4, stair_rise_m=0.15))
+    assert down.start_height_m == pytest.approx(0.6) and down.end_height_m == 0.0
+    assert [f.portion for f in down.footfalls(HEEL_M, 0.45, FOOT_M, -2, 10.0)].count(
+        "stairs_down") == 4
+    up = Terrain(TerrainSection(kind="ramp-up", ramp_slope_deg=7.0, ramp_length_m=4.0))
+    assert up.end_height_m == pytest.approx(4.0 * math.tan(math.radians(7.0)))
+    assert up.height_m(up.start_m + 2.0) == pytest.approx(up.end_height_m / 2.0)
+    plan = up.footfalls(HEEL_M, 0.45, FOOT_M, -2, 12.0)
+    on_ramp = [f for f in plan if up.start_m < f.s_m < up.end_m - FOOT_M]
+    assert on_ramp and all(f.portion == "ramp_up" for f in on_ramp)
+    assert all(f.pitch_rad == pytest.approx(math.radians(7.0)) for f in on_ramp)
+    assert plan[-1].portion == "level"
+    lvl = Terrain(TerrainSection())
+    assert lvl.boxes() == [] and {f.portion for f in lvl.footfalls(HEEL_M, 0.45, FOOT_M, -2,
+                                                                   5.0)} == {"level"}
+
+
+@pytest.mark.parametrize("kind", TERRAIN_KINDS[1:])
+def test_boxes_make_the_surface(kind: str) -> None:
+    """The top of the boxes is the surface height_m describes (sampled along the walk)."""
+    ter = Terrain(TerrainSection(kind=kind))
+    boxes = ter.boxes()
+
+    def top(s: float) -> float:
+        best = 0.0  # the floor
+        for (cs, _cx, cz), (hs, _hx, hz), pitch in boxes:
+            # the box's top face along its pitched length
+            ts = cs - hz * math.sin(pitch)  # the top face's centre
+            tz = cz + hz * math.cos(pitch)
+            u = (s - ts) / math.cos(pitch)
+            if abs(u) <= hs:
+                best = max(best, tz + u * math.sin(pitch))
+        return best
+
+    for s in np.linspace(0.1, ter.end_m + 2.0, 200).tolist():
+        if min(abs(s - ter.start_m), abs(s - ter.end_m)) < 0.02:
+            continue  # at an edge
+        if kind.startswith("stairs") and min(
+                abs(s - ter.start_m - k * ter.t.stair_tread_m) for k in range(ter.t.steps)) < 0.02:
+            continue
+        assert top(s) == pytest.approx(ter.height_m(s), abs=1e-6), (kind, s)
+
+
+def test_terrain_config_errors_name_file_and_field(tmp_path: Path) -> None:
+    from kneectl.plant.osl_mujoco import load_mujoco_config
+
+    bad = tmp_path / "mj.toml"
+    for text, field in (("[terrain]\nkind = \"escalator\"\n", "terrain.kind"),
+                        ("[terrain]\nstair_rise_m = 0.5\n", "terrain.stair_rise_m"),
+                        ("[terrain]\nramp_slope_deg = 30\n", "terrain.ramp_slope_deg"),
+                        ("[terrain]\nstairs_up_knee_knots = [[0.5, 3.0], [0.1, 5.0]]\n",
+                         "terrain.stairs_up_knee_knots")):
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=rf"mj\.toml: field '{field}'"):
+            load_mujoco_config(bad)
+
+
+def test_portion_scoring_on_a_synthetic_sequence() -> None:
+    # 10 frames a cycle; truth: standing 0-1, level 1-4, stairs up 4-7, level 7-10
+    cycles = np.arange(100) / 10.0
+    truth = np.array(["standing"] * 10 + ["level"] * 30 + ["stairs_up"] * 30 + ["level"] * 30,
+                     dtype=object)
+    names = (["STA"] * 15 + ["BTW"] * 5 + ["CTW"] * 20       # level 0.5 cycle late
+             + ["CTW"] * 15 + ["CGU"] * 15                   # stairs up 1.5 cycles late
+             + ["CGU"] * 2 + ["SIT"] * 3 + ["CTW"] * 25)     # a false sit, level 0.5 late
+    pred = portion_family(names)
+    assert list(pred[:3]) == ["standing"] * 3 and pred[15] == "level"
+    s = score_portions(truth, pred, cycles)
+    assert [tr["to"] for tr in s.transitions] == ["level", "stairs_up", "level"]
+    assert [tr["delay_strides"] for tr in s.transitions] == [0.5, 1.5, 0.5]
+    assert s.max_delay_strides == 1.5
+    # scored: frames outside one cycle after each change (0-9, 20-39, 50-69, 80-99)
+    assert s.frames_scored == 70
+    # wrong among them: 50-54 (still level on the stairs)
+    assert s.agreement == pytest.approx(65 / 70)
+    # the changes to a wrong family: SIT at 72 (the others land on the truth's)
+    assert s.false_transitions == 1
+    assert s.by_portion == pytest.approx({"standing": 1.0, "level": 1.0, "stairs_up": 15 / 20})
+    # a change never recognized
+    never = score_portions(truth, portion_family(["STA"] * 10 + ["CTW"] * 90), cycles)
+    assert never.transitions[1]["delay_strides"] is None and never.max_delay_strides is None
+    with pytest.raises(ValueError, match="one value per frame"):
+        score_portions(truth, pred[:-1], cycles)
