@@ -192,3 +192,15 @@ def test_cli_terrain_reaches_the_device(tmp_path: Path) -> None:
     s = json.loads((out / "summary.json").read_text())
     assert s["terrain_portions"]["truth_s"]["standing"] == pytest.approx(0.5, abs=0.01)
     assert math.isfinite(s["pelvis_min_height_m"])
+
+
+def test_mujoco_doc_has_a_row_per_terrain() -> None:
+    from kneectl.reports.mujoco import TERRAINS, terrain_config
+
+    res = json.loads((Path(__file__).parents[1] / "docs" / "mujoco.json").read_text())
+    assert [r["terrain"] for r in res["terrains"]] == list(TERRAINS)
+    assert res["terrain_config"] == terrain_config()  # the parameters the text names
+    kneectl_row = next(r for r in res["rows"] if r["controller"] == "kneectl")
+    level = res["terrains"][0]
+    # the level row is the kneectl row's run
+    assert (level["strides"], level["fell"]) == (kneectl_row["strides"], kneectl_row["fell"])

@@ -10,6 +10,10 @@ Rows: kneectl (PRM -> TG -> PID, ``kneectl run --device mujoco``), the OSL FSM (
 ``--controller osl-fsm``), and the trivial method beside them: a locked knee (a stiff spring
 at 5 deg, no sensing). Every figure is from the simulator's truth by one function
 (:func:`kneectl.evaluation.mujoco_outcomes.body_metrics`), so the rows are judged alike.
+
+A second table runs kneectl on each terrain (``--terrain``, :data:`TERRAINS`, issue 20 item
+3): its outcomes and how well the PRM's portion follows the simulator's ``terrain_portion``
+(:func:`kneectl.evaluation.terrain.score_run`). The level row is the kneectl row's run.
 """
 
 from __future__ import annotations
@@ -27,6 +31,10 @@ from kneectl.resources import data_path
 
 DURATION_S = 30.0
 ROWS = ("kneectl", "osl-fsm", "locked-knee")
+TERRAINS = ("level", "ramp-up", "ramp-down", "stairs-up", "stairs-down")
+# the truth's portion that each terrain is about (its agreement is the table's)
+TERRAIN_PORTION = {"level": "level", "ramp-up": "ramp_up", "ramp-down": "ramp_down",
+                   "stairs-up": "stairs_up", "stairs-down": "stairs_down"}
 
 
 def _sha(p: Path) -> str:
@@ -97,12 +105,54 @@ def row_figures(name: str, s: dict[str, Any]) -> dict[str, Any]:
             "raw_threshold_precision": st.get("raw_threshold", {}).get("precision")}
 
 
+def run_terrain(kind: str, out: Path, duration_s: float = DURATION_S) -> dict[str, Any]:
+    """kneectl's run on one terrain (its summary; ``kneectl run --device mujoco --terrain``)."""
+    from kneectl.evaluation.closed_loop import run_closed_loop
+
+    _res, s = run_closed_loop(None, None, None, device="mujoco", duration_s=duration_s,
+                              out=out, terrain=kind)
+    return s
+
+
+def terrain_figures(kind: str, s: dict[str, Any]) -> dict[str, Any]:
+    """The figures of a terrain row (from a kneectl run's summary)."""
+    tp = s["terrain_portions"]
+    own = TERRAIN_PORTION[kind]
+    tr = [t for t in tp["transitions"] if t["to"] == own]
+    return {"terrain": kind, "stop_reason": s["stop_reason"], "fell": s["fell"],
+            "buckled": s["body"]["buckled"], "pelvis_min_height_m": s["pelvis_min_height_m"],
+            "strides": s["strides"], "safe_state_s": s.get("safe_state_s"),
+            "portion_s": tp["truth_s"].get(own), "agreement": tp["agreement"],
+            "agreement_on_portion": tp["by_portion"].get(own),
+            "delay_strides": tr[0]["delay_strides"] if tr else None,
+            "recognized": bool(tr) and tr[0]["delay_strides"] is not None,
+            "false_transitions": tp["false_transitions"]}
+
+
+def terrain_config() -> dict[str, Any]:
+    """The terrain's parameters the document names (mujoco.toml [terrain])."""
+    from kneectl.plant.osl_mujoco import load_mujoco_config
+
+    t = load_mujoco_config().terrain
+    return {"run_in_m": t.run_in_m, "ramp_slope_deg": t.ramp_slope_deg,
+            "ramp_length_m": t.ramp_length_m, "stair_rise_m": t.stair_rise_m,
+            "stair_tread_m": t.stair_tread_m, "steps": t.steps}
+
+
 def results(duration_s: float = DURATION_S) -> dict[str, Any]:
     rows = []
+    terrains = []
     with tempfile.TemporaryDirectory() as d:
         for name in ROWS:
-            rows.append(row_figures(name, run_row(name, Path(d) / name, duration_s)))
-    return {"duration_s": duration_s, "provenance": provenance(), "rows": rows}
+            s = run_row(name, Path(d) / name, duration_s)
+            rows.append(row_figures(name, s))
+            if name == "kneectl":
+                terrains.append(terrain_figures("level", s))
+        for kind in TERRAINS[1:]:
+            terrains.append(terrain_figures(kind, run_terrain(kind, Path(d) / kind,
+                                                              duration_s)))
+    return {"duration_s": duration_s, "provenance": provenance(), "rows": rows,
+            "terrains": terrains, "terrain_config": terrain_config()}
 
 
 def _f(v: Any, nd: int = 2) -> str:
@@ -179,15 +229,68 @@ def render(res: dict[str, Any]) -> str:
                     f"the prosthetic insole's sum, same gap rule): recall "
                     f"{_f(k['raw_threshold_recall'])}, precision "
                     f"{_f(k['raw_threshold_precision'])}."]
+    out += ["", _reading(res), *_terrain_section(res)]
     out += [
-        "",
-        _reading(res),
         "",
         f"Provenance: MuJoCo {p['mujoco']}, model sha256 {p['model'][:12]}…, mujoco.toml "
         f"{p['mujoco.toml'][:12]}…, osl_mujoco.py {p['osl_mujoco.py'][:12]}…; {p['machine']}.",
         "",
     ]
     return "\n".join(out)
+
+
+def _terrain_section(res: dict[str, Any]) -> list[str]:
+    """The per-terrain table and what it says, from its own figures."""
+    rows = res.get("terrains") or []
+    if not rows:
+        return []
+    c = res["terrain_config"]
+    out = [
+        "",
+        "## On terrain",
+        "",
+        f"kneectl on each terrain (`kneectl run --device mujoco --terrain KIND`, "
+        f"{res['duration_s']:g} s): after {c['run_in_m']:g} m of level walking a ramp of "
+        f"{c['ramp_slope_deg']:g} deg over {c['ramp_length_m']:g} m, or {c['steps']} stairs "
+        f"of {c['stair_rise_m'] * 100:g} cm rise and {c['stair_tread_m'] * 100:g} cm tread "
+        "(step over step), then level again (`kneectl/data/mujoco.toml` [terrain]). The "
+        "human side's pattern is solved from the footfalls on it "
+        "(`kneectl.plant.osl_mujoco.TerrainPattern`); the simulator's truth says per control "
+        "period what the user is doing (`terrain_portion`: standing, level, ramp up / down, "
+        "stairs up / down). **agreement**: the PRM's portion family equal to it, on the "
+        "frames outside one stride after each change of it; **on the terrain**: the same on "
+        "the terrain's own frames; **delay**: strides from the change onto the terrain to "
+        "the PRM's first frame of that family (n/a: never); **false**: the PRM's changes to "
+        "a family that is not the truth's. Pelvis height above the surface under it.",
+        "",
+        "| terrain | fell | buckled | pelvis min (m) | strides | safe state (s) | on the "
+        "terrain (s) | agreement | on the terrain | delay (strides) | false transitions |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lvl = r["terrain"] == "level"
+        out.append(
+            f"| {r['terrain']} | {_f(r['fell'])} | {_f(r['buckled'])} | "
+            f"{_f(r['pelvis_min_height_m'], 3)} | {r['strides']} | {_f(r['safe_state_s'])} | "
+            f"{'-' if lvl else _f(r['portion_s'], 1)} | {_f(r['agreement'], 3)} | "
+            f"{'-' if lvl else _f(r['agreement_on_portion'], 3)} | "
+            f"{'-' if lvl else _f(r['delay_strides'], 2)} | {r['false_transitions']} |")
+    other = [r for r in rows if r["terrain"] != "level"]
+    seen = [r["terrain"] for r in other if r["recognized"]]
+    ok = [r["terrain"] for r in other if not r["fell"] and not r["buckled"]]
+    out += [
+        "",
+        "**Reading it.** The PRM's ramp and stairs rules are off (`prm.toml` "
+        "`enable_experimental = false`) and the TG has only level walking: "
+        + (f"the PRM recognized {', '.join(seen)}" if seen else
+           "the PRM recognized none of the terrains (on their own frames its family agreed "
+           f"on at most {_f(max(r['agreement_on_portion'] or 0.0 for r in other), 3)})")
+        + "; without a fall or a buckle: "
+        + (", ".join(ok) if ok else "none") + ". Not yet a validation of anything but the "
+        "level row: the terrain's human side, truth and scoring, for the PRM and TG portions "
+        "to come (issue 20).",
+    ]
+    return out
 
 
 def _reading(res: dict[str, Any]) -> str:
