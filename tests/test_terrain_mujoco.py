@@ -202,5 +202,8 @@ def test_mujoco_doc_has_a_row_per_terrain() -> None:
     assert res["terrain_config"] == terrain_config()  # the parameters the text names
     kneectl_row = next(r for r in res["rows"] if r["controller"] == "kneectl")
     level = res["terrains"][0]
-    # the level row is the kneectl row's run
+    # the level row is the kneectl and osl-fsm rows' runs
     assert (level["strides"], level["fell"]) == (kneectl_row["strides"], kneectl_row["fell"])
+    fsm_row = next(r for r in res["rows"] if r["controller"] == "osl-fsm")
+    assert (level["fsm_strides"], level["fsm_buckled"]) == (fsm_row["strides"],
+                                                            fsm_row["buckled"])

@@ -13,7 +13,8 @@ at 5 deg, no sensing). Every figure is from the simulator's truth by one functio
 
 A second table runs kneectl on each terrain (``--terrain``, :data:`TERRAINS`, issue 20 item
 3): its outcomes and how well the PRM's portion follows the simulator's ``terrain_portion``
-(:func:`kneectl.evaluation.terrain.score_run`). The level row is the kneectl row's run.
+(:func:`kneectl.evaluation.terrain.score_run`), and the OSL FSM's outcomes on the same
+terrain. The level row is the kneectl and osl-fsm rows' runs.
 """
 
 from __future__ import annotations
@@ -129,6 +130,19 @@ def terrain_figures(kind: str, s: dict[str, Any]) -> dict[str, Any]:
             "false_transitions": tp["false_transitions"]}
 
 
+def run_osl_fsm_on(kind: str, out: Path, duration_s: float = DURATION_S) -> dict[str, Any]:
+    """The OSL FSM's run on one terrain (``--controller osl-fsm --terrain``)."""
+    from kneectl.evaluation.mujoco_peer import run_osl_fsm
+
+    return run_osl_fsm(out, duration_s, terrain=kind)
+
+
+def fsm_figures(s: dict[str, Any]) -> dict[str, Any]:
+    """The OSL FSM's outcomes on a terrain row."""
+    return {"fsm_fell": s["fell"], "fsm_buckled": s["body"]["buckled"],
+            "fsm_strides": s["strides"]}
+
+
 def terrain_config() -> dict[str, Any]:
     """The terrain's parameters the document names (mujoco.toml [terrain])."""
     from kneectl.plant.osl_mujoco import load_mujoco_config
@@ -148,9 +162,13 @@ def results(duration_s: float = DURATION_S) -> dict[str, Any]:
             rows.append(row_figures(name, s))
             if name == "kneectl":
                 terrains.append(terrain_figures("level", s))
+            if name == "osl-fsm":
+                terrains[0].update(fsm_figures(s))
         for kind in TERRAINS[1:]:
-            terrains.append(terrain_figures(kind, run_terrain(kind, Path(d) / kind,
-                                                              duration_s)))
+            row = terrain_figures(kind, run_terrain(kind, Path(d) / kind, duration_s))
+            row.update(fsm_figures(run_osl_fsm_on(kind, Path(d) / f"fsm-{kind}",
+                                                  duration_s)))
+            terrains.append(row)
     return {"duration_s": duration_s, "provenance": provenance(), "rows": rows,
             "terrains": terrains, "terrain_config": terrain_config()}
 
@@ -261,11 +279,13 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
         "frames outside one stride after each change of it; **on the terrain**: the same on "
         "the terrain's own frames; **delay**: strides from the change onto the terrain to "
         "the PRM's first frame of that family (n/a: never); **false**: the PRM's changes to "
-        "a family that is not the truth's. Pelvis height above the surface under it.",
+        "a family that is not the truth's. Pelvis height above the surface under it. The "
+        "OSL FSM (`--controller osl-fsm --terrain KIND`) on the same terrain beside it.",
         "",
         "| terrain | fell | buckled | pelvis min (m) | strides | safe state (s) | on the "
-        "terrain (s) | agreement | on the terrain | delay (strides) | false transitions |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "terrain (s) | agreement | on the terrain | delay (strides) | false transitions | "
+        "OSL FSM: fell / buckled / strides |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lvl = r["terrain"] == "level"
@@ -274,7 +294,8 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
             f"{_f(r['pelvis_min_height_m'], 3)} | {r['strides']} | {_f(r['safe_state_s'])} | "
             f"{'-' if lvl else _f(r['portion_s'], 1)} | {_f(r['agreement'], 3)} | "
             f"{'-' if lvl else _f(r['agreement_on_portion'], 3)} | "
-            f"{'-' if lvl else _f(r['delay_strides'], 2)} | {r['false_transitions']} |")
+            f"{'-' if lvl else _f(r['delay_strides'], 2)} | {r['false_transitions']} | "
+            f"{_f(r['fsm_fell'])} / {_f(r['fsm_buckled'])} / {r['fsm_strides']} |")
     other = [r for r in rows if r["terrain"] != "level"]
     seen = [r["terrain"] for r in other if r["recognized"]]
     ok = [r["terrain"] for r in other if not r["fell"] and not r["buckled"]]
@@ -286,7 +307,9 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
            "the PRM recognized none of the terrains (on their own frames its family agreed "
            f"on at most {_f(max(r['agreement_on_portion'] or 0.0 for r in other), 3)})")
         + "; without a fall or a buckle: "
-        + (", ".join(ok) if ok else "none") + ". Not yet a validation of anything but the "
+        + (", ".join(ok) if ok else "none") + " (the OSL FSM: "
+        + (", ".join(r["terrain"] for r in other if not r["fsm_fell"] and not r["fsm_buckled"])
+           or "none") + "). Not yet a validation of anything but the "
         "level row: the terrain's human side, truth and scoring, for the PRM and TG portions "
         "to come (issue 20).",
     ]
