@@ -42,7 +42,7 @@ def stairs_up() -> om.OSLMuJoCo:
     assert isinstance(dev.pattern, om.TerrainPattern)
     for _ in range(13000):
         f = dev.read()
-        target = dev.pattern._knee_rad(dev._phase_cycles)
+        target = dev.pattern.planned_knee_rad(dev._phase_cycles)
         tau = 300.0 * (target - f.knee_angle_rad) - 9.0 * f.knee_velocity_rad_s
         dev.write(Command(f.t, tau, target, target, 0.0, False, GaitState()))
     return dev
@@ -146,9 +146,9 @@ def _bovi_knee_deg(xls: Path, task: str) -> np.ndarray:
 
 @pytest.mark.parametrize(("task", "portion"), [
     pytest.param("Ascending", "stairs_up", marks=pytest.mark.xfail(
-        strict=True, reason="measured: RMSE 19.8 deg (r 0.74) > the 15 deg bar: the planned "
-        "sound knee straightens to 0-10 deg at 50-65 % (Bovi 19-20) and peaks at 93 deg at "
-        "80 % in swing (Bovi: 65 at 85 %)")),
+        strict=True, reason="measured: RMSE 22.6 deg (r 0.70) > the 15 deg bar: the planned "
+        "sound knee straightens to 0-10 deg in late stance (Bovi 19-20) and peaks at 93 deg "
+        "at 80 % in swing (Bovi: 65 at 85 %)")),
     ("Descending", "stairs_down")])
 def test_planned_sound_knee_on_stairs_is_near_bovi(shared_data: Path, stairs_up: om.OSLMuJoCo,
                                                    stairs_down: om.OSLMuJoCo, task: str,
@@ -207,3 +207,51 @@ def test_mujoco_doc_has_a_row_per_terrain() -> None:
     fsm_row = next(r for r in res["rows"] if r["controller"] == "osl-fsm")
     assert (level["fsm_strides"], level["fsm_buckled"]) == (fsm_row["strides"],
                                                             fsm_row["buckled"])
+
+
+def test_swing_feet_clear_the_nosing(stairs_up: om.OSLMuJoCo, stairs_down: om.OSLMuJoCo) -> None:
+    """The planned swing foot (heel and toe targets) stays above the highest surface under
+    it, by the stairs' clearance at mid swing; and the solved pattern's foot sites (forward
+    kinematics of its table) do not dip more than 2 cm into a step higher than the one it
+    left, from 15 to 85 % of the swing (at its ends the foot is on its own tread or the
+    next, within the pattern's reach)."""
+    for dev in (stairs_up, stairs_down):
+        p = dev.pattern
+        assert isinstance(p, om.TerrainPattern)
+        ter, g = p.terrain, p.g
+        clear = ter.t.stair_clearance_m
+        worst_mid = math.inf
+        worst_solved = math.inf
+        d = p.d
+        for k in range(0, p.table.shape[0], 2):
+            ph = p.span_start + k / p.n
+            pelvis, _ = p.forward_m(ph)
+            for f in (0, 1):
+                land, nxt, u = p._landing(f, ph)
+                if u < g.stance_share or not p._stairs(land, nxt):
+                    continue
+                w = (u - g.stance_share) / (1.0 - g.stance_share)
+                heel, toe, stance = p._foot(f, u, ph)
+                assert not stance
+                lo_s, hi_s = pelvis + min(heel[0], toe[0]), pelvis + max(heel[0], toe[0])
+                gap = min(heel[1], toe[1]) - ter.max_height_m(lo_s, hi_s)
+                assert gap >= -1e-9, (ph, f, gap)
+                if 0.4 <= w <= 0.6:
+                    worst_mid = min(worst_mid, gap)
+                if not 0.15 <= w <= 0.85:
+                    continue
+                # the solved pose's sites over the surface under each
+                x = p.table[k]
+                d.qpos[2] = x[0]
+                for j, q in enumerate(p.jq):
+                    d.qpos[q] = x[1 + j]
+                d.qpos[p.knee_q] = p.planned_knee_rad(ph)
+                p._couple()
+                mujoco.mj_kinematics(p.m, d)
+                for site in p.sites[f]:
+                    s = pelvis - float(d.site_xpos[site][1])
+                    if ter.height_m(s) > land.z_m + 0.01:  # a riser or nosing ahead
+                        worst_solved = min(worst_solved,
+                                           float(d.site_xpos[site][2]) - ter.height_m(s))
+        assert worst_mid >= 0.8 * clear
+        assert worst_solved >= -0.02  # inf: no site over a higher step (down the stairs)

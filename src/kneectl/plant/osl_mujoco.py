@@ -54,7 +54,8 @@ follows a :class:`TerrainPattern`: the same inverse kinematics solved, per sampl
 non-periodic stretch, for the footfalls the terrain gives (a heel strike every half cycle;
 on stairs one tread per foot, step over step, the swing foot lifted over the nosing), the
 pelvis's forward path through the footfalls and its height solved, the prosthetic knee's
-nominal curve per portion (``terrain.*_knee_knots``). ``level`` keeps :class:`WalkPattern`
+nominal curve per portion (``terrain.*_knee_knots``; in a swing over stairs it is solved too,
+so that the prosthetic foot follows its path over the nosing). ``level`` keeps :class:`WalkPattern`
 as it is (the same floats). Measured limit: the solved pattern does not reach every target
 on the terrain (residual up to about 8 cm in a few samples a stride, the trailing leg at its
 knee's extension limit; ``tests/test_terrain_mujoco.py``).
@@ -492,6 +493,18 @@ class WalkPattern:
         """The pelvis height (m) pulled softly towards while the prosthesis swings."""
         return self.g.swing_height_m
 
+    def _knee_in(self, x: np.ndarray, ph: float) -> float:
+        """The prosthetic knee (rad) the solver's pose ``x`` uses at ``ph``."""
+        return self._knee_rad(ph)
+
+    def _swing_forward_weight(self, ph: float) -> float:
+        """The weight of the swinging prosthetic heel's forward target (m per m)."""
+        return 0.05
+
+    def _extra_residuals(self, x: np.ndarray, ph: float) -> list[float]:
+        """More residuals of the pose ``x`` at ``ph`` (none)."""
+        return []
+
     def _couple_into(self, d: Any) -> None:
         """Set the sound knee's coupled joints of ``d`` from its flexion (the model's
         joint-equality polynomials, which forward kinematics alone does not apply)."""
@@ -505,9 +518,10 @@ class WalkPattern:
         d.qpos[2] = x[0]
         for j, q in enumerate(self.jq):
             d.qpos[q] = x[1 + j]
-        d.qpos[self.knee_q] = self._knee_rad(ph)
+        d.qpos[self.knee_q] = self._knee_in(x, ph)
         self._couple()
         self._mj.mj_kinematics(self.m, d)
+        fwd_w = self._swing_forward_weight(ph)
         r = []
         swing_r = False
         for f, u in ((0, (ph - 0.5) % 1.0), (1, ph % 1.0)):
@@ -520,7 +534,7 @@ class WalkPattern:
             for k, (site, tgt) in enumerate(zip(self.sites[f], (heel, toe), strict=True)):
                 # the swinging prosthetic foot (2 joints here: the hip, the ankle): its heights
                 # (the clearance) first, its heel's forward position loosely
-                r.append((0.0 if k else 0.05) * (-float(d.site_xpos[site][1]) - tgt[0]) if soft
+                r.append((0.0 if k else fwd_w) * (-float(d.site_xpos[site][1]) - tgt[0]) if soft
                          else -float(d.site_xpos[site][1]) - tgt[0])
                 r.append(float(d.site_xpos[site][2]) - tgt[1])
         r.append(g.swing_height_weight * (x[0] - self._swing_height_m(ph)) if swing_r else 0.0)
@@ -530,6 +544,7 @@ class WalkPattern:
                 else 0.0
             r.append(w * (x[2] - knee_nominal_rad(g.sound_knee_knots, us)))
         r.append(0.05 * (x[5] - g.swing_ankle_rad) if swing_r else 0.0)
+        r.extend(self._extra_residuals(x, ph))
         return np.array(r)
 
     def _solve(self, ph: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -631,12 +646,20 @@ class TerrainPattern(WalkPattern):
         m_rows = n * self.span_cycles
         self.table = np.empty((m_rows, self.level_table.shape[1]))
         self.residual_m = np.empty(m_rows)
-        self._solve_span(self.table, self.residual_m)
+        # the prosthetic knee a seventh unknown over the span: held at its nominal curve but
+        # in a swing over stairs, where it bends as the foot's path over the nosing needs
+        # (the level pattern's swinging prosthetic foot has only the hip and ankle, and its
+        # forward place is left loose: on stairs that put its toe into the riser)
+        kr = model.jnt_range[model.joint(KNEE_JOINT).id]
+        self.lo = np.r_[self.lo, float(kr[0])]
+        self.hi = np.r_[self.hi, float(kr[1])]
+        self.knee_table = np.empty(m_rows)
+        self._solve_span(self.table, self.residual_m, self.knee_table)
         self.setpoints = self.table
         if g.sound_stance_depth_m > 0:
             self._depth_m = g.sound_stance_depth_m
             self.setpoints = np.empty_like(self.table)
-            self._solve_span(self.setpoints, np.empty(m_rows))
+            self._solve_span(self.setpoints, np.empty(m_rows), np.empty(m_rows))
             self._depth_m = 0.0
         self._span_slope = np.gradient(self.setpoints, axis=0) * n
         lv = self.level_setpoints
@@ -646,14 +669,44 @@ class TerrainPattern(WalkPattern):
         self._z_start = np.zeros(self.level_table.shape[1])
         self._z_start[0] = terrain.start_height_m
 
-    def _solve_span(self, table: np.ndarray, residual_m: np.ndarray) -> None:
+    def _solve_span(self, table: np.ndarray, residual_m: np.ndarray,
+                    knee_rad: np.ndarray) -> None:
         lvl = self.level_setpoints if self._depth_m > 0 else self.level_table
-        x = lvl[0].copy()
+        x = np.r_[lvl[0], self._knee_rad(self.span_start)]
         x[0] += self.terrain.start_height_m
         for k in range(table.shape[0]):
             x, r = self._solve(self.span_start + k / self.n, x)
-            table[k] = x
+            table[k] = x[:-1]
+            knee_rad[k] = x[-1]
             residual_m[k] = float(np.max(np.abs(r)))
+
+    def _stair_swing(self, ph: float) -> bool:
+        """Whether the prosthetic foot swings over stairs at ``ph``."""
+        if self._plan is None:
+            return False
+        land, nxt, u = self._landing(1, ph)
+        return u >= self.g.stance_share and self._stairs(land, nxt)
+
+    def _knee_in(self, x: np.ndarray, ph: float) -> float:
+        return float(x[6]) if x.size > 6 else self._knee_rad(ph)
+
+    def _swing_forward_weight(self, ph: float) -> float:
+        return 1.0 if self._stair_swing(ph) else super()._swing_forward_weight(ph)
+
+    def _extra_residuals(self, x: np.ndarray, ph: float) -> list[float]:
+        if x.size <= 6:
+            return []
+        w = 0.05 if self._stair_swing(ph) else 10.0  # m per rad: loose, or held
+        return [w * (float(x[6]) - self._knee_rad(ph))]
+
+    def planned_knee_rad(self, ph: float) -> float:
+        """The prosthetic knee (rad) the pattern was solved with at ``ph``: the nominal
+        curve, bent over stairs in swing (an oracle knee for tests)."""
+        r = self._row(ph)
+        if r is None:
+            return self._knee_rad(ph)
+        i, f = r
+        return float(self.knee_table[i] * (1.0 - f) + self.knee_table[i + 1] * f)
 
     def _solve(self, ph: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._plan is not None:
