@@ -14,7 +14,9 @@ at 5 deg, no sensing). Every figure is from the simulator's truth by one functio
 A second table runs kneectl on each terrain (``--terrain``, :data:`TERRAINS`, issue 20 item
 3): its outcomes and how well the PRM's portion follows the simulator's ``terrain_portion``
 (:func:`kneectl.evaluation.terrain.score_run`), and the OSL FSM's outcomes on the same
-terrain. The level row is the kneectl and osl-fsm rows' runs.
+terrain. The level row is the kneectl and osl-fsm rows' runs. A third table runs kneectl on
+each terrain again with the PRM's experimental stairs/ramps rules on and the knee encoder fed
+to it (off as shipped).
 """
 
 from __future__ import annotations
@@ -106,13 +108,27 @@ def row_figures(name: str, s: dict[str, Any]) -> dict[str, Any]:
             "raw_threshold_precision": st.get("raw_threshold", {}).get("precision")}
 
 
-def run_terrain(kind: str, out: Path, duration_s: float = DURATION_S) -> dict[str, Any]:
-    """kneectl's run on one terrain (its summary; ``kneectl run --device mujoco --terrain``)."""
+def run_terrain(kind: str, out: Path, duration_s: float = DURATION_S,
+                experimental: bool = False) -> dict[str, Any]:
+    """kneectl's run on one terrain (its summary; ``kneectl run --device mujoco --terrain``);
+    ``experimental``: with the PRM's stairs/ramps rules and the knee encoder fed to it
+    (``prm.toml`` ``enable_experimental``, ``knee_angle_input``; off as shipped)."""
     from kneectl.evaluation.closed_loop import run_closed_loop
+    from kneectl.recognition.config import load_prm_config
 
+    prm = (load_prm_config().model_copy(update={"enable_experimental": True,
+                                                "knee_angle_input": True})
+           if experimental else None)
     _res, s = run_closed_loop(None, None, None, device="mujoco", duration_s=duration_s,
-                              out=out, terrain=kind)
+                              out=out, terrain=kind, prm=prm)
     return s
+
+
+def experimental_figures(kind: str, s: dict[str, Any]) -> dict[str, Any]:
+    """The PRM's figures on a terrain with its experimental rules (``exp_`` keys)."""
+    f = terrain_figures(kind, s)
+    return {f"exp_{k}": f[k] for k in ("fell", "buckled", "agreement", "agreement_on_portion",
+                                       "delay_strides", "recognized", "false_transitions")}
 
 
 def terrain_figures(kind: str, s: dict[str, Any]) -> dict[str, Any]:
@@ -169,6 +185,10 @@ def results(duration_s: float = DURATION_S) -> dict[str, Any]:
             row.update(fsm_figures(run_osl_fsm_on(kind, Path(d) / f"fsm-{kind}",
                                                   duration_s)))
             terrains.append(row)
+        for row in terrains:
+            kind = row["terrain"]
+            row.update(experimental_figures(kind, run_terrain(
+                kind, Path(d) / f"exp-{kind}", duration_s, experimental=True)))
     return {"duration_s": duration_s, "provenance": provenance(), "rows": rows,
             "terrains": terrains, "terrain_config": terrain_config()}
 
@@ -296,6 +316,7 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
             f"{'-' if lvl else _f(r['agreement_on_portion'], 3)} | "
             f"{'-' if lvl else _f(r['delay_strides'], 2)} | {r['false_transitions']} | "
             f"{_f(r['fsm_fell'])} / {_f(r['fsm_buckled'])} / {r['fsm_strides']} |")
+    exp = [r for r in rows if "exp_agreement" in r]
     other = [r for r in rows if r["terrain"] != "level"]
     seen = [r["terrain"] for r in other if r["recognized"]]
     ok = [r["terrain"] for r in other if not r["fell"] and not r["buckled"]]
@@ -313,6 +334,41 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
         "level row: the terrain's human side, truth and scoring, for the PRM and TG portions "
         "to come (issue 20).",
     ]
+    if exp:
+        out += [
+            "",
+            "The same terrains with the PRM's experimental stairs and ramps rules on "
+            "(`prm.toml` `enable_experimental = true`, and `knee_angle_input = true`: the knee "
+            "encoder fed to the PRM, which their knee-at-strike events need; both off as "
+            "shipped) and the same level-walking TG: what those rules, designed without data "
+            "(docs/prm.md), make of the terrain.",
+            "",
+            "| terrain | fell | buckled | agreement | on the terrain | delay (strides) | "
+            "false transitions |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for r in exp:
+            lvl = r["terrain"] == "level"
+            out.append(
+                f"| {r['terrain']} | {_f(r['exp_fell'])} | {_f(r['exp_buckled'])} | "
+                f"{_f(r['exp_agreement'], 3)} | "
+                f"{'-' if lvl else _f(r['exp_agreement_on_portion'], 3)} | "
+                f"{'-' if lvl else _f(r['exp_delay_strides'], 2)} | "
+                f"{r['exp_false_transitions']} |")
+        e_other = [r for r in exp if r["terrain"] != "level"]
+        best = max(e_other, key=lambda r: r["exp_agreement_on_portion"] or 0.0)
+        out += [
+            "",
+            "With the experimental rules the PRM "
+            + (f"recognized {', '.join(r['terrain'] for r in e_other if r['exp_recognized'])}"
+               if any(r["exp_recognized"] for r in e_other) else "recognized none of them")
+            + f"; on its own frames at best {best['terrain']} "
+            f"({_f(best['exp_agreement_on_portion'], 3)}); false transitions "
+            + ", ".join(f"{r['terrain']} {r['exp_false_transitions']}" for r in exp)
+            + ". They stay off: a recognizer that names a terrain the user is not on, or a "
+            "terrain the TG has no curve for, is not validated by these few runs on one "
+            "simulated human.",
+        ]
     return out
 
 
