@@ -467,6 +467,15 @@ class SafetySupervisor:
             if not self.safe:
                 self._enter(t)
 
+    def _again(self, i: int, t: float, channel: str) -> bool:
+        """An active hazard seen again on a channel it already has: its time only, True (the
+        caller formats no detail; a persisting fault had formatted one per period, thrown
+        away). False: :meth:`_raise` it."""
+        if self._active[i] and channel in self._channels[i]:
+            self._last_bad[i] = t
+            return True
+        return False
+
     def _enter(self, t: float) -> None:
         self.safe = True
         th = self._prev_theta if math.isfinite(self._prev_theta) else self._theta_est
@@ -794,14 +803,16 @@ class SafetySupervisor:
         limit = self.limit
         # -- the command
         if not math.isfinite(command_nm):
-            self._raise(COMMAND, t, f"command {command_nm}", "command")
+            if not self._again(COMMAND, t, "command"):
+                self._raise(COMMAND, t, f"command {command_nm}", "command")
             command_nm = 0.0
         # -- encoder and velocity sensor
         ang_ok = math.isfinite(angle_rad)
         vel_ok = math.isfinite(velocity_rad_s)
         enc_bad = False
         if not ang_ok:
-            self._raise(NONFINITE, t, f"knee angle {angle_rad}", "knee_angle")
+            if not self._again(NONFINITE, t, "knee_angle"):
+                self._raise(NONFINITE, t, f"knee angle {angle_rad}", "knee_angle")
             enc_bad = True
             # a lost reading: how long (the gap), and whether the velocity sensor carried the
             # dead reckoning through all of it; lost for longer than encoder_loss_max_s, the
@@ -812,10 +823,11 @@ class SafetySupervisor:
             if self._gap_s > th.encoder_loss_max_s and not self._active[ENC_JUMP]:
                 self._raise(ENC_JUMP, t, f"knee angle lost for {self._gap_s:.3f} s",
                             "knee_angle")
-        if not vel_ok:
+        if not vel_ok and not self._again(NONFINITE, t, "knee_velocity"):
             self._raise(NONFINITE, t, f"knee velocity {velocity_rad_s}", "knee_velocity")
         if ang_ok:
-            if not lim.min_angle_rad <= angle_rad <= lim.max_angle_rad:
+            if not (lim.min_angle_rad <= angle_rad <= lim.max_angle_rad
+                    or self._again(RANGE, t, "knee_angle")):
                 self._raise(RANGE, t, f"knee at {math.degrees(angle_rad):.1f} deg", "knee_angle")
             p = self._prev_theta
             if p == p:
@@ -843,8 +855,9 @@ class SafetySupervisor:
                         abs(velocity_rad_s) <= th.velocity_limit_rad_s:
                     self._frozen_s += dt
                     if self._frozen_s >= th.encoder_frozen_s:
-                        self._raise(ENC_FROZEN, t, f"angle frozen for {self._frozen_s:.3f} s at "
-                                    f"{velocity_rad_s:.2f} rad/s", "knee_angle")
+                        if not self._again(ENC_FROZEN, t, "knee_angle"):
+                            self._raise(ENC_FROZEN, t, f"angle frozen for {self._frozen_s:.3f} "
+                                        f"s at {velocity_rad_s:.2f} rad/s", "knee_angle")
                         enc_bad = True
                 else:
                     self._frozen_s = 0.0
@@ -858,9 +871,10 @@ class SafetySupervisor:
                     self._still_drift += velocity_rad_s * dt
                     if (th.encoder_frozen_s <= self._still_s <= th.encoder_frozen_window_s
                             and abs(self._still_drift) > th.encoder_frozen_drift_rad):
-                        self._raise(ENC_FROZEN, t, f"angle unchanged for {self._still_s:.3f} s "
-                                    f"while the knee moved {self._still_drift:+.3f} rad",
-                                    "knee_angle")
+                        if not self._again(ENC_FROZEN, t, "knee_angle"):
+                            self._raise(ENC_FROZEN, t, f"angle unchanged for {self._still_s:.3f} s "
+                                        f"while the knee moved {self._still_drift:+.3f} rad",
+                                        "knee_angle")
                         enc_bad = True
                 else:
                     self._still_s = 0.0
@@ -868,7 +882,8 @@ class SafetySupervisor:
             self._prev_theta = angle_rad
             self._gap_s = 0.0
             self._gap_reckoned = True
-        if vel_ok and abs(velocity_rad_s) > th.velocity_limit_rad_s:
+        if vel_ok and abs(velocity_rad_s) > th.velocity_limit_rad_s \
+                and not self._again(VELOCITY, t, "knee_velocity"):
             self._raise(VELOCITY, t, f"knee rate {velocity_rad_s:.1f} rad/s", "knee_velocity")
         # -- tracking, saturation, buckling (meaningful only with valid readings)
         if ang_ok and not enc_bad and math.isfinite(setpoint_rad):
@@ -883,7 +898,8 @@ class SafetySupervisor:
             # in the safe state (entered for another hazard) a new tracking fault is not
             # raised, but one already active stays active while the error lasts: its end
             # record says "healthy" only when it is
-            if self._err_s >= th.tracking_error_s and (not self.safe or self._active[TRACKING]):
+            if self._err_s >= th.tracking_error_s and (not self.safe or self._active[TRACKING]) \
+                    and not self._again(TRACKING, t, "knee_angle"):
                 self._raise(TRACKING, t, f"error {math.degrees(err):.1f} deg for "
                             f"{self._err_s:.3f} s", "knee_angle")
             if self.loaded and vel_ok and (
@@ -893,12 +909,13 @@ class SafetySupervisor:
                 self._buckle_s += dt
             else:
                 self._buckle_s = 0.0
-            if self._buckle_s >= th.buckle_s:
+            if self._buckle_s >= th.buckle_s and not self._again(BUCKLE, t, "knee_angle"):
                 self._raise(BUCKLE, t, f"knee {math.degrees(-err):.1f} deg beyond the set "
                             f"point under load {self.load:.2f}, flexing at "
                             f"{velocity_rad_s:.2f} rad/s", "knee_angle")
         self._sat_s = self._sat_s + dt if abs(command_nm) >= limit * (1 - 1e-9) else 0.0
-        if self._sat_s >= th.saturation_s and (not self.safe or self._active[SATURATED]):
+        if self._sat_s >= th.saturation_s and (not self.safe or self._active[SATURATED]) \
+                and not self._again(SATURATED, t, "command"):
             self._raise(SATURATED, t, f"at the {limit:g} N·m limit for {self._sat_s:.2f} s",
                         "command")
         # -- actuator: commanded (last step's output) against measured
@@ -915,25 +932,27 @@ class SafetySupervisor:
                 self._dis_low_s += dt
             else:
                 self._dis_low_s = 0.0
-            if self._dis_s >= th.disagreement_s or self._dis_low_s >= th.disagreement_low_s:
+            if (self._dis_s >= th.disagreement_s or self._dis_low_s >= th.disagreement_low_s) \
+                    and not self._again(DISAGREE, t, "motor"):
                 self._raise(DISAGREE, t, f"commanded {c:.1f} N·m, measured "
                             f"{measured_torque_nm:.1f}", "motor")
         tc2 = th.continuous_torque_nm ** 2
         self._thermal = max(0.0, self._thermal + (self._last_out ** 2 - tc2) * dt)
         if self._thermal > th.thermal_budget_nm2_s:
-            self._raise(THERMAL, t, f"I²t {self._thermal:.0f} N²·m²·s", "motor")
+            if not self._again(THERMAL, t, "motor"):
+                self._raise(THERMAL, t, f"I²t {self._thermal:.0f} N²·m²·s", "motor")
         elif (self._active[THERMAL]
               and self._thermal > th.thermal_recover_fraction * th.thermal_budget_nm2_s):
             self._last_bad[THERMAL] = t  # hysteresis: stays until it has cooled
         # -- link and compute
         if self._frame_arrival == self._frame_arrival and \
-                t - self._frame_arrival > self._max_age:
+                t - self._frame_arrival > self._max_age and not self._again(STALE, t, "link"):
             self._raise(STALE, t, f"no sensor frame for {t - self._frame_arrival:.3f} s", "link")
         if compute_s > th.max_step_s:
             self._misses[self._miss_i] = t
             self._miss_i = (self._miss_i + 1) % len(self._misses)
             oldest = self._misses[self._miss_i]
-            if t - oldest <= th.overrun_window_s:
+            if t - oldest <= th.overrun_window_s and not self._again(OVERRUN, t, "loop"):
                 self._raise(OVERRUN, t, f"{len(self._misses)} steps above {th.max_step_s:g} s "
                             f"within {t - oldest:.3f} s", "loop")
         # -- recovery (only while something is active: the common step does not loop)
