@@ -7,6 +7,9 @@
   collector's generations frozen as ``runtime/loop.py`` does; ``REPEATS`` passes, each
   statistic the median of the per-pass ones (``*_per_repeat``: each pass's p99, with the load
   average after it); ``*_2slices``: two slices, ``*_unsplit``: a sample's work in one period;
+* ``controller_step_cpu_us_p50`` / ``_p99``: the same periods timed by the thread's CPU time
+  (``time.thread_time_ns``), which the machine's preemptions do not advance;
+* ``lines_on_hot_path`` (``bench/hot_path.py``): the code a control period runs;
 * ``osl_fsm_update_us_p50``: opensourceleg's ``StateMachine.update()`` with two states and one
   transition whose criterion is false - what a user of the Open-Source Leg pays before any
   control - measured in the opensourceleg environment (``.venv-osl``, ``make osl-test``) when
@@ -117,9 +120,11 @@ def _recorded_frames(d: Path) -> tuple[Any, list[Any]]:
     return dev, list(LogReplay(cols, 100.0, dev.available, str(src))._frames)
 
 
-def _step_times(dev: Any, frames: list[Any], d: Path, control: Any) -> np.ndarray:
+def _step_times(dev: Any, frames: list[Any], d: Path, control: Any,
+                clock: Any = time.perf_counter_ns) -> np.ndarray:
     """One pass over ``frames``: each period's controller step plus its log row (us), timed
-    the way ``runtime/loop.py`` runs it (the collector's permanent generation frozen)."""
+    the way ``runtime/loop.py`` runs it (the collector's permanent generation frozen);
+    ``clock``: the wall clock, or ``time.thread_time_ns`` for the thread's CPU time."""
     import gc
 
     from kneectl.runtime.compose import build_controller
@@ -129,7 +134,7 @@ def _step_times(dev: Any, frames: list[Any], d: Path, control: Any) -> np.ndarra
     ctrl, _ = build_controller(dev, 1000.0, mass_kg=83.0, runtime=RuntimeConfig(control=control))
     d.mkdir(parents=True, exist_ok=True)
     log = RunLog(d, 1000, 0.5)
-    ns = time.perf_counter_ns
+    ns = clock
     dt = np.empty(len(frames))
     step = ctrl.step
     record = log.record
@@ -149,11 +154,14 @@ def _step_times(dev: Any, frames: list[Any], d: Path, control: Any) -> np.ndarra
 
 
 def controller_step(split: bool = True, slices: int | None = None,
-                    repeats: int = REPEATS) -> dict[str, Any]:
+                    repeats: int = REPEATS, cpu: bool = False) -> dict[str, Any]:
     """One control step on a recorded run's frames; ``split``: the sample's work over
     ``slices`` periods (``[control] split_sample_work``, ``sample_slices``; None: the
     default) or all in one (the baseline). ``repeats`` passes over the recording; every
-    statistic is the median of the per-pass ones (the per-pass p99s are kept too)."""
+    statistic is the median of the per-pass ones (the per-pass p99s are kept too).
+    ``cpu``: as many passes again timed by the thread's CPU time (``time.thread_time_ns``,
+    which a preemption of the process does not advance; one pair of its reads costs
+    ``thread_clock_pair_us_p50``, included in each figure): ``controller_step_cpu_us_*``."""
     from kneectl.runtime.config import ControlConfig
 
     kw: dict[str, Any] = {"split_sample_work": split}
@@ -191,7 +199,28 @@ def controller_step(split: bool = True, slices: int | None = None,
     out["controller_step_us_p99_per_repeat"] = [round(p["controller_step_us_p99"], 2)
                                                 for p in passes]
     out["controller_step_load_average_1min"] = [round(v, 2) for v in loads]
+    if cpu:
+        with tempfile.TemporaryDirectory() as d:
+            cpu_passes = [_step_times(dev, frames, Path(d) / f"cpu{r}", control,
+                                      time.thread_time_ns) for r in range(repeats)]
+        for q in (50, 99):
+            per = [float(np.percentile(us, q)) for us in cpu_passes]
+            out[f"controller_step_cpu_us_p{q}"] = round(float(np.median(per)), 2)
+        out["controller_step_cpu_us_p99_per_repeat"] = [
+            round(float(np.percentile(us, 99)), 2) for us in cpu_passes]
+        out["thread_clock_pair_us_p50"] = thread_clock_pair()
     return out
+
+
+def thread_clock_pair(n: int = 20000) -> float:
+    """The median cost (us) of two back-to-back ``time.thread_time_ns`` reads: what the
+    clock itself adds to each ``controller_step_cpu_us`` figure (a system call, ~0.7 us here)."""
+    tt = time.thread_time_ns
+    d = np.empty(n)
+    for i in range(n):
+        t0 = tt()
+        d[i] = tt() - t0
+    return round(float(np.percentile(d, 50)) / 1e3, 2)
 
 
 STALL_US = 8.0  # a gap between two clock reads longer than this is a stall (a read: ~0.3 us)
@@ -390,12 +419,24 @@ def render(b: dict[str, Any]) -> str:
         "| benchmark | value | target |",
         "|---|---|---|",
         f"| controller step p50 (PRM + TG + REG + supervisor + log row, no plant; a sample's "
-        f"work in three slices) | {b['controller_step_us_p50']:.1f} us | <= 10 us |",
+        f"work in three slices) | {b['controller_step_us_p50']:.1f} us | <= 5 us |",
         f"| controller step p99 (per pass: "
         f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_us_p99_per_repeat', []))} us;"
         f" load average after each: "
         f"{' / '.join(f'{v:.1f}' for v in b.get('controller_step_load_average_1min', []))}) | "
-        f"{b['controller_step_us_p99']:.1f} us | <= 30 us |",
+        f"{b['controller_step_us_p99']:.1f} us | <= 20 us |",
+        *([f"| ... the same periods timed by the thread's CPU time (`time.thread_time_ns`: a "
+           f"preemption does not advance it; its own pair of reads, included, costs "
+           f"{b['thread_clock_pair_us_p50']:.2f} us) p50 / p99 (per pass: "
+           f"{' / '.join(f'{v:.1f}' for v in b['controller_step_cpu_us_p99_per_repeat'])} us)"
+           f" | {b['controller_step_cpu_us_p50']:.1f} / {b['controller_step_cpu_us_p99']:.1f} us"
+           " | - |"] if "controller_step_cpu_us_p99" in b else []),
+        *([f"| code a control period runs (bench/hot_path.py: kneectl's functions called in "
+           f"{b['hot_path_periods']} periods of steady walking, their lines without blanks, "
+           f"comments and docstrings; lines that ran) | {b['functions_on_hot_path']} functions,"
+           f" {b['lines_on_hot_path']} lines ({b['lines_run_on_hot_path']} ran) | "
+           "<= 879 lines (30 % under the 1,256 this script counts on f98ae47, 2026-12-25) |"]
+          if "lines_on_hot_path" in b else []),
         *([f"| ... the machine's floor: a constant pure-Python workload of the step's mean cost"
            f" ({b['controller_step_us_mean']:.1f} us; the workload's mean when timed "
            f"{b['constant_work_us_mean']:.1f} us) timed the same way, p50 / p99 | "
@@ -427,7 +468,9 @@ def render(b: dict[str, Any]) -> str:
         f"{b['controller_step_between_us_p99']:.1f} us | - |",
         "| opensourceleg `StateMachine.update()` p50 (2 states, 1 transition) | "
         + (f"{fsm:.1f} us" if fsm is not None else "not measured (no .venv-osl)")
-        + f" | our whole step >= 2x faster: {ratio} |",
+        + f" | our whole step >= 12x faster: {ratio}; our step's p99 below a third of it: "
+        + (f"{b['controller_step_us_p99']:.1f} vs {fsm / 3:.1f} us" if fsm is not None
+           else "n/a") + " |",
         f"| one hour of the walking leg at 500 Hz, --fast | {b['hour_500hz_fast_s']:.0f} s "
         f"({b['hour_500hz_frames']} periods, log {b['hour_500hz_log_mb']:.0f} MB"
         + (f"; load average {b['hour_500hz_load_average_1min']}"
@@ -489,9 +532,9 @@ def main() -> int:
     st = machine_stalls()
     b.update(st)
     print(f"machine stalls: {st}")
-    cs = controller_step()
+    cs = controller_step(cpu=True)
     b.update(cs)
-    print(f"controller step: {cs} (target p50 10 us, p99 30 us)")
+    print(f"controller step: {cs} (target p50 5 us, p99 20 us)")
     cw = constant_work(cs["controller_step_us_mean"])
     b.update(cw)
     print(f"a constant workload of the step's mean cost: {cw}")
@@ -510,6 +553,13 @@ def main() -> int:
     b.update(srt)
     print(f"opensourceleg SoftRealtimeLoop, empty body, 1 kHz: {srt}")
     print(f"20 s realtime at 1 kHz: {rt}")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from hot_path import hot_path
+
+    hp = hot_path()
+    b.update({k: v for k, v in hp.items() if k != "hot_path_largest_functions"})
+    print(f"hot path: {hp['functions_on_hot_path']} functions, {hp['lines_on_hot_path']} "
+          f"lines ({hp['lines_run_on_hot_path']} ran)")
     b["run_table"] = run_table()
     h = hour_fast()
     b.update(h)

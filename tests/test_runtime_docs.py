@@ -68,3 +68,62 @@ def test_memory_doc_block_is_generated_from_the_memory_json(
     assert [r["duration_s"] for r in runs] == list(mod.DURATIONS_S)
     assert runs[-1]["duration_s"] == 3600.0 and runs[-1]["rate_hz"] == 1000.0
     assert runs[-1]["peak_rss_mb"] < b["target_mb"] == 400.0
+
+
+def test_hot_path_counts_the_lines_of_the_functions_called(
+        bench_module: Callable[[str], ModuleType], tmp_path: Path) -> None:
+    """bench/hot_path.py counts a called function's code lines once (a nested function inside
+    its parent's span), not its docstring, comments or blank lines, nor a function not called,
+    nor code outside the package folder."""
+    import sys
+
+    mod = bench_module("hot_path")
+    src = tmp_path / "pkg" / "m.py"
+    src.parent.mkdir()
+    src.write_text(
+        '"""Module docstring."""\n'          # 1
+        "\n"                                 # 2
+        "def outer(x):\n"                    # 3
+        '    """Docstring,\n'                # 4
+        '    two lines."""\n'                # 5
+        "    # a comment\n"                  # 6
+        "\n"                                 # 7
+        "    def inner(y):\n"                # 8
+        "        return y + 1\n"             # 9
+        "    if x > 0:\n"                    # 10
+        "        return inner(x)\n"          # 11
+        "    return 0\n"                     # 12
+        "\n"                                 # 13
+        "def never():\n"                     # 14
+        "    return 1\n")                    # 15
+    ns: dict[str, object] = {}
+    exec(compile(src.read_text(), str(src), "exec"), ns)
+    codes: set[object] = set()
+    ran: dict[str, set[int]] = {}
+
+    def tracer(frame, event, arg):  # type: ignore[no-untyped-def]
+        if event == "call":
+            codes.add(frame.f_code)
+            lines = ran.setdefault(frame.f_code.co_filename, set())
+
+            def local(fr, ev, a):  # type: ignore[no-untyped-def]
+                if ev == "line":
+                    lines.add(fr.f_lineno)
+                return local
+            return local
+        return None
+
+    sys.settrace(tracer)
+    try:
+        ns["outer"](-1)  # type: ignore[operator]
+        ns["outer"](2)  # type: ignore[operator]
+    finally:
+        sys.settrace(None)
+    r = mod.count(codes, ran, tmp_path / "pkg")
+    assert r["functions_on_hot_path"] == 2
+    # outer: lines 3, 8, 9, 10, 11, 12 (inner's 8-9 inside it, counted once)
+    assert r["lines_on_hot_path"] == 6
+    # run: 8 (def inner), 9, 10, 11, 12 - the def line of outer is not a line event
+    assert r["lines_run_on_hot_path"] == 5
+    assert r["hot_path_by_module"] == {"m.py": 6}
+    assert mod.count(codes, ran, tmp_path / "elsewhere")["lines_on_hot_path"] == 0
