@@ -5,8 +5,9 @@ Needs ../shared/data (BMClab walk2). Run: .venv/bin/python examples/optimal_trac
 
 from pathlib import Path
 
+from kneectl.datasets.body_segments import deleva_body
 from kneectl.datasets.gait_input import load_bmclab_cycle
-from kneectl.evaluation.popovic import deleva_body, simulate
+from kneectl.evaluation.popovic import simulate
 from kneectl.plant.model import AKPModel
 
 data = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bmclab-bmc-gait"

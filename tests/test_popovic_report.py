@@ -27,12 +27,8 @@ def test_paper_helpers_read_table2() -> None:
 
 
 def test_table2_comparison_is_produced(shared_data: Path) -> None:
-    from kneectl.evaluation.popovic import (
-        HEADLINE,
-        cached_run,
-        table2_comparison,
-        table2_markdown,
-    )
+    from kneectl.evaluation.popovic import HEADLINE, cached_run, table2_comparison
+    from kneectl.reports.popovic import table2_markdown
 
     t = load_popovic_data().table2
     res, _ = cached_run(str(shared_data), HEADLINE)
@@ -57,7 +53,7 @@ def _split(text: str) -> tuple[list[str], list[str]]:
 
 
 def test_committed_report_matches_fresh_results(shared_data: Path) -> None:
-    from kneectl.evaluation.popovic import popovic_report
+    from kneectl.reports.popovic import popovic_report
 
     fresh = popovic_report(shared_data)
     committed = DOC.read_text()

@@ -214,7 +214,7 @@ def test_horizon_keeps_the_leg_where_the_two_step_law_loses_it(study) -> None:  
 
 
 def test_regulators_close_the_loop(shared_data: Path) -> None:
-    from kneectl.evaluation.popovic import _regulator_rows
+    from kneectl.reports.popovic import _regulator_rows
 
     rows = _regulator_rows(shared_data)[2:]
     rms = {r.split("|")[1].strip(): float(r.split("|")[2]) for r in rows}

@@ -749,12 +749,8 @@ def torque_limits(
     """Popović et al. 1991's torque-limit study: tracking, saturation and joint energy
     (Eq. 17) per limit. Writes DIR/table.csv and Fig. 3-5 analogues (PNG)."""
     from kneectl.errors import InputError
-    from kneectl.evaluation.popovic import (
-        plot_figures,
-        run_study,
-        table_csv,
-        write_popovic_doc,
-    )
+    from kneectl.evaluation.popovic import run_study
+    from kneectl.reports.popovic import plot_figures, table_csv, write_popovic_doc
 
     try:
         lims = tuple(float(v) for v in limits.split(",") if v.strip())
