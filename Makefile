@@ -3,6 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TEST_WORKERS ?= 2
 
 .PHONY: setup run test lint typecheck bench validate popovic study table safety-doc fault-sweep stress compat-numpy1 compat-typer bench-evaluate bench-memory osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc normative-band clean
 
@@ -20,11 +21,12 @@ run: $(STAMP)
 	$(BIN)/kneectl run --out out/run
 	$(BIN)/kneectl recognize --out out/recognize
 
-## Lint, type-check and run the test suite.
+## Lint, type-check and run the test suite (TEST_WORKERS processes, a test file each at a time;
+## TEST_WORKERS=0 runs it in this process).
 test: $(STAMP)
 	$(BIN)/ruff check src tests bench examples
 	$(BIN)/mypy
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests bench examples
