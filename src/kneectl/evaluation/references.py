@@ -46,10 +46,11 @@ from kneectl.errors import KneectlError
 from kneectl.evaluation.events import EventMatch, match_events, pool
 from kneectl.recognition.gait_events import cadence_steps_per_min
 from kneectl.runtime.recognition import RecognitionRun
+from kneectl.sensing.side import SIDES as BOTH_SIDES
 
-SIDES = ("left", "right")
-REF_COLUMNS = {"left": "L_ref_strike", "right": "R_ref_strike"}
-HEEL_COLUMN = {"left": 0, "right": 2}  # the normalized heel pressure of each foot in result.f
+SIDES = tuple(s.value for s in BOTH_SIDES)
+REF_COLUMNS = {s.value: f"{s.prefix}_ref_strike" for s in BOTH_SIDES}
+HEEL_COLUMN = {s.value: s.heel for s in BOTH_SIDES}  # each foot's heel pressure in result.f
 MAX_STRIDE_S = 4.0  # two steps of cadence_steps_per_min's longest interval
 MIN_STRIDE_S = 0.4
 

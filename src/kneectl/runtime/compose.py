@@ -46,6 +46,7 @@ from kneectl.runtime.safety import SafetyConfig, load_safety_config
 from kneectl.sensing.calibration import Calibration, calibrate, check_feet_loaded
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.recording import check_body_mass
+from kneectl.sensing.side import Side
 from kneectl.sensing.sources import read_recording
 from kneectl.trajectory.config import TGConfig, load_tg_config
 from kneectl.trajectory.table import CompiledTable, load_table
@@ -96,7 +97,7 @@ class Insoles:
         finite and at most 10 x its median). A C3D trial's plates measure
         newtons and see one foot at a time: their force is applied as measured."""
         ch = self.recording.channels
-        own = "R_total" if side == "right" else "L_total"
+        own = f"{Side.parse(side).prefix}_total"
         if not {"L_total", "R_total"} <= set(ch):
             raise InputError(f"{self.path}: the walking leg needs each foot's total vertical "
                              "force (channels L_total, R_total, as in gaitpdb); use --leg rig")

@@ -61,6 +61,7 @@ from kneectl.runtime.safety import (
     SafetySupervisor,
 )
 from kneectl.sensing.calibration import Calibration, calibrate
+from kneectl.sensing.side import Side
 from kneectl.sensing.thigh import ThighRateMonitor
 from kneectl.trajectory.config import TGConfig
 from kneectl.trajectory.generator import TGOutput, TrajectoryGenerator
@@ -219,8 +220,10 @@ class Controller:
                         if self.control.split_sample_work and self._n_ramp >= 2 else 1)
         self._split = self._slices >= 2
         self._now, self._later = SLICE_PLANS.get(self._slices, ((), ()))
-        self._side = 1 if prm_config.prosthetic_side == "right" else 0
-        self._hc, self._mc = (2, 3) if self._side == 1 else (0, 1)
+        self.side = Side.parse(prm_config.prosthetic_side)
+        # plain ints on the control path (an enum's property costs a call per period)
+        self._side = self.side.pair_index
+        self._hc, self._mc = self.side.sensors
         # the first PhaseRecognizer pays one-off costs (imports, caches): pay them here
         PhaseRecognizer(prm_config, _PLACEHOLDER, fs, available, self._prm_aux)
         self._tg = TrajectoryGenerator.from_config(table, fs, prm_config.prosthetic_side,
@@ -295,9 +298,9 @@ class Controller:
         return self._given is None
 
     @property
-    def prosthetic_side(self) -> str:
-        """``"left"`` or ``"right"``: the side the knee is on."""
-        return "right" if self._side == 1 else "left"
+    def prosthetic_side(self) -> Side:
+        """The side the knee is on (equal to ``"left"`` or ``"right"``)."""
+        return self.side
 
     @property
     def faults(self) -> list[FaultRecord]:

@@ -59,6 +59,7 @@ from typing import Literal
 from pydantic import model_validator
 
 from kneectl._config import StrictModel, load_model, package_data_path
+from kneectl.sensing.side import Side
 from kneectl.sensing.thigh import ThighGyroConfig
 
 Action = Literal["lock", "torque_off", "reject", "stop"]
@@ -350,7 +351,7 @@ class SafetySupervisor:
         self.zero = zero
         self.inv_weight = 1.0 / weight
         self.available = available
-        self.own = (2, 3) if prosthetic_side == "right" else (0, 1)
+        self.own = Side.parse(prosthetic_side).sensors
         self.channels = channels
         self._lim = config.limits
         self._ss = config.safe_state

@@ -35,6 +35,7 @@ from pydantic import Field
 from kneectl._config import StrictModel
 from kneectl.errors import CalibrationError
 from kneectl.sensing.recording import FloatArray, hold_where
+from kneectl.sensing.side import SIDES
 
 
 class CalibrationConfig(StrictModel):
@@ -216,7 +217,7 @@ def check_feet_loaded(raw: FloatArray, available: tuple[bool, bool, bool, bool],
     it. (Insoles only: force plates see one foot at a time by design.)"""
     ok = plausible_frames(raw, available, source)
     feet = []
-    for name, cols in (("left", (0, 1)), ("right", (2, 3))):
+    for name, cols in ((s.value, s.sensors) for s in SIDES):
         cols_av = [c for c in cols if available[c]]
         if cols_av:
             tot = raw[ok][:, cols_av].sum(axis=1)
@@ -269,7 +270,7 @@ def _check_sensors(x: FloatArray, available: tuple[bool, bool, bool, bool],
                 f"{rng[k]:.3g} on fr{k + 1}): a dead or stuck sensor? (calibration refused)")
     if zero_given:
         return
-    for name, cols in (("left", (0, 1)), ("right", (2, 3))):
+    for name, cols in ((s.value, s.sensors) for s in SIDES):
         av = [c for c in cols if available[c]]
         if not av:
             continue

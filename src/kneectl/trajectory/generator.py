@@ -125,6 +125,7 @@ from typing import NamedTuple
 import numpy as np
 
 from kneectl.recognition.portion import Portion
+from kneectl.sensing.side import Side
 from kneectl.trajectory.config import TGConfig, load_tg_config
 from kneectl.trajectory.table import (
     CADENCE_LIMITED,
@@ -323,8 +324,9 @@ class TrajectoryGenerator:
         # the one its NO_CADENCE frames are evaluated at
         speeds = next(iter(table.cells.values()))[0] if table.cells else [100.0]
         self._default_cadence = float(speeds[len(speeds) // 2])
-        self.ipsi = (2, 3) if prosthetic_side == "right" else (0, 1)
-        self.contra = (0, 1) if prosthetic_side == "right" else (2, 3)
+        side = Side.parse(prosthetic_side)
+        self.ipsi = side.sensors
+        self.contra = side.other.sensors
         self._floor_curve = self._swing_curve(table) if self.floor_deg is not None else None
         self.reset()
 

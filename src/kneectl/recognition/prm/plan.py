@@ -19,9 +19,10 @@ from kneectl.recognition.portion import (
 from kneectl.recognition.states import SensorStateTables, load_state_tables
 from kneectl.sensing.calibration import Calibration
 from kneectl.sensing.filters import filter_coefficients
+from kneectl.sensing.side import SIDES, Side
 
 HEEL, MP = 0, 1
-LEFT, RIGHT = 0, 1
+LEFT, RIGHT = Side.LEFT.pair_index, Side.RIGHT.pair_index
 
 
 class Plan:
@@ -37,11 +38,12 @@ class Plan:
         self.aux = aux
         st = states or load_state_tables()
         self.state_rules = (st.heel, st.mp)
-        prost = RIGHT if config.prosthetic_side == "right" else LEFT
-        leg = 1 - prost
+        prost_side = Side.parse(config.prosthetic_side)
+        prost, leg = prost_side.pair_index, prost_side.other.pair_index
         self.prost, self.leg = prost, leg
         # sensor index of (foot, region): f_r1 left heel, f_r2 left MP, f_r3 right heel, f_r4 ...
-        self.idx = {(LEFT, HEEL): 0, (LEFT, MP): 1, (RIGHT, HEEL): 2, (RIGHT, MP): 3}
+        self.idx = {(s.pair_index, region): s.sensors[region] for s in SIDES
+                    for region in (HEEL, MP)}
         inputs: set[str] = set()
         for side, name in ((leg, "leg"), (prost, "prost")):
             if available[self.idx[(side, HEEL)]]:
