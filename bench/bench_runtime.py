@@ -263,19 +263,22 @@ def _work(k: int) -> float:
 
 
 def constant_work(mean_us: float, n: int = 40000) -> dict[str, float]:
-    """A constant pure-Python workload of ``mean_us`` (its loop count scaled until 500 calls
-    take ``mean_us`` each on average; the machine's speed drifts, so the mean it then had is
+    """A constant pure-Python workload of ``mean_us`` (its loop count scaled until the median
+    of 500 calls, each timed, is ``mean_us``: a median, so that a stall during the calibration
+    does not shorten the workload; the machine's speed drifts, so the mean it then had is
     reported too), timed ``n`` times as :func:`_step_times` times the controller: what the
     machine's stalls alone make of a step of that cost."""
     import gc
 
     ns = time.perf_counter_ns
     k = 64
+    cal = np.empty(500)
     for _ in range(8):
-        t0 = ns()
-        for _ in range(500):
+        for j in range(cal.size):
+            t0 = ns()
             _work(k)
-        per_us = (ns() - t0) / 500 / 1e3
+            cal[j] = ns() - t0
+        per_us = float(np.median(cal)) / 1e3
         k = max(1, int(round(k * mean_us / per_us)))
     dt = np.empty(n)
     gc.collect()

@@ -433,3 +433,24 @@ def test_normal_cluster_run_prints_no_traceback(folder: Path, tmp_path: Path) ->
                        capture_output=True, text=True, timeout=300, start_new_session=True,
                        env=_env())
     assert p.returncode == 0 and p.stderr == "", p.stderr
+
+
+def test_distributed_is_quiet_while_the_cluster_runs_and_restored_after() -> None:
+    """The shutdown after a signal to the whole group logged distributed's CommClosedError
+    traceback at INFO (once, under load): its loggers are at CRITICAL from the cluster's start
+    to its shutdown, a child with a level of its own included, and as before afterwards."""
+    import logging
+
+    from kneectl.apps.evaluate import _quiet_distributed
+
+    own = logging.getLogger("distributed.client")
+    before = (logging.getLogger("distributed").level, own.level)
+    own.setLevel(logging.WARNING)
+    try:
+        with _quiet_distributed():
+            assert not logging.getLogger("distributed.batched").isEnabledFor(logging.ERROR)
+            assert not own.isEnabledFor(logging.ERROR)
+        assert own.level == logging.WARNING
+        assert logging.getLogger("distributed").level == before[0]
+    finally:
+        own.setLevel(before[1])

@@ -15,10 +15,11 @@ cluster the files must be visible to every worker at the same path (a shared fil
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -234,7 +235,7 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
     cluster = None
     client = None
     futures: dict[Any, str] = {}
-    with stop_on_signals(stop):
+    with stop_on_signals(stop), _quiet_distributed():
         try:
             if scheduler is not None:
                 check_scheduler(scheduler)
@@ -283,6 +284,31 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
 
 POLL_S = 0.05
 CLOSE_TIMEOUT_S = 20.0
+
+
+@contextlib.contextmanager
+def _quiet_distributed() -> Iterator[None]:
+    """distributed's loggers in this process held at CRITICAL from the cluster's start until it
+    is shut down. ``LocalCluster(silence_logs=...)`` lowers only its handlers' levels, and only
+    while the cluster is open: a signal to the whole process group killed the workers, the
+    scheduler's send to one of them then logged ``Batched Comm Closed`` with a
+    ``CommClosedError`` traceback at INFO during the shutdown (seen under load, 1 run in ~20).
+    A worker's failure is its row's error; nothing of distributed's is the user's to read."""
+    import logging
+
+    # the package's logger and every child given a level of its own (dask's logging config
+    # sets some, e.g. distributed.client); the others inherit
+    names = ["distributed", *(n for n, lg in logging.root.manager.loggerDict.items()
+                              if n.startswith("distributed.") and isinstance(lg, logging.Logger)
+                              and lg.level != logging.NOTSET)]
+    old = {n: logging.getLogger(n).level for n in names}
+    for n in names:
+        logging.getLogger(n).setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for n, level in old.items():
+            logging.getLogger(n).setLevel(level)
 
 
 def dask_setup(worker: Any) -> None:
