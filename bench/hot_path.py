@@ -23,7 +23,7 @@ import ast
 import sys
 import tempfile
 import tokenize
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from types import CodeType, FrameType
 from typing import Any
@@ -109,6 +109,33 @@ def count(codes: Iterable[CodeType], ran: dict[str, set[int]],
             "hot_path_largest_functions": [f"{n} {where}" for n, where in biggest[:15]]}
 
 
+def watch(fn: Callable[[], object]) -> tuple[set[CodeType], dict[str, set[int]]]:
+    """Run ``fn`` under ``sys.settrace``: the code objects it called and the lines that ran
+    (file -> line numbers)."""
+    codes: set[CodeType] = set()
+    ran: dict[str, set[int]] = {}
+
+    def tracer(frame: FrameType, event: str, arg: Any) -> Any:
+        if event == "call":
+            codes.add(frame.f_code)
+            lines = ran.setdefault(frame.f_code.co_filename, set())
+
+            def local(fr: FrameType, ev: str, a: Any) -> Any:
+                if ev == "line":
+                    lines.add(fr.f_lineno)
+                return local
+
+            return local
+        return None
+
+    sys.settrace(tracer)
+    try:
+        fn()
+    finally:
+        sys.settrace(None)
+    return codes, ran
+
+
 def hot_path(periods: int | None = None) -> dict[str, Any]:
     """Watch the controller's periods on the bundled walk (all after ``WARMUP_S``, or the first
     ``periods`` of them) and count what they ran."""
@@ -134,28 +161,14 @@ def hot_path(periods: int | None = None) -> dict[str, Any]:
         nan = float("nan")
         for f in frames[:warm]:
             log.record(f, ctrl.step(f), 0.0, 0.0, False, 0.0, nan, 0.0)
-        codes: set[CodeType] = set()
-        ran: dict[str, set[int]] = {}
 
-        def tracer(frame: FrameType, event: str, arg: Any) -> Any:
-            if event == "call":
-                codes.add(frame.f_code)
-                lines = ran.setdefault(frame.f_code.co_filename, set())
-
-                def local(fr: FrameType, ev: str, a: Any) -> Any:
-                    if ev == "line":
-                        lines.add(fr.f_lineno)
-                    return local
-
-                return local
-            return None
-
-        sys.settrace(tracer)
-        try:
+        def periods() -> None:
             for f in watched:
                 log.record(f, ctrl.step(f), 0.0, 0.0, False, 0.0, nan, 0.0)
+
+        try:
+            codes, ran = watch(periods)
         finally:
-            sys.settrace(None)
             log.close()
     out = count(codes, ran, _package_dir())
     out["hot_path_periods"] = len(watched)

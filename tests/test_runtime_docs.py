@@ -75,8 +75,6 @@ def test_hot_path_counts_the_lines_of_the_functions_called(
     """bench/hot_path.py counts a called function's code lines once (a nested function inside
     its parent's span), not its docstring, comments or blank lines, nor a function not called,
     nor code outside the package folder."""
-    import sys
-
     mod = bench_module("hot_path")
     src = tmp_path / "pkg" / "m.py"
     src.parent.mkdir()
@@ -98,27 +96,12 @@ def test_hot_path_counts_the_lines_of_the_functions_called(
         "    return 1\n")                    # 15
     ns: dict[str, object] = {}
     exec(compile(src.read_text(), str(src), "exec"), ns)
-    codes: set[object] = set()
-    ran: dict[str, set[int]] = {}
 
-    def tracer(frame, event, arg):  # type: ignore[no-untyped-def]
-        if event == "call":
-            codes.add(frame.f_code)
-            lines = ran.setdefault(frame.f_code.co_filename, set())
-
-            def local(fr, ev, a):  # type: ignore[no-untyped-def]
-                if ev == "line":
-                    lines.add(fr.f_lineno)
-                return local
-            return local
-        return None
-
-    sys.settrace(tracer)
-    try:
+    def calls() -> None:
         ns["outer"](-1)  # type: ignore[operator]
         ns["outer"](2)  # type: ignore[operator]
-    finally:
-        sys.settrace(None)
+
+    codes, ran = mod.watch(calls)
     r = mod.count(codes, ran, tmp_path / "pkg")
     assert r["functions_on_hot_path"] == 2
     # outer: lines 3, 8, 9, 10, 11, 12 (inner's 8-9 inside it, counted once)
