@@ -2,7 +2,9 @@ from __future__ import annotations
 
 import importlib.util
 import os
-from collections.abc import Callable
+import signal
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -42,3 +44,22 @@ def bench_module() -> Callable[[str], ModuleType]:
         return mod
 
     return load
+
+
+@pytest.fixture(autouse=True)
+def _signal_dispositions_restored() -> Iterator[None]:
+    """Every test leaves SIGINT's and SIGTERM's handlers as it found them: a handler left
+    behind (SIG_IGN above all, which children inherit across exec) changes what every later
+    test in the same process - and every command it starts - does on a signal."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    after = {s: signal.getsignal(s) for s in before}
+    changed = {signal.Signals(s).name: (before[s], after[s]) for s in before
+               if after[s] != before[s]}
+    for s, h in before.items():
+        if h is not None:
+            signal.signal(s, h)
+    assert not changed, f"the test left signal handlers changed: {changed}"

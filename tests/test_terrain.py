@@ -71,13 +71,87 @@ def test_boxes_make_the_surface(kind: str) -> None:
                 best = max(best, tz + u * math.sin(pitch))
         return best
 
-    for s in np.linspace(0.1, ter.end_m + 2.0, 200).tolist():
-        if min(abs(s - ter.start_m), abs(s - ter.end_m)) < 0.02:
+    edges = [e for g in ter.segments[1:-1] for e in (
+        [g.start_m, g.end_m] + ([g.start_m + k * ter.t.stair_tread_m for k in range(ter.t.steps)]
+                                if g.kind.startswith("stairs") else []))]
+    for s in np.linspace(0.1, ter.end_m + 2.0, 400).tolist():
+        if min(abs(s - e) for e in edges) < 0.02:
             continue  # at an edge
-        if kind.startswith("stairs") and min(
-                abs(s - ter.start_m - k * ter.t.stair_tread_m) for k in range(ter.t.steps)) < 0.02:
-            continue
         assert top(s) == pytest.approx(ter.height_m(s), abs=1e-6), (kind, s)
+
+
+def test_the_course_is_its_sections_in_order_and_closes_on_the_floor() -> None:
+    t = TerrainSection(kind="course", run_in_m=3.0, ramp_slope_deg=7.0, ramp_length_m=4.0,
+                       steps=6, stair_rise_m=0.17, stair_tread_m=0.29, course_level_m=2.0,
+                       landing_m=2.0)
+    ter = Terrain(t)
+    kinds = [g.kind for g in ter.segments]
+    assert kinds == ["level", "ramp_up", "level", "stairs_up", "level", "stairs_down", "level",
+                     "ramp_down", "level"]
+    ramp = 4.0 * math.tan(math.radians(7.0))
+    tops = [g.start_height_m for g in ter.segments]
+    assert tops == pytest.approx([0.0, 0.0, ramp, ramp, ramp + 1.02, ramp + 1.02, ramp, ramp,
+                                  0.0])
+    for a, b in zip(ter.segments[:-1], ter.segments[1:], strict=True):
+        assert a.end_m == b.start_m and a.end_height_m == b.start_height_m  # contiguous
+        # the surface meets itself at each joint but for a flight's first and last risers
+        jump = ter.height_m(b.start_m) - ter.height_m(b.start_m - 1e-6)
+        rises = {"stairs_up": 0.17, "stairs_down": -0.17}
+        want = rises.get(b.kind, rises.get(a.kind, 0.0))
+        assert jump == pytest.approx(want, abs=1e-5), b
+    assert ter.end_height_m == 0.0 and ter.height_m(ter.end_m + 5.0) == 0.0
+    plan = ter.footfalls(HEEL_M, 0.6, FOOT_M, -2, ter.end_m + 5.0)
+    order = [p for i, p in enumerate(f.portion for f in plan)
+             if i == 0 or p != plan[i - 1].portion]
+    assert order == ["level", "ramp_up", "level", "stairs_up", "level", "stairs_down", "level",
+                     "ramp_down", "level"]
+    assert [f.portion for f in plan].count("stairs_up") == 6
+    assert [f.portion for f in plan].count("stairs_down") == 6
+    for f in plan:
+        if f.portion.startswith("stairs"):  # heel and toe on one tread (or a landing)
+            assert ter.height_m(f.s_m) == ter.height_m(f.s_m + FOOT_M) == pytest.approx(f.z_m)
+    assert np.diff([f.s_m for f in plan]).min() >= 0.29 - 1e-9
+
+
+def test_single_kinds_are_one_segment_between_two_levels() -> None:
+    for kind in TERRAIN_KINDS[1:-1]:
+        ter = Terrain(TerrainSection(kind=kind))
+        assert [g.kind for g in ter.segments] == ["level", kind.replace("-", "_"), "level"]
+        assert ter.segment_at(-100.0) is ter.segments[0]
+        assert ter.segment_at(ter.start_m) is ter.segments[1]
+        assert ter.segment_at(ter.end_m + 1.0) is ter.segments[-1]
+    assert [g.kind for g in Terrain(TerrainSection()).segments] == ["level", "level"]
+    with pytest.raises(ValueError, match="first_j"):
+        Terrain(TerrainSection()).footfalls(HEEL_M, 0.6, FOOT_M, 1, 5.0)
+
+
+def test_segment_outcomes_per_stretch() -> None:
+    from kneectl.evaluation.terrain import segment_outcomes
+
+    truth = ["standing"] * 10 + ["level"] * 40 + ["stairs_up"] * 30 + ["level"] * 20
+    n = len(truth)
+    t = np.arange(n) * 0.05
+    cycles = np.arange(n) * 0.1
+    buckled = np.zeros(n, dtype=bool)
+    buckled[[55, 56, 57, 58, 59]] = True   # two runs 0.15 s apart: one buckle ...
+    buckled[[52]] = True
+    buckled[[75]] = True                    # ... and another 0.8 s later
+    fallen = np.zeros(n, dtype=bool)
+    fallen[85] = True
+    pred = ["standing"] * 10 + ["level"] * 60 + ["stairs_up"] * 30
+    rows = segment_outcomes(truth, t, cycles, buckled, fallen, pred)
+    assert [r["portion"] for r in rows] == ["standing", "level", "stairs_up", "level"]
+    assert [r["buckles"] for r in rows] == [0, 0, 2, 0]
+    assert [r["fell"] for r in rows] == [False, False, False, True]
+    assert [r["completed"] for r in rows] == [True, True, False, False]
+    # from one stride (1 cycle = 10 frames) after each start
+    assert rows[1]["agreement"] == 1.0 and rows[2]["agreement"] == pytest.approx(10 / 20)
+    assert rows[3]["agreement"] == 0.0
+    last = segment_outcomes(["level"] * 5, t[:5], cycles[:5], buckled[:5] * False,
+                            fallen[:5] * False)
+    assert last[0]["completed"] is None and "agreement" not in last[0]  # the run ended on it
+    with pytest.raises(ValueError, match="one value per frame"):
+        segment_outcomes(truth, t[:-1], cycles, buckled, fallen)
 
 
 def test_terrain_config_errors_name_file_and_field(tmp_path: Path) -> None:

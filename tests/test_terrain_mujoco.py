@@ -64,9 +64,11 @@ def test_the_models_surface_is_the_terrain(kind: str) -> None:
     ter = Terrain(cfg.terrain)
     geomid = np.zeros(1, dtype=np.int32)
     checked = 0
-    for s in np.linspace(0.2, ter.end_m + 1.0, 80).tolist():
-        edges = [ter.start_m, ter.end_m] + [ter.start_m + k * cfg.terrain.stair_tread_m
-                                            for k in range(cfg.terrain.steps)]
+    edges = [e for g in ter.segments[1:-1] for e in (
+        [g.start_m, g.end_m] + ([g.start_m + k * cfg.terrain.stair_tread_m
+                                 for k in range(cfg.terrain.steps)]
+                                if g.kind.startswith("stairs") else []))]
+    for s in np.linspace(0.2, ter.end_m + 1.0, 160).tolist():
         if min(abs(s - e) for e in edges) < 0.02:
             continue
         dist = mujoco.mj_ray(m, d, np.array([0.3, -s, 3.0]), np.array([0.0, 0.0, -1.0]),
@@ -94,13 +96,28 @@ def test_the_pattern_reaches_its_footfalls(stairs_up: om.OSLMuJoCo,
         assert float(p.residual_m.max()) <= 0.10
 
 
+def test_the_course_pattern_reaches_its_footfalls() -> None:
+    """The course (every section in one walk) is solved as one pattern, as well as each
+    section alone, and its truth names the sections in order."""
+    dev = _started("course")
+    p = dev.pattern
+    assert isinstance(p, om.TerrainPattern)
+    assert float(np.median(p.residual_m)) <= 0.01
+    assert float(p.residual_m.max()) <= 0.10
+    seen = [p.portion(k / 20.0) for k in range(20 * (p.span_start + p.span_cycles))]
+    order = [w for i, w in enumerate(seen) if i == 0 or w != seen[i - 1]]
+    assert order == ["standing", "level", "ramp_up", "level", "stairs_up", "level",
+                     "stairs_down", "level", "ramp_down", "level"]
+
+
 def test_up_the_stairs_with_an_oracle_knee(stairs_up: om.OSLMuJoCo) -> None:
     tr = stairs_up.truth()
     ter = stairs_up._terrain
     # it climbed: the pelvis ends the stairs' rise higher, never fell to its tread
     z_world = tr["pelvis_height_m"][-1] + ter.height_m(-float(stairs_up.data.xpos[
         stairs_up._pelvis][1]))
-    assert z_world - tr["pelvis_height_m"][0] == pytest.approx(ter.rise_m, abs=0.08)
+    assert z_world - tr["pelvis_height_m"][0] == pytest.approx(
+        ter.end_height_m - ter.start_height_m, abs=0.08)
     assert float(tr["pelvis_height_m"].min()) > stairs_up.cfg.outcome.fall_height_m
     # what the user did, in order
     seq = [TERRAIN_PORTIONS[int(c)] for c in tr["terrain_portion_code"]]
@@ -207,6 +224,13 @@ def test_mujoco_doc_has_a_row_per_terrain() -> None:
     fsm_row = next(r for r in res["rows"] if r["controller"] == "osl-fsm")
     assert (level["fsm_strides"], level["fsm_buckled"]) == (fsm_row["strides"],
                                                             fsm_row["buckled"])
+    # the course: each of its runs has every stretch, in the course's order
+    want = ["standing", "level", "ramp_up", "level", "stairs_up", "level", "stairs_down",
+            "level", "ramp_down", "level"]
+    for run in ("kneectl", "experimental", "osl_fsm"):
+        segs = res["course"][run]["segments"]
+        assert [g["portion"] for g in segs] == want, run
+        assert res["course"][run]["buckled"] == any(g["buckles"] for g in segs), run
 
 
 def test_swing_feet_clear_the_nosing(stairs_up: om.OSLMuJoCo, stairs_down: om.OSLMuJoCo) -> None:

@@ -188,8 +188,9 @@ def run(
              "osl/lsl: until Ctrl-C.", show_default=False)] = None,
     terrain: Annotated[str | None, typer.Option(
         help="--device mujoco: what the human walks on after a level run-in: level, ramp-up, "
-             "ramp-down, stairs-up or stairs-down (slope, rise and tread: data/mujoco.toml "
-             "[terrain]); default level.", show_default=False)] = None,
+             "ramp-down, stairs-up, stairs-down, or course (ramp up, stairs up and down, "
+             "ramp down; slope, rise, tread and lengths: data/mujoco.toml [terrain]); "
+             "default level.", show_default=False)] = None,
     rate: Annotated[float | None, typer.Option(
         help="Control rate (Hz); default: data/runtime.toml's (1000).", show_default=False)
     ] = None,
@@ -514,6 +515,13 @@ def _mujoco_note(summary: dict[str, Any]) -> None:
                    f"{tp['agreement']} of the frames (outside {tp['grace_strides']:g} stride "
                    f"after each change), longest transition delay {tp['max_delay_strides']} "
                    f"strides, {tp['false_transitions']} false transitions")
+    segs = [g for g in summary.get("segments", []) if g["portion"] != "standing"]
+    if len(segs) > 1:
+        def part(g: dict[str, Any]) -> str:
+            what = ("fell" if g["fell"] else f"{g['buckles']} buckle(s)" if g["buckles"]
+                    else "completed" if g["completed"] else "not finished")
+            return f"{g['portion']} {g['t_start_s']:g}-{g['t_end_s']:g} s {what}"
+        typer.echo("mujoco: segments: " + "; ".join(part(g) for g in segs))
 
 
 VALIDATED_BODY_MASS_KG = (51.0, 105.0)

@@ -120,7 +120,9 @@ def mujoco_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: floa
         from kneectl.evaluation.terrain import score_run
 
         # what the PRM said the user was doing, per control period, against the truth's
-        res["terrain_portions"] = score_run(truth, tab.column("portion").to_pylist())
+        portions = tab.column("portion").to_pylist()
+        res["terrain_portions"] = score_run(truth, portions)
+        res["segments"] = truth_segments(truth, body_weight_n, fall_height_m, skip_s, portions)
     return res
 
 
@@ -146,7 +148,54 @@ def body_outcomes(truth: dict[str, np.ndarray], out: Path, body_weight_n: float,
         "strides": max(0, int(ref.size) - 1),
         "body_weight_n": round(body_weight_n, 2),
         "body": body_metrics(truth, body_weight_n, contact_force_n, skip_s),
+        **({"segments": truth_segments(truth, body_weight_n, fall_height_m, skip_s)}
+           if "terrain_portion_code" in truth else {}),
     }
+
+
+def truth_segments(truth: dict[str, np.ndarray], body_weight_n: float, fall_height_m: float,
+                   skip_s: float = 0.0, predicted: Any = None) -> list[dict[str, Any]]:
+    """The run's stretches of what the user was doing (the truth's ``terrain_portion``) and
+    what the knee did on each, whichever controller ran it
+    (:func:`kneectl.evaluation.terrain.segment_outcomes`; buckles as :func:`buckle_frames`
+    after ``skip_s``); ``predicted``: the PRM's portion names per control period."""
+    from kneectl.evaluation.terrain import portion_family, segment_outcomes
+    from kneectl.plant.terrain import TERRAIN_PORTIONS
+
+    t = truth["t"]
+    buckle = buckle_frames(np.degrees(truth["knee_true_rad"]), truth["grf_right_n"], t,
+                           body_weight_n) & (t >= skip_s)
+    fam = np.array(TERRAIN_PORTIONS, dtype=object)[truth["terrain_portion_code"].astype(
+        np.int64)]
+    pred = None
+    if predicted is not None:
+        names = np.asarray(predicted, dtype=object)[: t.size]
+        pred = np.full(t.size, "unknown", dtype=object)
+        pred[: names.size] = portion_family(names)
+    return segment_outcomes(fam, t, truth["gait_cycles"], buckle,
+                            truth["pelvis_height_m"] < fall_height_m, pred)
+
+
+def buckle_frames(knee_deg: np.ndarray, grf_n: np.ndarray, t_s: np.ndarray,
+                  body_weight_n: float) -> np.ndarray:
+    """Per frame, whether the knee buckles there (:func:`body_metrics`'s criterion): the true
+    knee (deg) at 40 deg or more while flexing with a quarter of the body weight or more on
+    the prosthetic foot (``grf_n``), or a frame of a stretch held there under half of it for
+    0.05 s or longer."""
+    n = knee_deg.size
+    if n < 3:
+        return np.zeros(n, dtype=bool)
+    dt = float(np.median(np.diff(t_s)))
+    flexing = np.r_[False, np.diff(knee_deg) > 0]
+    out = ((knee_deg >= BUCKLE_FLEXION_DEG) & flexing
+           & (grf_n >= BUCKLE_LOAD_SHARE * body_weight_n))
+    held = (knee_deg >= BUCKLE_FLEXION_DEG) & (grf_n >= HELD_FLEXED_LOAD_SHARE * body_weight_n)
+    edges = np.diff(np.r_[0, held.astype(np.int8), 0])
+    for a, b in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(),
+                    strict=True):
+        if (b - a) * dt >= HELD_FLEXED_S:
+            out[a:b] = True
+    return out
 
 
 def body_metrics(truth: dict[str, np.ndarray], body_weight_n: float, contact_force_n: float,
@@ -174,16 +223,7 @@ def body_metrics(truth: dict[str, np.ndarray], body_weight_n: float, contact_for
                            "knee_torque_peak_nm": None, "knee_energy_per_stride_j": None}
     if tt.size < 3:
         return res
-    dt = float(np.median(np.diff(tt)))
-    flexing = np.r_[False, np.diff(knee) > 0]
-    giving = (knee >= BUCKLE_FLEXION_DEG) & flexing & (grf >= BUCKLE_LOAD_SHARE * body_weight_n)
-    held = (knee >= BUCKLE_FLEXION_DEG) & (grf >= HELD_FLEXED_LOAD_SHARE * body_weight_n)
-    longest = 0
-    run = 0
-    for h in held.tolist():
-        run = run + 1 if h else 0
-        longest = max(longest, run)
-    res["buckled"] = bool(giving.any() or longest * dt >= HELD_FLEXED_S)
+    res["buckled"] = bool(buckle_frames(knee, grf, tt, body_weight_n).any())
     on = onsets(tt, grf > contact_force_n)
     idx = np.searchsorted(tt, on)
     stance, swing, energy = [], [], []

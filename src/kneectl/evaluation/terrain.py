@@ -14,6 +14,11 @@ compares the two per frame, with the issue's three figures:
 * **false transitions**: changes of the PRM's family to one that is not the truth's there;
 * the agreement per portion of the truth (``by_portion``).
 
+:func:`segment_outcomes` splits a run into the truth's stretches (a course: level, ramp up,
+level, stairs up, ...) and says per stretch whether the knee buckled or the body fell on it,
+and whether the user completed it (its end reached with neither there or before, issue 20
+item 5), with the PRM's agreement on it.
+
 Pure numpy; no simulator needed.
 """
 
@@ -139,3 +144,60 @@ def score_run(truth: dict[str, np.ndarray], prm_portions: Any,
                       if np.any(fam == p)}
     res["grace_strides"] = grace_strides
     return res
+
+
+def segment_outcomes(truth: Any, t_s: Any, cycles: Any, buckled: Any, fallen: Any,
+                     predicted: Any = None, grace_strides: float = 1.0,
+                     merge_s: float = 0.2) -> list[dict[str, Any]]:
+    """Per stretch of constant truth (what the user is doing), in order: ``portion``,
+    ``t_start_s`` / ``t_end_s``, ``buckles`` (runs of ``buckled`` frames, those less than
+    ``merge_s`` apart counted as one),
+    ``fell`` (a ``fallen`` frame on it), ``ended`` (the stretch ended before the run did),
+    ``completed`` (ended with no buckle or fall on it and no fall before it; None: the run
+    ended on it before either) and, with
+    ``predicted`` (the PRM's family per frame), ``agreement`` on its frames from
+    ``grace_strides`` after its start (None when none are left).
+
+    Parameters
+    ----------
+    truth, predicted : array-like of str
+        Per frame: the truth's family and the PRM's.
+    t_s, cycles : array-like of float
+        Per frame: time (s) and the human's gait cycles so far.
+    buckled, fallen : array-like of bool
+        Per frame: the knee buckles there; the body is below the fall height.
+    """
+    tr = np.asarray(truth, dtype=object)
+    t = np.asarray(t_s, dtype=float)
+    cy = np.asarray(cycles, dtype=float)
+    bk = np.asarray(buckled, dtype=bool)
+    fl = np.asarray(fallen, dtype=bool)
+    n = tr.size
+    if not (t.shape == cy.shape == bk.shape == fl.shape == tr.shape) or tr.ndim != 1:
+        raise ValueError("truth, t_s, cycles, buckled and fallen need one value per frame each")
+    if n == 0:
+        return []
+    pr = None if predicted is None else np.asarray(predicted, dtype=object)
+    starts = [0, *(np.flatnonzero(tr[1:] != tr[:-1]) + 1).tolist()]
+    ends = [*starts[1:], n]
+    out: list[dict[str, Any]] = []
+    fell_before = False
+    for a, b in zip(starts, ends, strict=True):
+        onsets = t[a:b][np.flatnonzero(np.diff(np.r_[0, bk[a:b].astype(np.int8)]) == 1)]
+        offsets = t[a:b][np.flatnonzero(np.diff(np.r_[bk[a:b].astype(np.int8), 0]) == -1)]
+        # a buckle ends when the knee has held for merge_s (its frames flicker)
+        buckles = int(onsets.size - np.sum(onsets[1:] - offsets[:-1] < merge_s))
+        fell = bool(fl[a:b].any())
+        ended = b < n
+        ok = not fell and not fell_before and not buckles
+        row: dict[str, Any] = {
+            "portion": str(tr[a]), "t_start_s": round(float(t[a]), 3),
+            "t_end_s": round(float(t[b - 1]), 3), "buckles": buckles, "fell": fell,
+            "ended": ended, "completed": ok if ended or not ok else None}
+        if pr is not None:
+            keep = cy[a:b] >= cy[a] + grace_strides
+            row["agreement"] = (round(float(np.mean(pr[a:b][keep] == tr[a:b][keep])), 4)
+                                if keep.any() else None)
+        out.append(row)
+        fell_before = fell_before or fell
+    return out

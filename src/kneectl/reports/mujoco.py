@@ -16,7 +16,10 @@ A second table runs kneectl on each terrain (``--terrain``, :data:`TERRAINS`, is
 (:func:`kneectl.evaluation.terrain.score_run`), and the OSL FSM's outcomes on the same
 terrain. The level row is the kneectl and osl-fsm rows' runs. A third table runs kneectl on
 each terrain again with the PRM's experimental stairs/ramps rules on and the knee encoder fed
-to it (off as shipped).
+to it (off as shipped). A fourth runs the course (``--terrain course``: level, ramp up, level,
+stairs up, landing, stairs down, level, ramp down, level) with kneectl (shipped and experimental
+PRM rules) and the OSL FSM, and says per stretch of it which controller completed it without a
+fall or a buckle (:func:`kneectl.evaluation.terrain.segment_outcomes`, issue 20 item 5).
 """
 
 from __future__ import annotations
@@ -35,6 +38,12 @@ from kneectl.resources import data_path
 DURATION_S = 30.0
 ROWS = ("kneectl", "osl-fsm", "locked-knee")
 TERRAINS = ("level", "ramp-up", "ramp-down", "stairs-up", "stairs-down")
+COURSE = "course"
+# the course's bar (issue 20, fixed before measuring): the PRM's family on >= 95 % of the
+# frames outside one stride after each change, every change within 2 strides, no fall, no
+# buckle with kneectl's controller
+COURSE_AGREEMENT_MIN = 0.95
+COURSE_DELAY_MAX_STRIDES = 2.0
 # the truth's portion that each terrain is about (its agreement is the table's)
 TERRAIN_PORTION = {"level": "level", "ramp-up": "ramp_up", "ramp-down": "ramp_down",
                    "stairs-up": "stairs_up", "stairs-down": "stairs_down"}
@@ -166,7 +175,29 @@ def terrain_config() -> dict[str, Any]:
     t = load_mujoco_config().terrain
     return {"run_in_m": t.run_in_m, "ramp_slope_deg": t.ramp_slope_deg,
             "ramp_length_m": t.ramp_length_m, "stair_rise_m": t.stair_rise_m,
-            "stair_tread_m": t.stair_tread_m, "steps": t.steps}
+            "stair_tread_m": t.stair_tread_m, "steps": t.steps,
+            "course_level_m": t.course_level_m, "landing_m": t.landing_m}
+
+
+def course_figures(s: dict[str, Any]) -> dict[str, Any]:
+    """The figures of a course run (kneectl's or the OSL FSM's summary): its outcomes, the
+    PRM's scores when it has them, and the per-stretch outcomes (``segments``)."""
+    tp = s.get("terrain_portions") or {}
+    return {"stop_reason": s["stop_reason"], "fell": s["fell"],
+            "buckled": s["body"]["buckled"], "pelvis_min_height_m": s["pelvis_min_height_m"],
+            "strides": s["strides"], "safe_state_s": s.get("safe_state_s"),
+            "agreement": tp.get("agreement"), "max_delay_strides": tp.get("max_delay_strides"),
+            "false_transitions": tp.get("false_transitions"),
+            "segments": s.get("segments", [])}
+
+
+def course_results(out: Path, duration_s: float = DURATION_S) -> dict[str, Any]:
+    """The course with kneectl (shipped PRM rules, then the experimental ones) and the OSL
+    FSM."""
+    return {"kneectl": course_figures(run_terrain(COURSE, out / "course", duration_s)),
+            "experimental": course_figures(run_terrain(COURSE, out / "exp-course", duration_s,
+                                                       experimental=True)),
+            "osl_fsm": course_figures(run_osl_fsm_on(COURSE, out / "fsm-course", duration_s))}
 
 
 def results(duration_s: float = DURATION_S) -> dict[str, Any]:
@@ -189,8 +220,9 @@ def results(duration_s: float = DURATION_S) -> dict[str, Any]:
             kind = row["terrain"]
             row.update(experimental_figures(kind, run_terrain(
                 kind, Path(d) / f"exp-{kind}", duration_s, experimental=True)))
+        course = course_results(Path(d), duration_s)
     return {"duration_s": duration_s, "provenance": provenance(), "rows": rows,
-            "terrains": terrains, "terrain_config": terrain_config()}
+            "terrains": terrains, "terrain_config": terrain_config(), "course": course}
 
 
 def _f(v: Any, nd: int = 2) -> str:
@@ -267,7 +299,7 @@ def render(res: dict[str, Any]) -> str:
                     f"the prosthetic insole's sum, same gap rule): recall "
                     f"{_f(k['raw_threshold_recall'])}, precision "
                     f"{_f(k['raw_threshold_precision'])}."]
-    out += ["", _reading(res), *_terrain_section(res)]
+    out += ["", _reading(res), *_terrain_section(res), *_course_section(res)]
     out += [
         "",
         f"Provenance: MuJoCo {p['mujoco']}, model sha256 {p['model'][:12]}…, mujoco.toml "
@@ -369,6 +401,88 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
             "terrain the TG has no curve for, is not validated by these few runs on one "
             "simulated human.",
         ]
+    return out
+
+
+def _outcome(g: dict[str, Any] | None) -> str:
+    """A stretch's outcome cell."""
+    if g is None:
+        return "-"
+    if g["fell"]:
+        return "fell"
+    if g["buckles"]:
+        return f"{g['buckles']} buckle{'s' if g['buckles'] > 1 else ''}"
+    return "completed" if g["completed"] else "to the end" if g["completed"] is None \
+        else "after a fall"
+
+
+def _course_bar(k: dict[str, Any]) -> list[str]:
+    """The course bar's parts kneectl's run misses, each with what it measured."""
+    walk = [g for g in k["segments"] if g["portion"] != "standing"]
+    delay = k["max_delay_strides"]
+    return [what for what, ok in (
+        (f"agreement {_f(k['agreement'], 3)}", (k["agreement"] or 0.0) >= COURSE_AGREEMENT_MIN),
+        ("a change never recognized" if delay is None else f"a change after {delay:g} strides",
+         delay is not None and delay <= COURSE_DELAY_MAX_STRIDES),
+        ("a fall", not k["fell"]),
+        (f"buckles on {sum(1 for g in walk if g['buckles'])} of {len(walk)} stretches",
+         not k["buckled"])) if not ok]
+
+
+def _course_section(res: dict[str, Any]) -> list[str]:
+    """The course's table per stretch and what it says, from its own figures."""
+    c = res.get("course")
+    if not c:
+        return []
+    k, e, f = c["kneectl"], c["experimental"], c["osl_fsm"]
+    cfg = res["terrain_config"]
+    out = [
+        "",
+        "## The course",
+        "",
+        f"`kneectl run --device mujoco --terrain course` ({res['duration_s']:g} s): "
+        f"{cfg['run_in_m']:g} m of level, the ramp up, {cfg['course_level_m']:g} m of level, "
+        f"the stairs up, a {cfg['landing_m']:g} m landing, the stairs down, "
+        f"{cfg['course_level_m']:g} m of level, the ramp down and level again (the ramp and "
+        "stairs of the table above; the course's stop, sit-down and stand-up are not built "
+        "yet). Per stretch of what the user is doing (the simulator's `terrain_portion`): "
+        "**completed**: its end reached with no buckle or fall on it and none before; a "
+        "buckle is the criterion above (runs less than 0.2 s apart are one); **to the end**: "
+        "the run ended on it. **agreement**: the PRM's family equal to the truth's from one "
+        "stride after the stretch's start. kneectl with the shipped PRM rules and with the "
+        "experimental ones (as in the table above), and the OSL FSM, on the same course.",
+        "",
+        "| stretch | time (s) | kneectl | agreement | kneectl, experimental rules | "
+        "agreement | OSL FSM |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    ks, es, fs = k["segments"], e["segments"], f["segments"]
+    for i, g in enumerate(ks):
+        if g["portion"] == "standing":
+            continue
+        eg = es[i] if i < len(es) else None
+        fg = fs[i] if i < len(fs) else None
+        out.append(
+            f"| {g['portion'].replace('_', ' ')} | {g['t_start_s']:.1f}-{g['t_end_s']:.1f} | "
+            f"{_outcome(g)} | {_f(g.get('agreement'), 3)} | {_outcome(eg)} | "
+            f"{_f(None if eg is None else eg.get('agreement'), 3)} | {_outcome(fg)} |")
+
+    def done(segs: list[dict[str, Any]]) -> str:
+        walk = [g for g in segs if g["portion"] != "standing"]
+        return f"{sum(1 for g in walk if g['completed'] is not False)} of {len(walk)}"
+
+    miss = _course_bar(k)
+    out += [
+        "",
+        f"**Reading it.** Without a buckle or fall (completed, or on it at the end) kneectl "
+        f"walks {done(ks)} stretches, with the experimental PRM rules {done(es)}, the OSL FSM "
+        f"{done(fs)}. Over the whole course kneectl's PRM agrees on "
+        f"{_f(k['agreement'], 3)} of the frames (experimental rules {_f(e['agreement'], 3)}), "
+        f"{k['false_transitions']} false transitions ({e['false_transitions']}). Issue 20's "
+        f"course bar (agreement >= {COURSE_AGREEMENT_MIN:g}, every change recognized within "
+        f"{COURSE_DELAY_MAX_STRIDES:g} strides, no fall, no buckle): "
+        + ("met." if not miss else "not met (" + ", ".join(miss) + ")."),
+    ]
     return out
 
 
