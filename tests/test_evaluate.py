@@ -61,6 +61,26 @@ def test_failing_file_is_a_row_and_cluster_agrees_with_serial(folder: Path) -> N
         assert {k: a.get(k) for k in KEYS} == {k: b.get(k) for k in KEYS}
 
 
+@pytest.mark.parametrize("reason", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("workers", [0, 2])
+def test_a_stop_already_set_starts_nothing(folder: Path, monkeypatch: pytest.MonkeyPatch,
+                                           reason: str, workers: int) -> None:
+    """The CLI's flag (its handlers held over the whole command) set before the files are
+    evaluated: no file is read and no cluster started; SIGTERM's is Terminated."""
+    import kneectl.apps.evaluate as ev
+    from kneectl.errors import Terminated
+    from kneectl.runtime.loop import StopRequest
+
+    def never(*_a: object, **_k: object) -> None:
+        raise AssertionError("a file was evaluated")
+
+    monkeypatch.setattr(ev, "evaluate_one", never)
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # importing it would fail
+    with pytest.raises(KeyboardInterrupt) as got:
+        evaluate(find_recordings([folder]), workers=workers, stop=StopRequest(reason))
+    assert isinstance(got.value, Terminated) == (reason == "SIGTERM")
+
+
 def test_evaluate_cli(folder: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert run_app(app, ["evaluate", str(folder), "--workers", "0", "--out", str(out),

@@ -21,12 +21,15 @@ import json
 import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from kneectl.errors import InputError, KneectlError
 from kneectl.evaluation.references import score_columns
+
+if TYPE_CHECKING:
+    from kneectl.runtime.loop import StopRequest
 
 MODES = ("recognize", "trajectory", "loop")
 SUFFIXES = (".txt", ".hea", ".csv", ".parquet", ".pq", ".c3d")
@@ -202,7 +205,7 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
              scheduler: str | None = None,
              progress: Callable[[dict[str, Any]], None] | None = None,
              nan_policy: str = "hold", time_unit: str = "s", mass_kg: float | None = None,
-             side: str | None = None) -> list[dict[str, Any]]:
+             side: str | None = None, stop: StopRequest | None = None) -> list[dict[str, Any]]:
     """Rows for ``files`` in their order (see the module docstring for scheduling).
 
     On a cluster, SIGINT and SIGTERM (main thread) only set a flag while the cluster starts,
@@ -210,16 +213,26 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
     every worker process reaped (:func:`_shutdown`) before ``KeyboardInterrupt`` (SIGINT) or
     :class:`~kneectl.errors.Terminated` (SIGTERM) is raised - never in the middle of Dask's own
     start or shutdown, which left tracebacks and orphaned workers (issue 21). Serially a signal
-    interrupts at once (nothing to clean up)."""
+    interrupts at once (nothing to clean up).
+
+    ``stop``: a flag the caller's own signal handlers set (``kneectl evaluate`` holds them over
+    the whole command, :func:`kneectl.runtime.session.stop_on_signals`): once it is set no
+    further file is started, no cluster started, and the same exception is raised."""
     if mode not in MODES:
         raise InputError(f"unknown mode '{mode}' (known: {', '.join(MODES)})")
     rows: dict[str, dict[str, Any]] = {}
     if workers == 0 and scheduler is None:
         for f in files:
+            if stop is not None and stop.reason:
+                _raise_stop(stop)
             rows[str(f)] = evaluate_one(str(f), mode, nan_policy, time_unit, mass_kg, side)
             if progress is not None:
                 progress(rows[str(f)])
+        if stop is not None and stop.reason:
+            _raise_stop(stop)
         return [rows[str(f)] for f in files]
+    if stop is not None and stop.reason:  # before Dask is even imported
+        _raise_stop(stop)
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -231,7 +244,8 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
     from kneectl.runtime.loop import StopRequest
     from kneectl.runtime.session import stop_on_signals
 
-    stop = StopRequest()
+    if stop is None:
+        stop = StopRequest()
     cluster = None
     client = None
     futures: dict[Any, str] = {}
@@ -244,7 +258,7 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
                 except Exception as exc:
                     msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                     raise InputError(f"--scheduler {scheduler}: cannot connect ({msg})") from None
-            else:
+            elif not stop.reason:
                 with warnings.catch_warnings():  # "port 8787 in use": no dashboard is wanted
                     warnings.simplefilter("ignore")
                     # CRITICAL: a worker's failure is its row's error; at shutdown the workers
@@ -253,8 +267,9 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
                                            processes=True, dashboard_address=None,
                                            silence_logs=logging.CRITICAL,
                                            preload=[__name__])
+            if cluster is not None and not stop.reason:
                 client = Client(cluster)
-            if not stop.reason:
+            if client is not None and not stop.reason:
                 futures = {client.submit(evaluate_one, str(f), mode, nan_policy, time_unit,
                                          mass_kg, side, pure=False): str(f) for f in files}
             pending = dict(futures)
@@ -276,10 +291,15 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
         finally:
             _shutdown(client, cluster, [f for f in futures if not f.done()])
     if stop.reason:
-        from kneectl.errors import Terminated
-
-        raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
+        _raise_stop(stop)
     return [rows[str(f)] for f in files]
+
+
+def _raise_stop(stop: StopRequest) -> None:
+    """``KeyboardInterrupt`` for a SIGINT, :class:`~kneectl.errors.Terminated` for a SIGTERM."""
+    from kneectl.errors import Terminated
+
+    raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
 
 
 POLL_S = 0.05

@@ -990,6 +990,9 @@ def evaluate(
         write_evaluation,
     )
     from kneectl.cli.progress import progress
+    from kneectl.errors import Terminated
+    from kneectl.runtime.loop import StopRequest
+    from kneectl.runtime.session import stop_on_signals
     from kneectl.sensing.recording import check_body_mass
 
     check_body_mass(mass)
@@ -1000,17 +1003,26 @@ def evaluate(
     if not files:
         raise typer.BadParameter("no recordings found", param_hint="'PATHS'")
     t0 = time.perf_counter()
-    with progress(f"evaluating ({mode.value})", len(files) + 1) as step:
-        step("starting")
-        rows = run_eval(files, mode.value, workers, scheduler,
-                        lambda row: step(Path(str(row.get("path", ""))).name), nan.value,
-                        time_unit.value, mass, None if side is None else side.value)
-    wall = time.perf_counter() - t0
-    md = summary_markdown(rows, skipped, mode.value, wall, workers, scheduler, skipped_files)
-    for line in score_text(rows):
-        typer.echo(line)
-    for p in write_evaluation(rows, md, out):
-        typer.echo(f"  wrote {p}")
+    # SIGINT/SIGTERM only set a flag from here to the outputs written, read where stopping is
+    # clean: a KeyboardInterrupt raised wherever the main thread was (Dask's import and
+    # start-up, before evaluate's own handlers; the writing) was lost twice in a loaded
+    # parallel suite - the run went on and exited 1 - and never in isolation
+    stop = StopRequest()
+    with stop_on_signals(stop):
+        with progress(f"evaluating ({mode.value})", len(files) + 1) as step:
+            step("starting")
+            rows = run_eval(files, mode.value, workers, scheduler,
+                            lambda row: step(Path(str(row.get("path", ""))).name), nan.value,
+                            time_unit.value, mass, None if side is None else side.value, stop)
+        wall = time.perf_counter() - t0
+        md = summary_markdown(rows, skipped, mode.value, wall, workers, scheduler,
+                              skipped_files)
+        for line in score_text(rows):
+            typer.echo(line)
+        for p in write_evaluation(rows, md, out):
+            typer.echo(f"  wrote {p}")
+    if stop.reason:  # during the writing: the outputs are complete, the status is the signal's
+        raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
     n_bad = sum(not r.get("ok") for r in rows)
     typer.echo(f"{len(rows)} recordings, {len(rows) - n_bad} ok, {n_bad} failed, "
                f"{wall:.1f} s")
