@@ -20,9 +20,11 @@ from kneectl.recognition.config import load_prm_config
 from kneectl.recognition.gait_events import detect_contacts
 from kneectl.recognition.prm import PhaseRecognizer, recognize_batch
 from kneectl.resources import sample_path
+from kneectl.sensing._fastpath import chain_kernel
 from kneectl.sensing.calibration import calibrate
 from kneectl.sensing.filters import eq4_filter, filter_batch, second_order_coefficients
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
+from kneectl.sensing.preprocess import preprocess_batch
 from kneectl.sensing.sources import read_recording
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -82,6 +84,17 @@ def main() -> int:
     t = _best(lambda: eq4_filter(co, xt), repeat=1)
     print(f"  Eq. 4 filter, kernel eq4_filter (4 rows together): {xt.size / t / 1e6:.2f} "
           "M samples/s")
+    # the pre-processor's 16 filters and 12 differences per frame: one compiled pass, or
+    # four lfilter passes and three differences over the arrays
+    xn = np.nan_to_num(x)
+    for label, compiled in (("compiled chain (numba)", True), ("lfilter per round", False)):
+        if compiled and chain_kernel() is None:
+            print("  pre-processor filters: numba not installed")
+            continue
+        t = _best(lambda c=compiled: preprocess_batch(cfg.preprocess, fs, xn, compiled=c),
+                  repeat=7)
+        print(f"  pre-processor (16 filters a frame), {label}: "
+              f"{rec.n_frames / t / 1e6:.2f} M frames/s")
     return 0
 
 

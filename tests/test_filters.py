@@ -111,3 +111,38 @@ def test_preprocessor_filters_are_the_eq4_kernel_bitwise() -> None:
             got = (feat.f[j], feat.d1[j], feat.d2[j], feat.d3[j])
             assert np.array(got).tobytes() == np.array(ys).tobytes(), (k, j)
         assert pre._state == ref
+
+
+def test_compiled_filter_chain_is_the_streaming_step_bitwise() -> None:
+    """The batch pre-processor's compiled filter chain (numba) gives the bits of the SciPy /
+    NumPy path and of ``Preprocessor.step`` on real pressures (the bundled sample,
+    normalized, with a signed zero, a steep step and a NaN-free run of zeros inserted)."""
+    pytest.importorskip("numba", reason="numba (the compiled kernels) is not installed")
+    from kneectl.recognition.config import load_prm_config
+    from kneectl.runtime.compose import Insoles, calibration_of
+    from kneectl.sensing._fastpath import chain_kernel
+    from kneectl.sensing.calibration import normalize_pressures
+    from kneectl.sensing.preprocess import Preprocessor, preprocess_batch
+
+    assert chain_kernel() is not None
+    ins = Insoles(None)
+    cal = calibration_of(ins)
+    cfg = load_prm_config().preprocess
+    fs = ins.rate_hz
+    xs = [normalize_pressures(*map(float, r), cal.zero, cal.weight, ins.available)
+          for r in np.asarray(ins.raw)[:4000]]
+    xs[5:5] = [(-0.0, 0.0, -0.0, 0.0)]
+    xs[9:9] = [(5.0, -3.0, 7.0, 0.0)] + [(0.0, 0.0, 0.0, 0.0)] * 20
+    x = np.asarray(xs, dtype=np.float64)
+    fast = preprocess_batch(cfg, fs, x, compiled=True)
+    slow = preprocess_batch(cfg, fs, x, compiled=False)
+    for name in fast._fields:
+        assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
+    pre = Preprocessor(cfg, fs, xs[0])
+    for k, row in enumerate(xs):
+        feat = pre.step(row)
+        got = np.array([feat.f, feat.d1, feat.d2, feat.d3])
+        want = np.array([fast.f[k], fast.d1[k], fast.d2[k], fast.d3[k]])
+        assert got.tobytes() == want.tobytes(), k
+    one = preprocess_batch(cfg, fs, x[:1], compiled=True)  # a single frame
+    assert one.f.tobytes() == preprocess_batch(cfg, fs, x[:1], compiled=False).f.tobytes()

@@ -30,7 +30,9 @@ from typing import NamedTuple
 import numpy as np
 
 from kneectl._config import StrictModel
+from kneectl.sensing._fastpath import chain_kernel
 from kneectl.sensing.filters import (
+    FilterCoefficients,
     FilterParams,
     filter_batch,
     filter_coefficients,
@@ -220,21 +222,42 @@ def _diff(y: FloatArray, fs: float) -> FloatArray:
     return np.asarray((y - prev) * fs, dtype=np.float64)
 
 
+def filter_chain(rc: FilterCoefficients, dc: FilterCoefficients, fs: float, xt: FloatArray,
+                 compiled: bool = True) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:class:`Preprocessor`'s filters over rows of samples ``xt`` (m, n): the raw filter
+    ``rc`` (each row in steady state at its first sample), then three rounds of {backward
+    difference times ``fs``, derivative filter ``dc``}: ``(f, d1, d2, d3)``, each (m, n).
+
+    ``compiled``: the numba kernel (:mod:`kneectl.sensing._fastpath`) when numba is installed,
+    else (or False) :func:`~kneectl.sensing.filters.filter_batch` per round; the same bits.
+    """
+    kernel = chain_kernel() if compiled else None
+    if kernel is not None and xt.shape[1] > 0:
+        out = [np.empty_like(xt) for _ in range(4)]
+        kernel(xt, rc.b[1], rc.b[2], rc.a[1], rc.a[2], dc.b[1], dc.b[2], dc.a[1], dc.a[2],
+               float(fs), *out)
+        return out[0], out[1], out[2], out[3]
+    f = filter_batch(rc, xt, x0=xt[:, 0])  # each row starts in steady state at its first frame
+    d1 = filter_batch(dc, _diff_rows(f, fs))
+    d2 = filter_batch(dc, _diff_rows(d1, fs))
+    d3 = filter_batch(dc, _diff_rows(d2, fs))
+    return f, d1, d2, d3
+
+
 def preprocess_batch(config: PreprocessConfig, sampling_rate_hz: float,
-                     x: FloatArray) -> BatchFeatures:
+                     x: FloatArray, compiled: bool = True) -> BatchFeatures:
     """The same algorithm as :class:`Preprocessor` over an (n, 4) array of normalized pressures.
 
     The raw filters start in steady state at the first frame, as the streaming form does.
+    ``compiled``: the filters by the compiled kernel when numba is installed
+    (:func:`filter_chain`; the same bits either way).
     """
     fs = float(sampling_rate_hz)
     rc = filter_coefficients(config.raw_filter, fs, "preprocess.raw_filter.cutoff_hz")
     dc = filter_coefficients(config.derivative_filter, fs,
                              "preprocess.derivative_filter.cutoff_hz")
-    xt = np.ascontiguousarray(x.T)
-    f = filter_batch(rc, xt, x0=xt[:, 0])  # each row starts in steady state at its first frame
-    d1 = filter_batch(dc, _diff_rows(f, fs))
-    d2 = filter_batch(dc, _diff_rows(d1, fs))
-    d3 = filter_batch(dc, _diff_rows(d2, fs))
+    xt = np.ascontiguousarray(x.T, dtype=np.float64)
+    f, d1, d2, d3 = filter_chain(rc, dc, fs, xt, compiled)
     th = config.thresholds
     s1 = _sums(d1[0], d1[1], d1[2], d1[3])
     s2 = _sums(d2[0], d2[1], d2[2], d2[3])

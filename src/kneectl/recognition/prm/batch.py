@@ -9,11 +9,12 @@ The kernels shared with the streaming face are called on arrays here: normalizat
 
 Notes
 -----
-Separate batch implementations are kept where they are measurably needed: the filters run as
-``scipy.signal.lfilter`` (:func:`~kneectl.sensing.filters.filter_batch`), the contact
-detectors as a numba loop (:func:`~kneectl.recognition.gait_events.detect_contacts`), and the
-state the events read (frames since a strike, values held since one) is derived with running
-maxima and searches instead of frame by frame. Frame by frame in Python the PRM costs about
+Separate batch implementations are kept where they are measurably needed: the pre-processor's
+filters run as one compiled pass (:func:`~kneectl.sensing.preprocess.filter_chain`, numba;
+``scipy.signal.lfilter`` per filter without it), the contact detectors as a numba loop
+(:func:`~kneectl.recognition.gait_events.detect_contacts`), and the state the events read
+(frames since a strike, values held since one) is derived with running maxima instead of
+frame by frame. Frame by frame in Python the PRM costs about
 10 us per frame (``bench/bench_prm.py``: some 0.1 M frames/s), against about 2 M frames/s for
 this face, which ``kneectl validate`` and ``kneectl evaluate`` need over every recording of
 ``../shared/data``. ``tests/test_prm.py`` asserts that both faces give identical outputs and
@@ -83,12 +84,22 @@ def _accepted_strikes(heel_rises: np.ndarray, foot_falls: np.ndarray,
     return heel_rises[ok]
 
 
+def _latest(n: int, frames: np.ndarray) -> np.ndarray:
+    """Per frame, the index into ``frames`` (sorted, in [0, n)) of the last one at or before
+    it (of equal ones the last), -1 before the first: a running maximum, O(n)."""
+    frames = np.asarray(frames, dtype=np.int64)
+    last_of_equal = np.r_[frames[1:] != frames[:-1], True]
+    mark = np.zeros(n, dtype=np.int64)
+    mark[frames[last_of_equal]] = np.flatnonzero(last_of_equal) + 1
+    return np.asarray(np.maximum.accumulate(mark) - 1, dtype=np.int64)
+
+
 def _held(n: int, frames: np.ndarray, values: np.ndarray, fill: Any) -> np.ndarray:
     """Value decided at each of ``frames`` (sorted), held until the next one (``fill`` before)."""
     out = np.full(n, fill, dtype=np.asarray(values).dtype if frames.size else None)
     if frames.size == 0:
         return out
-    pos = np.searchsorted(frames, np.arange(n), side="right") - 1
+    pos = _latest(n, frames)
     ok = pos >= 0
     out[ok] = values[pos[ok]]
     return out
@@ -96,12 +107,12 @@ def _held(n: int, frames: np.ndarray, values: np.ndarray, fill: Any) -> np.ndarr
 
 def _frames_in_segment(n: int, rises: np.ndarray, falls: np.ndarray) -> np.ndarray:
     """ContactDetector.frames_in_segment after each frame."""
-    ev = np.sort(np.concatenate((rises, falls)))
+    ev = np.concatenate((rises, falls)).astype(np.int64)
     if ev.size == 0:  # no event (a foot never on a plate): counting from the first frame
         return np.arange(n)
-    pos = np.searchsorted(ev, np.arange(n), side="right") - 1
-    last = np.where(pos >= 0, ev[np.maximum(pos, 0)], 0)
-    return np.arange(n) - last
+    mark = np.zeros(n, dtype=np.int64)  # 0 before the first event: counting from frame 0
+    mark[ev] = ev
+    return np.arange(n) - np.maximum.accumulate(mark)
 
 
 def _aux_derivative(plan: Plan, v: FloatArray) -> FloatArray:
@@ -185,11 +196,8 @@ def recognize_batch(config: PRMConfig, calibration: Calibration, sampling_rate_h
         frames_c.append(k)
         values_c.append(cad.heel_strike(k, side))
     if frames_c:
-        fc = np.asarray(frames_c)
-        vc = np.asarray(values_c)
-        pos = np.searchsorted(fc, np.arange(n), side="right") - 1
-        ok = pos >= 0
-        cadence[ok] = vc[pos[ok]]
+        cadence = _held(n, np.asarray(frames_c), np.asarray(values_c, dtype=np.float64),
+                        np.nan)
     masks = _event_masks_batch(plan, feats, x, hs, contact, seg, heel_events, foot_rises, aux, n)
     sm = PortionStateMachine(plan.rules, plan.initial_portion)
     portion = sm.run(masks)
