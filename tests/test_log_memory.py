@@ -93,7 +93,7 @@ def test_streamed_gait_cycles_equal_the_whole_log_ones(tmp_path: Path, small_gro
     rises, falls = _edges(t, c["contact"])
     d = {n: c[n][::10] for n in LOG_COLUMNS}
     curves = {"knee": d["knee_deg"], "set point": d["knee_desired_deg"],
-              "torque": d["knee_torque_flexion_nm"], "moment": d["knee_moment_nm"]}
+              "torque": d["torque_nm"], "moment": d["knee_moment_nm"]}
     units = {"knee": "deg", "set point": "deg", "torque": "N·m", "moment": "N·m"}
     want = gc.cut_cycles("right", t[::10], curves, units, rises, falls,
                          np.asarray(d["safe"], dtype=bool))

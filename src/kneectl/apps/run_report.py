@@ -39,7 +39,7 @@ from kneectl.reports.gait_cycle_plot import gait_cycle_figure
 from kneectl.reports.normative_band import NormativeBand, load_band
 
 LOG_COLUMNS = ("t", "contact", "contact_other", "cadence_steps_per_min", "portion_code",
-               "phase", "knee_deg", "knee_desired_deg", "knee_torque_flexion_nm", "safe",
+               "phase", "knee_deg", "knee_desired_deg", "torque_nm", "safe",
                "knee_moment_nm")
 
 
@@ -71,11 +71,11 @@ def _chunks(out: Path, every: int, t_offset_s: float, columns: tuple[str, ...]
 
 
 _OVERVIEW = ("t", "portion_code", "cadence_steps_per_min", "phase", "knee_deg",
-             "knee_desired_deg", "knee_torque_flexion_nm", "safe")
+             "knee_desired_deg", "torque_nm", "safe")
 _WINDOW = ("t", "portion_code", "phase", "knee_deg", "knee_desired_deg",
-           "knee_torque_flexion_nm")
+           "torque_nm")
 _CYCLE_CURVES = {"knee": "knee_deg", "set point": "knee_desired_deg",
-                 "torque": "knee_torque_flexion_nm", "moment": "knee_moment_nm"}
+                 "torque": "torque_nm", "moment": "knee_moment_nm"}
 
 
 class _WalkingStart:
@@ -248,7 +248,7 @@ def _series(c: dict[str, np.ndarray], summary: dict[str, Any], manifest: dict[st
                         run_id=str(summary.get("run_id", "")))
     traces = {"set point": np.asarray(c["knee_desired_deg"][k], dtype=float),
               "knee": np.asarray(c["knee_deg"][k], dtype=float),
-              "torque": np.asarray(c["knee_torque_flexion_nm"][k], dtype=float),
+              "torque": np.asarray(c["torque_nm"][k], dtype=float),
               "safe": np.asarray(c["safe"][k], dtype=bool)}
     return series, traces
 
@@ -342,7 +342,7 @@ def run_report_files(out: Path, window: tuple[float, float] | None = None,
                       cadence_steps_per_min=np.full(w["t"].size, np.nan), figures=[])
     mass = summary.get("body_mass_kg")
     device = str(summary.get("device", ""))
-    note = ("Knee torque: the regulator's command (knee_torque_flexion_nm). "
+    note = ("Knee torque: the regulator's command (torque_nm, flexion positive). "
             + ("Knee moment: the device's load cell (knee_moment_nm; on a simulated device the "
                "simulation's ideal pylon load cell, not a measurement)."
                if "moment" in sets[0].cycles else ""))
@@ -359,7 +359,7 @@ def run_report_files(out: Path, window: tuple[float, float] | None = None,
                           [("knee set point", "deg", np.asarray(w["knee_desired_deg"], float)),
                            ("knee angle", "deg", np.asarray(w["knee_deg"], float)),
                            ("knee torque", "N·m, flexion +",
-                            np.asarray(w["knee_torque_flexion_nm"], float))]),
+                            np.asarray(w["torque_nm"], float))]),
                "The phase words on top; solid lines heel strikes, dotted lines toe-offs."),
         Figure("The whole run", _knee_overview_png(series, traces)),
     ]

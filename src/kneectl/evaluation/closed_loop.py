@@ -200,7 +200,7 @@ class LoopResult:
         return float(np.max(ends - starts)) / self.rate_hz
 
 
-_LOG_COLUMNS = ("t", "portion_code", "knee_desired_deg", "knee_deg", "knee_torque_flexion_nm",
+_LOG_COLUMNS = ("t", "portion_code", "knee_desired_deg", "knee_deg", "torque_nm",
                 "safe", "safe_mode", "compute_us", "tg_knee_angle_deg", "thigh_deg",
                 "grf_vertical_n", "engaged", "knee_true_rad")
 _SAMPLE_FIELDS = ("t", "portion", "desired_deg", "knee_deg", "torque_nm", "safe_state",
@@ -232,7 +232,7 @@ def _reduce(c: dict[str, np.ndarray], n: int, final: bool, rate: float
     knee = np.where(np.isfinite(true), true, c["knee_deg"][after])
     sample = {"t": c["t"][first], "portion": c["portion_code"][last],
               "desired_deg": c["knee_desired_deg"][last], "knee_deg": knee,
-              "torque_nm": c["knee_torque_flexion_nm"][last], "safe_state": c["safe"][last],
+              "torque_nm": c["torque_nm"][last], "safe_state": c["safe"][last],
               "step_us": step, "tg_deg": c["tg_knee_angle_deg"][last],
               "thigh_deg": c["thigh_deg"][last], "grf_vertical_n": c["grf_vertical_n"][last],
               "engaged": c["engaged"][last], "safe_mode": c["safe_mode"][last]}

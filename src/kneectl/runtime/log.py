@@ -17,7 +17,8 @@ feed-forward, torque, ``safe_state``), the period's timing (``compute_us``, ``la
 analysis only; ``supervised_compute_s``: the compute time the supervisor's overrun rule was
 given), ``safe_state`` (the supervisor's mode: ``ok`` while no hazard holds the knee, ``lock``,
 ``torque_off``, ``recovering``) and, for reading, ``knee_deg``, ``knee_desired_deg``,
-``tg_knee_angle_deg``, ``thigh_deg`` and ``knee_torque_flexion_nm``.
+``tg_knee_angle_deg`` and ``thigh_deg``. The knee torque is stored once, ``torque_nm``
+(N·m, flexion positive; a ``knee_torque_flexion_nm`` copy of it was dropped, issue 22).
 """
 
 from __future__ import annotations
@@ -109,7 +110,6 @@ def _table(block: np.ndarray) -> Any:
     cols["knee_desired_deg"] = np.degrees(block[:, NAMES.index("setpoint_rad")])
     cols["tg_knee_angle_deg"] = np.degrees(block[:, NAMES.index("tg_angle_rad")])
     cols["thigh_deg"] = np.degrees(block[:, NAMES.index("thigh_angle_rad")])
-    cols["knee_torque_flexion_nm"] = block[:, NAMES.index("torque_nm")]
     return pa.table(cols)
 
 
