@@ -166,6 +166,47 @@ def test_scheduler_that_is_not_dask_fails_in_one_line(capsys: pytest.CaptureFixt
         assert len(err.strip().splitlines()) == 1 and "--scheduler" in err, err
 
 
+def test_a_signal_while_the_scheduler_is_silent_stops_the_wait() -> None:
+    """Red-team: a Ctrl-C while --scheduler's silent peer was being contacted only set the
+    flag, and the command waited the whole timeout before saying it could not connect."""
+    pytest.importorskip("distributed")
+    import threading
+
+    from kneectl.apps.evaluate import check_scheduler
+    from kneectl.runtime.loop import StopRequest
+
+    stop = StopRequest()
+    addr, close = _peer(None)
+    timer = threading.Timer(0.3, lambda: setattr(stop, "reason", "SIGINT"))
+    try:
+        timer.start()
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            check_scheduler(addr, timeout_s=8.0, stop=stop)
+        assert time.monotonic() - t0 < 3.0
+    finally:
+        timer.cancel()
+        close()  # type: ignore[operator]
+
+
+def test_nested_stop_flags_all_see_the_signal() -> None:
+    """Red-team: a closed loop's own flag (run_session, in --mode loop) replaced the command's,
+    so a Ctrl-C during a file's loop stopped the loop, the file's row looked complete and the
+    command went on to exit 0. Nested, every enclosing flag is set; the first signal stays."""
+    from kneectl.runtime.loop import StopRequest
+    from kneectl.runtime.session import stop_on_signals
+
+    outer, inner = StopRequest(), StopRequest()
+    with stop_on_signals(outer):
+        with stop_on_signals(inner):
+            signal.raise_signal(signal.SIGTERM)
+            signal.raise_signal(signal.SIGINT)
+        assert (inner.reason, outer.reason) == ("SIGTERM", "SIGTERM")
+        signal.raise_signal(signal.SIGINT)  # the inner handlers are gone
+        assert outer.reason == "SIGTERM"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_scheduler_of_a_running_cluster(tmp_path: Path) -> None:
     pytest.importorskip("distributed")
     from dask.distributed import LocalCluster

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 from scipy import signal
@@ -146,3 +148,25 @@ def test_compiled_filter_chain_is_the_streaming_step_bitwise() -> None:
         assert got.tobytes() == want.tobytes(), k
     one = preprocess_batch(cfg, fs, x[:1], compiled=True)  # a single frame
     assert one.f.tobytes() == preprocess_batch(cfg, fs, x[:1], compiled=False).f.tobytes()
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_filter_paths_agree_after_a_non_finite_first_frame() -> None:
+    """Red-team: the lfilter path's first difference was NaN after a non-finite first frame,
+    the compiled path's and the streaming step's 0."""
+    from kneectl.recognition.config import load_prm_config
+    from kneectl.sensing.preprocess import Preprocessor, preprocess_batch
+
+    cfg = load_prm_config().preprocess
+    x = np.full((50, 4), 0.3)
+    x[0] = (np.inf, np.nan, -np.inf, 0.3)
+    slow = preprocess_batch(cfg, 100.0, x, compiled=False)
+    assert slow.d1[0].tolist() == [0.0, 0.0, 0.0, 0.0]
+    pre = Preprocessor(cfg, 100.0, tuple(x[0]))
+    feat = pre.step(tuple(x[0]))
+    assert np.array(feat.d1).tobytes() == slow.d1[0].tobytes()
+    if importlib.util.find_spec("numba") is not None:
+        fast = preprocess_batch(cfg, 100.0, x, compiled=True)
+        for name in fast._fields:
+            assert np.asarray(getattr(fast, name)).tobytes() == \
+                np.asarray(getattr(slow, name)).tobytes(), name

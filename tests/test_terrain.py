@@ -194,3 +194,52 @@ def test_portion_scoring_on_a_synthetic_sequence() -> None:
     assert never.transitions[1]["delay_strides"] is None and never.max_delay_strides is None
     with pytest.raises(ValueError, match="one value per frame"):
         score_portions(truth, pred[:-1], cycles)
+
+
+def test_steep_ramps_are_ramps_and_low_stairs_are_stairs() -> None:
+    """A stair step is a change of height onto or off a flight: a 12-15 deg ramp's steps
+    change the height by more than the 8 cm a stair step needs, and 5-7 cm risers less."""
+    for slope in (12.0, 15.0):
+        ter = Terrain(TerrainSection(kind="course", ramp_slope_deg=slope))
+        seen = {f.portion for f in ter.footfalls(HEEL_M, 0.45, FOOT_M, -2, ter.end_m + 5.0)
+                if ter.segment_at(f.s_m).kind.startswith("ramp")}
+        assert seen <= {"ramp_up", "ramp_down"}, (slope, seen)
+    low = Terrain(TerrainSection(kind="stairs-up", stair_rise_m=0.06, steps=5))
+    plan = low.footfalls(HEEL_M, 0.45, FOOT_M, -2, low.end_m + 3.0)
+    assert [f.portion for f in plan].count("stairs_up") == 5
+
+
+@pytest.mark.parametrize(("section", "step_m", "said"), [
+    ({"kind": "course", "landing_m": 1.0}, 0.32, "lands 0.20 m before its riser"),
+    ({"kind": "stairs-up", "stair_tread_m": 0.24}, 0.45, "stair_tread_m: 0.24 m does not hold"),
+])
+def test_geometry_the_foot_cannot_take_is_one_clear_error(section: dict[str, object],
+                                                          step_m: float, said: str) -> None:
+    ter = Terrain(TerrainSection.model_validate(section))
+    with pytest.raises(ConfigError, match=said) as got:
+        ter.footfalls(HEEL_M, step_m, FOOT_M, -2, ter.end_m + 3.0)
+    assert "\n" not in str(got.value)
+    with pytest.raises(ValueError, match="heel_on_tread_m"):
+        TerrainSection(heel_on_tread_m=0.0)  # a heel on the riser's edge: which tread?
+
+
+def test_segment_buckles_are_the_body_metrics_buckle() -> None:
+    """Red-team: the stretches' buckles were decided on the whole run and then cut at the
+    start ramp, the run's on the cut run: a knee held flexed across the cut was a buckle for
+    one and not the other."""
+    from kneectl.evaluation.mujoco_outcomes import body_metrics, truth_segments
+
+    n = 2000
+    t = (np.arange(n) + 1) * 0.001
+    knee = np.full(n, np.radians(5.0))
+    knee[(t >= 0.96) & (t <= 1.04)] = np.radians(45.0)   # held flexed across skip_s = 1.0
+    truth = {"t": t, "knee_true_rad": knee, "grf_right_n": np.full(n, 700.0),
+             "grf_left_n": np.zeros(n), "pelvis_height_m": np.full(n, 0.9),
+             "knee_torque_applied_nm": np.zeros(n), "gait_cycles": t,
+             "terrain_portion_code": np.ones(n)}
+    for skip in (0.0, 1.0, 1.02):
+        body = body_metrics(truth, 700.0, 20.0, skip)["buckled"]
+        segs = truth_segments(truth, 700.0, 0.65, skip)
+        assert body == any(g["buckles"] for g in segs), skip
+    assert body_metrics(truth, 700.0, 20.0, 0.0)["buckled"]      # 80 ms held
+    assert not body_metrics(truth, 700.0, 20.0, 1.0)["buckled"]  # 40 ms of it scored

@@ -213,11 +213,13 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
     every worker process reaped (:func:`_shutdown`) before ``KeyboardInterrupt`` (SIGINT) or
     :class:`~kneectl.errors.Terminated` (SIGTERM) is raised - never in the middle of Dask's own
     start or shutdown, which left tracebacks and orphaned workers (issue 21). Serially a signal
-    interrupts at once (nothing to clean up).
+    interrupts at once (nothing to clean up) unless ``stop`` is given.
 
     ``stop``: a flag the caller's own signal handlers set (``kneectl evaluate`` holds them over
     the whole command, :func:`kneectl.runtime.session.stop_on_signals`): once it is set no
-    further file is started, no cluster started, and the same exception is raised."""
+    further file is started, no cluster started, and the same exception is raised; serially
+    the file being evaluated ends first (its closed loop, ``--mode loop``, stops at its next
+    period), and its row is dropped."""
     if mode not in MODES:
         raise InputError(f"unknown mode '{mode}' (known: {', '.join(MODES)})")
     rows: dict[str, dict[str, Any]] = {}
@@ -252,7 +254,7 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
     with stop_on_signals(stop), _quiet_distributed():
         try:
             if scheduler is not None:
-                check_scheduler(scheduler)
+                check_scheduler(scheduler, stop=stop)
                 try:
                     client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S:g}s")
                 except Exception as exc:
@@ -377,11 +379,13 @@ CONNECT_TIMEOUT_S = 10.0
 SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
 
 
-def check_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> dict[str, Any]:
+def check_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S,
+                    stop: StopRequest | None = None) -> dict[str, Any]:
     """The identity of the Dask scheduler at ``address``, or a one-line :class:`InputError`:
     a malformed address, nothing answering within ``timeout_s`` (a silent peer would make
     ``Client`` wait for ever), or a peer that is not a Dask scheduler (an HTTP server's reply
-    read as a Dask frame)."""
+    read as a Dask frame). ``stop``: once set (a signal while waiting), the wait ends within
+    :data:`POLL_S` with its exception (``KeyboardInterrupt`` / ``Terminated``)."""
     import asyncio
     import re
 
@@ -403,14 +407,30 @@ def check_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> dict[
         finally:
             await r.close_rpc()
 
+    stopped = object()
+
+    async def watched() -> Any:
+        task = asyncio.ensure_future(identity())
+        while not task.done():
+            if stop is not None and stop.reason:
+                task.cancel()
+                with contextlib.suppress(BaseException):
+                    await task
+                return stopped
+            await asyncio.wait({task}, timeout=POLL_S)
+        return task.result()
+
     try:
-        ident = asyncio.run(asyncio.wait_for(identity(), timeout_s))
+        ident = asyncio.run(asyncio.wait_for(watched(), timeout_s))
     except (TimeoutError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else f"no answer in {timeout_s:g} s"
         raise InputError(f"--scheduler {address}: cannot connect ({msg})") from None
     except Exception as exc:  # a peer speaking another protocol: garbage frames (MemoryError)
         raise InputError(f"--scheduler {address}: the peer is not a Dask scheduler "
                          f"({type(exc).__name__})") from None
+    if ident is stopped:
+        assert stop is not None
+        _raise_stop(stop)
     if not isinstance(ident, dict) or ident.get("type") != "Scheduler":
         raise InputError(f"--scheduler {address}: the peer is not a Dask scheduler "
                          f"(identity {str(ident)[:60]})")

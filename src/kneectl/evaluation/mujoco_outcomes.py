@@ -163,8 +163,10 @@ def truth_segments(truth: dict[str, np.ndarray], body_weight_n: float, fall_heig
     from kneectl.plant.terrain import TERRAIN_PORTIONS
 
     t = truth["t"]
-    buckle = buckle_frames(np.degrees(truth["knee_true_rad"]), truth["grf_right_n"], t,
-                           body_weight_n) & (t >= skip_s)
+    keep = t >= skip_s  # as body_metrics: the criterion on the scored frames alone
+    buckle = np.zeros(t.size, dtype=bool)
+    buckle[keep] = buckle_frames(np.degrees(truth["knee_true_rad"][keep]),
+                                 truth["grf_right_n"][keep], t[keep], body_weight_n)
     fam = np.array(TERRAIN_PORTIONS, dtype=object)[truth["terrain_portion_code"].astype(
         np.int64)]
     pred = None

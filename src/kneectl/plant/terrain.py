@@ -36,6 +36,7 @@ from typing import Literal
 from pydantic import Field
 
 from kneectl._config import StrictModel
+from kneectl.errors import ConfigError
 
 TERRAIN_KINDS = ("level", "ramp-up", "ramp-down", "stairs-up", "stairs-down", "course")
 TERRAIN_PORTIONS = ("standing", "level", "ramp_up", "ramp_down", "stairs_up", "stairs_down")
@@ -45,6 +46,7 @@ WIDTH_M = 2.0         # the boxes' width (sideways, m)
 RAMP_SLAB_M = 0.1     # a ramp's slab thickness under its surface (m)
 STAIR_STEP_M = 0.08   # a height change above this between two footfalls is a stair step
 BEHIND_M = -5.0       # a raised start's platform reaches this far behind the start (m)
+TOE_MARGIN = 1.1      # the foot's length and a tenth of it clear of a riser ahead
 
 
 class TerrainSection(StrictModel):
@@ -64,7 +66,7 @@ class TerrainSection(StrictModel):
     landing_m: float = Field(default=2.0, ge=1.0, le=20.0)
     # where the heel lands on a tread, past the tread's start (its riser or nosing behind
     # it; m): the foot (23 cm) then fits on it
-    heel_on_tread_m: float = Field(default=0.03, ge=0.0, le=0.1)
+    heel_on_tread_m: float = Field(default=0.03, ge=0.01, le=0.1)
     # the foot's pitch at a stair landing (rad, toes up positive): flat going up, toes
     # first going down
     stairs_up_strike_pitch_rad: float = Field(default=0.0, ge=-0.4, le=0.3)
@@ -284,6 +286,18 @@ class Terrain:
                 s_list += [ref + step_m * j for j in range(1, full + 1)]
                 rest = gap - full * step_m
                 s_list += [ref + full * step_m + rest * k / (n - full) for k in range(1, n - full)]
+                # the last footfall before the flight with its toe short of the first riser
+                if s_list[-1] + foot_m * TOE_MARGIN > g.start_m and s_list[-1] < g.start_m:
+                    raise ConfigError(
+                        f"[terrain]: the last step before the flight at {g.start_m:.2f} m "
+                        f"lands {g.start_m - s_list[-1]:.2f} m before its riser, the toe on "
+                        f"it (the foot: {foot_m:.2f} m): lengthen gait.stride_m or the level "
+                        "before the flight (terrain.run_in_m, course_level_m or landing_m)")
+                if t.steps > 1 and t.heel_on_tread_m + foot_m > t.stair_tread_m:
+                    raise ConfigError(
+                        f"[terrain] stair_tread_m: {t.stair_tread_m:g} m does not hold the foot "
+                        f"({foot_m:.2f} m) {t.heel_on_tread_m:g} m past its riser "
+                        "(terrain.heel_on_tread_m)")
                 s_list += [first_tread + k * t.stair_tread_m for k in range(t.steps)]
             s = s_list[-1]
             while s < last_m:
@@ -293,13 +307,19 @@ class Terrain:
             s_list = [heel_strike_m + step_m * j
                       for j in range(first_j, int(math.ceil((last_m - heel_strike_m)
                                                              / step_m)) + 1)]
+        # a stair step: a change of height from the last footfall, onto or off a flight (a
+        # steep ramp's step changes the height as much)
+        step_z = min(STAIR_STEP_M, 0.5 * t.stair_rise_m)
         prev_z = self.height_m(s_list[0])
+        prev_s = s_list[0]
         for k, s in enumerate(s_list):
             z = self.height_m(s)
             p = self.pitch_rad(s, foot_m)
-            if z > prev_z + STAIR_STEP_M:
+            flight = (self.segment_at(s).kind.startswith("stairs")
+                      or self.segment_at(prev_s).kind.startswith("stairs"))
+            if flight and z > prev_z + step_z:
                 what = "stairs_up"
-            elif z < prev_z - STAIR_STEP_M:
+            elif flight and z < prev_z - step_z:
                 what = "stairs_down"
             elif abs(p) > math.radians(1.0):
                 what = "ramp_up" if p > 0.0 else "ramp_down"
@@ -309,4 +329,5 @@ class Terrain:
                 what = "level"
             out.append(Footfall(first_j + k, s, z, p, what))
             prev_z = z
+            prev_s = s
         return out

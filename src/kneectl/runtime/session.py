@@ -47,15 +47,25 @@ class Monitor(Protocol):
 
 @contextmanager
 def stop_on_signals(stop: StopRequest) -> Iterator[None]:
-    """SIGINT and SIGTERM set ``stop.reason`` instead of killing the process (main thread)."""
+    """SIGINT and SIGTERM set ``stop.reason`` instead of killing the process (main thread); the
+    first signal's name stays. Nested (a closed loop inside ``kneectl evaluate``, which holds
+    its own flag over the command), a signal sets the enclosing flags too: the loop stops at
+    its period and the command after it."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    outer: dict[int, Any] = {}
 
-    def handler(signum: int, _frame: object) -> None:
-        stop.reason = signal.Signals(signum).name
+    def handler(signum: int, frame: Any) -> None:
+        if not stop.reason:
+            stop.reason = signal.Signals(signum).name
+        up = outer.get(signum)
+        if callable(up) and getattr(up, "_kneectl_stop_flag", False):
+            up(signum, frame)
 
+    handler._kneectl_stop_flag = True  # type: ignore[attr-defined]
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    outer.update({int(k): v for k, v in old.items()})
     try:
         yield
     finally:

@@ -216,10 +216,10 @@ class Preprocessor:
 
 
 def _diff(y: FloatArray, fs: float) -> FloatArray:
-    prev = np.empty_like(y)
-    prev[0] = y[0]
-    prev[1:] = y[:-1]
-    return np.asarray((y - prev) * fs, dtype=np.float64)
+    out = np.empty_like(y, dtype=np.float64)
+    out[1:] = (y[1:] - y[:-1]) * fs
+    out[:1] = 0.0 * fs  # the streaming step's first difference (0, also after a non-finite y)
+    return out
 
 
 def filter_chain(rc: FilterCoefficients, dc: FilterCoefficients, fs: float, xt: FloatArray,
