@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import importlib.util
+from typing import Any
 
 import numpy as np
 import pytest
@@ -75,22 +76,29 @@ def test_forward_shift() -> None:
     assert forward_shift(y, 0).tolist() == y.tolist()
 
 
+def _bundled_normalized(n_frames: int) -> tuple[Any, float,
+                                               list[tuple[float, float, float, float]]]:
+    """The pre-processor's configuration, the bundled walk's rate (Hz) and its first
+    ``n_frames`` frames normalized as the run calibrates them."""
+    from kneectl.recognition.config import load_prm_config
+    from kneectl.runtime.compose import Insoles, calibration_of
+    from kneectl.sensing.calibration import normalize_pressures
+
+    ins = Insoles(None)
+    cal = calibration_of(ins)
+    xs = [normalize_pressures(*map(float, r), cal.zero, cal.weight, ins.available)
+          for r in np.asarray(ins.raw)[:n_frames]]
+    return load_prm_config().preprocess, float(ins.rate_hz), xs
+
+
 def test_preprocessor_filters_are_the_eq4_kernel_bitwise() -> None:
     """``Preprocessor.step`` writes the kernel ``eq4_step`` out (no call per filter); on real
     pressures (the bundled sample, normalized) its outputs are those of the chain of
     ``eq4_step`` calls, bit for bit (a signed zero and a steep step inserted)."""
-    from kneectl.recognition.config import load_prm_config
-    from kneectl.runtime.compose import Insoles, calibration_of
-    from kneectl.sensing.calibration import normalize_pressures
     from kneectl.sensing.filters import eq4_step
     from kneectl.sensing.preprocess import Preprocessor
 
-    ins = Insoles(None)
-    cal = calibration_of(ins)
-    cfg = load_prm_config().preprocess
-    fs = ins.rate_hz
-    xs = [normalize_pressures(*map(float, r), cal.zero, cal.weight, ins.available)
-          for r in np.asarray(ins.raw)[:3000]]
+    cfg, fs, xs = _bundled_normalized(3000)
     xs.insert(5, (-0.0, 0.0, -0.0, 0.0))
     xs.insert(9, (5.0, -3.0, 7.0, 0.0))
     pre = Preprocessor(cfg, fs, xs[0])
@@ -120,19 +128,11 @@ def test_compiled_filter_chain_is_the_streaming_step_bitwise() -> None:
     NumPy path and of ``Preprocessor.step`` on real pressures (the bundled sample,
     normalized, with a signed zero, a steep step and a NaN-free run of zeros inserted)."""
     pytest.importorskip("numba", reason="numba (the compiled kernels) is not installed")
-    from kneectl.recognition.config import load_prm_config
-    from kneectl.runtime.compose import Insoles, calibration_of
     from kneectl.sensing._fastpath import chain_kernel
-    from kneectl.sensing.calibration import normalize_pressures
     from kneectl.sensing.preprocess import Preprocessor, preprocess_batch
 
     assert chain_kernel() is not None
-    ins = Insoles(None)
-    cal = calibration_of(ins)
-    cfg = load_prm_config().preprocess
-    fs = ins.rate_hz
-    xs = [normalize_pressures(*map(float, r), cal.zero, cal.weight, ins.available)
-          for r in np.asarray(ins.raw)[:4000]]
+    cfg, fs, xs = _bundled_normalized(4000)
     xs[5:5] = [(-0.0, 0.0, -0.0, 0.0)]
     xs[9:9] = [(5.0, -3.0, 7.0, 0.0)] + [(0.0, 0.0, 0.0, 0.0)] * 20
     x = np.asarray(xs, dtype=np.float64)

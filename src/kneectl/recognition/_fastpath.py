@@ -17,17 +17,14 @@ from typing import Any
 
 import numpy as np
 
-_KERNEL: Callable[..., Any] | None = None
-_TRIED = False
+from kneectl._compiled import lazy_kernel
 
 
-def _make_kernel() -> Callable[..., Any] | None:
-    try:
-        from numba import njit
-    except ImportError:
-        return None
+@lazy_kernel
+def contact_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
+    """The compiled kernel, or None when numba is not installed."""
 
-    @njit(cache=True, nogil=True)
+    @jit
     def kernel(s: np.ndarray, eq6: bool, rise: float, fall: float, min_range: float,
                min_swing: int, min_contact: int, lag: int, slope: float, thr6: float,
                zero6: float, contact_level: float, initial_range: float, rate: float,
@@ -120,12 +117,3 @@ def _make_kernel() -> Callable[..., Any] | None:
         return nr, nf
 
     return kernel
-
-
-def contact_kernel() -> Callable[..., Any] | None:
-    """The compiled kernel, or None when numba is not installed."""
-    global _KERNEL, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        _KERNEL = _make_kernel()
-    return _KERNEL

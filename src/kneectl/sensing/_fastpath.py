@@ -19,17 +19,14 @@ from typing import Any
 
 import numpy as np
 
-_KERNEL: Callable[..., Any] | None = None
-_TRIED = False
+from kneectl._compiled import lazy_kernel
 
 
-def _make_kernel() -> Callable[..., Any] | None:
-    try:
-        from numba import njit
-    except ImportError:
-        return None
+@lazy_kernel
+def chain_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
+    """The compiled kernel, or None when numba is not installed."""
 
-    @njit(cache=True, nogil=True)
+    @jit
     def kernel(x: np.ndarray, b1: float, b2: float, a1: float, a2: float, db1: float,
                db2: float, da1: float, da2: float, fs: float, f: np.ndarray, d1: np.ndarray,
                d2: np.ndarray, d3: np.ndarray) -> None:  # pragma: no cover
@@ -65,12 +62,3 @@ def _make_kernel() -> Callable[..., Any] | None:
                 d3[j, k] = y3
 
     return kernel
-
-
-def chain_kernel() -> Callable[..., Any] | None:
-    """The compiled kernel, or None when numba is not installed."""
-    global _KERNEL, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        _KERNEL = _make_kernel()
-    return _KERNEL
