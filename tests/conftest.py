@@ -18,6 +18,14 @@ SHARED = Path(os.environ.get("KNEECTL_SHARED") or REPO.parent / "shared")
 SHARED_DATA = SHARED / "data"
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 
+# The commands the tests start and interrupt are a terminal's foreground commands: SIGINT not
+# ignored. A suite started as a shell's background job (`make test &`, nohup) inherits SIGINT
+# ignored, passes it on to every command it starts, and those then rightly ignore a Ctrl-C
+# (kneectl keeps an ignored signal ignored): the signal tests had failed so, "flaky".
+if (threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.SIG_IGN):
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 
 @pytest.fixture
 def shared_data() -> Path:

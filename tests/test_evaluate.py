@@ -197,6 +197,8 @@ def test_nested_stop_flags_all_see_the_signal() -> None:
     from kneectl.runtime.session import stop_on_signals
 
     outer, inner = StopRequest(), StopRequest()
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal
     with stop_on_signals(outer):
         with stop_on_signals(inner):
             signal.raise_signal(signal.SIGTERM)
@@ -205,6 +207,17 @@ def test_nested_stop_flags_all_see_the_signal() -> None:
         signal.raise_signal(signal.SIGINT)  # the inner handlers are gone
         assert outer.reason == "SIGTERM"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # a signal the process ignores stays ignored (a shell's background job)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        ignored = StopRequest()
+        with stop_on_signals(ignored):
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)
+        assert not ignored.reason and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before[0])
+        signal.signal(signal.SIGTERM, before[1])
 
 
 def test_scheduler_of_a_running_cluster(tmp_path: Path) -> None:

@@ -1004,9 +1004,8 @@ def evaluate(
         raise typer.BadParameter("no recordings found", param_hint="'PATHS'")
     t0 = time.perf_counter()
     # SIGINT/SIGTERM only set a flag from here to the outputs written, read where stopping is
-    # clean: a KeyboardInterrupt raised wherever the main thread was (Dask's import and
-    # start-up, before evaluate's own handlers; the writing) was lost twice in a loaded
-    # parallel suite - the run went on and exited 1 - and never in isolation
+    # clean (no KeyboardInterrupt in the middle of Dask's import and start-up or of the
+    # writing); the command stops before the next file, the cluster or the outputs
     stop = StopRequest()
     with stop_on_signals(stop):
         with progress(f"evaluating ({mode.value})", len(files) + 1) as step:

@@ -48,9 +48,10 @@ class Monitor(Protocol):
 @contextmanager
 def stop_on_signals(stop: StopRequest) -> Iterator[None]:
     """SIGINT and SIGTERM set ``stop.reason`` instead of killing the process (main thread); the
-    first signal's name stays. Nested (a closed loop inside ``kneectl evaluate``, which holds
-    its own flag over the command), a signal sets the enclosing flags too: the loop stops at
-    its period and the command after it."""
+    first signal's name stays; one the process ignores (``SIG_IGN``) stays ignored. Nested (a
+    closed loop inside ``kneectl evaluate``, which holds its own flag over the command), a
+    signal sets the enclosing flags too: the loop stops at its period and the command after
+    it."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -64,7 +65,10 @@ def stop_on_signals(stop: StopRequest) -> Iterator[None]:
             up(signum, frame)
 
     handler._kneectl_stop_flag = True  # type: ignore[attr-defined]
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    # a signal this process was started ignoring stays ignored (a shell's background job:
+    # `kneectl ... &` is not for the terminal's Ctrl-C), as Python's own start-up leaves it
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)
+           if signal.getsignal(s) is not signal.SIG_IGN}
     outer.update({int(k): v for k, v in old.items()})
     try:
         yield
