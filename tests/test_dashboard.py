@@ -291,7 +291,7 @@ def test_dashboard_bad_options_are_one_line_errors(args: list[str], needle: str,
 def test_lsl_feed_reads_kneectls_state_outlet() -> None:
     pylsl = pytest.importorskip("pylsl", reason="pip install 'kneectl[lsl]'")
     from kneectl.dashboard.feed import LslFeed
-    from kneectl.plant.lsl import OUTLET_CHANNELS
+    from kneectl.devices.lsl import OUTLET_CHANNELS
 
     name = f"kneectl-dash-test-{os.getpid()}"
     info = pylsl.StreamInfo(name, "KneectlState", len(OUTLET_CHANNELS), pylsl.IRREGULAR_RATE,

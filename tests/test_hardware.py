@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from kneectl.plant.device import RecordedInsoles
+from kneectl.devices.device import RecordedInsoles
 from kneectl.runtime.compose import Insoles, build_controller
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.log import read_log
@@ -53,8 +53,8 @@ def _pylsl() -> Any:
 
 def test_lsl_loopback_loses_nothing(tmp_path: Path) -> None:
     lsl = _pylsl()
-    from kneectl.plant.lsl import OUTLET_CHANNELS, LslDevice, LslInsoles
-    from kneectl.plant.sim import SimulatedKnee
+    from kneectl.devices.lsl import OUTLET_CHANNELS, LslDevice, LslInsoles
+    from kneectl.devices.sim import SimulatedKnee
 
     tag = uuid.uuid4().hex[:8]
     ins = Insoles(None)
@@ -217,7 +217,7 @@ def test_osl_offline_adapter_maps_the_actuator_convention(tmp_path: Path,
     way (kneectl's flexion-positive readings and torques), the actuator's own readings signed
     by its convention, its current quantized to 1 mA as opensourceleg's DephyActuator sends
     it."""
-    from kneectl.plant.osl_offline import NM_PER_MILLIAMP
+    from kneectl.devices.osl_offline import NM_PER_MILLIAMP
     from kneectl.runtime.config import OSLConfig, RuntimeConfig
     from kneectl.runtime.hardware import offline_osl_device
 
@@ -256,7 +256,7 @@ def _osl() -> Any:
 
 def test_osl_adapter_in_offline_mode(tmp_path: Path) -> None:
     _osl()
-    from kneectl.plant.osl import offline_osl
+    from kneectl.devices.osl import offline_osl
 
     ins = Insoles(None)
     dev = offline_osl(RecordedInsoles(ins.raw, ins.available, ins.rate_hz))
@@ -288,7 +288,7 @@ def test_osl_offline_standins_have_opensourceleg_s_members() -> None:
     from opensourceleg.actuators.dephy import DephyActuator
     from opensourceleg.sensors.encoder import AS5048B
 
-    from kneectl.plant.osl_offline import MOTOR_COUNT_PER_REV, NM_PER_AMP, OfflineActuator
+    from kneectl.devices.osl_offline import MOTOR_COUNT_PER_REV, NM_PER_AMP, OfflineActuator
 
     for name in ("start", "stop", "update", "set_control_mode", "set_current_gains",
                  "set_output_torque", "motor_current", "motor_torque", "motor_position",

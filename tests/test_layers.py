@@ -1,11 +1,11 @@
 """Packages import one way, and no module imports itself back through others.
 
 The control layers form a chain, ``sensing -> recognition -> trajectory -> regulation -> plant``
-(a layer may import the layers before it). Above them, each package may import everything below
-it (an arrow ``a <- b``: ``b`` may import ``a``)::
+and the devices beside the plant models (a layer may import the layers before it). Above them,
+each package may import everything below it (an arrow ``a <- b``: ``b`` may import ``a``)::
 
-    sensing <- recognition <- trajectory <- regulation <- plant      (the control layers)
-    plant <- runtime <- datasets <- evaluation <- reports <- apps, dashboard <- cli
+    sensing <- recognition <- trajectory <- regulation <- plant <- devices   (the control layers)
+    devices <- runtime <- datasets <- evaluation <- reports <- apps, dashboard <- cli
 
 The root modules (``kneectl.errors``, ``kneectl._config``, ``kneectl.resources``,
 ``kneectl._io``) are leaves every package may import; they import no package
@@ -23,12 +23,12 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "kneectl"
-CONTROL = ["sensing", "recognition", "trajectory", "regulation", "plant"]
+CONTROL = ["sensing", "recognition", "trajectory", "regulation", "plant", "devices"]
 # A package may import packages of a lower rank (and its own modules). The control chain reads
 # "sensing -> recognition -> ...": recognition builds on sensing, plant on all of them.
 RANK = {
     "sensing": 0, "recognition": 1, "trajectory": 2, "regulation": 3, "plant": 4,
-    "runtime": 10, "datasets": 11, "evaluation": 12, "reports": 13, "apps": 14,
+    "devices": 5, "runtime": 10, "datasets": 11, "evaluation": 12, "reports": 13, "apps": 14,
     "dashboard": 14, "cli": 15,
 }
 CONTROL_PATH_FORBIDDEN = {"scipy", "matplotlib", "typer", "rich", "pyarrow", "wfdb", "ezc3d"}

@@ -1,4 +1,4 @@
-"""The Open-Source Leg in MuJoCo (kneectl.plant.osl_mujoco): the walking pattern, the sensor
+"""The Open-Source Leg in MuJoCo (kneectl.devices.osl_mujoco): the walking pattern, the sensor
 frame, the simulator's truth, a knee that gives way dropping the body, bad configuration.
 
 Needs the ``mujoco`` extra (mujoco + myo-sim); skips with the reason where it is missing."""
@@ -15,14 +15,14 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from kneectl.devices.device import Command, GaitState
 from kneectl.errors import ConfigError, InputError
-from kneectl.plant.device import Command, GaitState
 
 mujoco = pytest.importorskip("mujoco", reason="the mujoco extra is not installed "
                                               "(pip install 'kneectl[mujoco]')")
 pytest.importorskip("myo_sim", reason="myo-sim (the OSL model) is not installed")
 
-from kneectl.plant import osl_mujoco as om  # noqa: E402
+from kneectl.devices import osl_mujoco as om  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from kneectl.devices.device import Command, DeviceWrapper, SensorFrame
 from kneectl.evaluation.closed_loop import run_closed_loop
-from kneectl.plant.device import Command, DeviceWrapper, SensorFrame
 from kneectl.runtime.compose import (
     Insoles,
     build_controller,
@@ -377,7 +377,7 @@ def test_live_status_renders_a_period() -> None:
     from rich.console import Console
 
     from kneectl.cli.status import _Status
-    from kneectl.plant.device import GaitState
+    from kneectl.devices.device import GaitState
     from kneectl.runtime.loop import LoopStats
 
     st = _Status()

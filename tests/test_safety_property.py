@@ -17,8 +17,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from kneectl.devices.sim import SimulatedLeg
 from kneectl.plant.leg import WalkingLegSim
-from kneectl.plant.sim import SimulatedLeg
 from kneectl.plant.thigh import load_thigh_template
 from kneectl.recognition.config import load_prm_config
 from kneectl.regulation.pid import load_regulator_config

@@ -155,7 +155,7 @@ def test_segment_outcomes_per_stretch() -> None:
 
 
 def test_terrain_config_errors_name_file_and_field(tmp_path: Path) -> None:
-    from kneectl.plant.osl_mujoco import load_mujoco_config
+    from kneectl.devices.osl_mujoco import load_mujoco_config
 
     bad = tmp_path / "mj.toml"
     for text, field in (("[terrain]\nkind = \"escalator\"\n", "terrain.kind"),

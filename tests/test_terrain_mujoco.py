@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kneectl.plant.device import Command, GaitState
+from kneectl.devices.device import Command, GaitState
 from kneectl.plant.terrain import TERRAIN_KINDS, TERRAIN_PORTIONS, Terrain
 
 mujoco = pytest.importorskip("mujoco", reason="the mujoco extra is not installed "
                                               "(pip install 'kneectl[mujoco]')")
 pytest.importorskip("myo_sim", reason="myo-sim (the OSL model) is not installed")
 
-from kneectl.plant import osl_mujoco as om  # noqa: E402
+from kneectl.devices import osl_mujoco as om  # noqa: E402
 
 BOVI = "bovi2011-multitask-normative/bovi2011_mmc3.xls"
 BOVI_RMSE_DEG = 15.0   # the bar, fixed before measuring: planned sound knee vs Bovi's mean

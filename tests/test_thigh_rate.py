@@ -102,8 +102,8 @@ def test_a_reversed_gyro_on_the_walking_leg_is_logged_and_not_used(
     """A gyro reversed against its IMU's angle: the controller stops using it within a
     stride, says so in faults.jsonl (channel gyro_thigh) and in the summary's
     thigh_rate_source, and the thigh angle's rate stands in."""
+    from kneectl.devices.sim import SimulatedLeg
     from kneectl.evaluation.closed_loop import run_closed_loop
-    from kneectl.plant.sim import SimulatedLeg
 
     _, clean = run_closed_loop(None, None, None, max_duration_s=20.0)
     assert clean["thigh_rate_source"]["gyro"] > 0.99

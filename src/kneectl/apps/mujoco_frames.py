@@ -57,7 +57,7 @@ def _render(snapshots: Path, png: Path) -> None:
     import matplotlib.pyplot as plt
     import mujoco
 
-    from kneectl.plant.osl_mujoco import build_model, load_mujoco_config
+    from kneectl.devices.osl_mujoco import build_model, load_mujoco_config
 
     z = np.load(snapshots)
     cfg = load_mujoco_config()

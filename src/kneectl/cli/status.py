@@ -8,7 +8,7 @@ from contextlib import contextmanager
 
 from rich.table import Table
 
-from kneectl.plant.device import Command, SensorFrame
+from kneectl.devices.device import Command, SensorFrame
 from kneectl.runtime.loop import LoopStats
 
 StatusCallback = Callable[[SensorFrame, Command, LoopStats], None]

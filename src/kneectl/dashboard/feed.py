@@ -21,7 +21,7 @@ latest period:
 from the server's thread (:meth:`kneectl.runtime.log.RunLog.tail`) and never calls into the
 loop, so the loop pays nothing per period for it. :class:`LslFeed` reads the
 ``KneectlState`` outlet of a running ``kneectl run --device lsl`` (its channels,
-:data:`kneectl.plant.lsl.OUTLET_CHANNELS`: no foot loads, hazards or lateness there, so those
+:data:`kneectl.devices.lsl.OUTLET_CHANNELS`: no foot loads, hazards or lateness there, so those
 fields are ``None``).
 """
 
@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from kneectl.plant.lsl import OUTLET_CHANNELS
+from kneectl.devices.lsl import OUTLET_CHANNELS
 from kneectl.recognition.portion import Portion
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import NAMES, RunLog, TailState
@@ -204,7 +204,7 @@ class LslFeed:
 
     def __init__(self, stream: str, timeout_s: float = 5.0,
                  plot_rate_hz: float = PLOT_RATE_HZ) -> None:
-        from kneectl.plant.lsl import _pylsl
+        from kneectl.devices.lsl import _pylsl
 
         lsl = _pylsl()
         found: list[Any] = []

@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from kneectl.devices.device import Command, Device, DeviceWrapper, SensorFrame
 from kneectl.errors import InputError
 from kneectl.evaluation.buckle import (
     BUCKLE_FLEXION_DEG,
@@ -27,7 +28,6 @@ from kneectl.evaluation.buckle import (
 )
 from kneectl.evaluation.flexion_load import FlexionUnderLoad, flexion_under_load
 from kneectl.evaluation.mujoco_outcomes import log_labeller, mujoco_outcomes, save_snapshots
-from kneectl.plant.device import Command, Device, DeviceWrapper, SensorFrame
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.regulation.pid import load_regulator_config
 from kneectl.runtime.compose import (
@@ -557,7 +557,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
 
 def _mujoco_summary(device: Device, out: Path, prm: PRMConfig | None) -> dict[str, Any]:
     """The body's outcomes and the strike scores of a MuJoCo run (truth.parquet written)."""
-    from kneectl.plant.osl_mujoco import OSLMuJoCo
+    from kneectl.devices.osl_mujoco import OSLMuJoCo
 
     inner = device.inner if isinstance(device, DeviceWrapper) else device
     assert isinstance(inner, OSLMuJoCo)

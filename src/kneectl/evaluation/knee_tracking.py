@@ -11,8 +11,8 @@ Which closed-loop simulator is which: this one is the **design study's** (Popovi
 ``kneectl study torque-limits``): one gait cycle of the full two-joint model, RK4, the hip
 torque prescribed, the ground reaction of the recorded trial - it compares regulators
 (:mod:`kneectl.regulation.protocol`, the runtime's own) on a known desired motion. The
-**runtime's** closed loop is the controller on a :class:`~kneectl.plant.device.Device`; its
-simulated leg is :class:`kneectl.plant.sim.SimulatedLeg` (``kneectl run``). Nothing else
+**runtime's** closed loop is the controller on a :class:`~kneectl.devices.device.Device`; its
+simulated leg is :class:`kneectl.devices.sim.SimulatedLeg` (``kneectl run``). Nothing else
 simulates the loop.
 """
 

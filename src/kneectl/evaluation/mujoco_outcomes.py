@@ -1,7 +1,7 @@
 """What a run on the MuJoCo Open-Source Leg did to the simulated body, and how well the PRM saw
 its steps: the outcomes of ``kneectl run --device mujoco`` (``summary.json``, ``truth.parquet``).
 
-The simulator's truth (:meth:`kneectl.plant.osl_mujoco.OSLMuJoCo.truth`) gives each foot's total
+The simulator's truth (:meth:`kneectl.devices.osl_mujoco.OSLMuJoCo.truth`) gives each foot's total
 ground force per control period. A foot's **contact onset** (the reference heel strike) is where
 its force rises above ``[outcome] contact_force_n`` after at least ``min_gap_s`` without
 contact: a contact that breaks for less than that (a heel bouncing, a toe scuffing) is the same

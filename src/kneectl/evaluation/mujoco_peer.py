@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from kneectl.devices.device import Command, GaitState, SensorFrame
 from kneectl.errors import InputError
 from kneectl.evaluation.events import match_events
 from kneectl.evaluation.mujoco_outcomes import (
@@ -34,7 +35,6 @@ from kneectl.evaluation.mujoco_outcomes import (
     save_snapshots,
     score,
 )
-from kneectl.plant.device import Command, GaitState, SensorFrame
 
 PEER_OUTPUTS = ("summary.json", "truth.parquet", "peer.parquet", "report.html",
                 "snapshots.npz", "frames.png")
@@ -111,8 +111,8 @@ def run_law(out: Path, make_law: Callable[[Any], TorqueLaw], name: str,
     import pyarrow.parquet as pq
 
     from kneectl._io import clear_outputs, new_run_id
+    from kneectl.devices.osl_mujoco import OSLMuJoCo, mujoco_config_for
     from kneectl.errors import PlantDivergedError
-    from kneectl.plant.osl_mujoco import OSLMuJoCo, mujoco_config_for
     from kneectl.runtime.loop import StopRequest
     from kneectl.runtime.session import OUTPUTS, stop_on_signals
 

@@ -128,7 +128,7 @@ def score_portions(truth: Any, predicted: Any, cycles: Any,
 def score_run(truth: dict[str, np.ndarray], prm_portions: Any,
               grace_strides: float = 1.0) -> dict[str, Any]:
     """:func:`score_portions` of a MuJoCo run: the simulator's truth
-    (:meth:`kneectl.plant.osl_mujoco.OSLMuJoCo.truth`, one row per control period) against
+    (:meth:`kneectl.devices.osl_mujoco.OSLMuJoCo.truth`, one row per control period) against
     the PRM's portion per control period (the log's ``portion``), with the truth's time per
     portion (s)."""
     from kneectl.plant.terrain import TERRAIN_PORTIONS

@@ -5,7 +5,7 @@ of them (``[terrain]`` of ``kneectl/data/mujoco.toml``, ``kneectl run --device m
 Pure geometry, no MuJoCo: the surface's height along the walking direction (the forward
 distance ``s``, m, from the pelvis's start; the world's -y), the static boxes that make it
 (:meth:`Terrain.boxes`, added to the model at load by
-:func:`kneectl.plant.osl_mujoco.build_model`) and the human side's footfalls on it
+:func:`kneectl.devices.osl_mujoco.build_model`) and the human side's footfalls on it
 (:meth:`Terrain.footfalls`: one heel strike every half cycle, alternating feet, step-over-step
 on stairs, one foot per tread) with what the user is doing at each (:data:`TERRAIN_PORTIONS`).
 

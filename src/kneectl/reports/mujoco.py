@@ -58,7 +58,7 @@ def provenance() -> dict[str, str]:
     the simulator's build, the machine."""
     import mujoco
 
-    from kneectl.plant import osl_mujoco
+    from kneectl.devices import osl_mujoco
 
     model = osl_mujoco._model_file(osl_mujoco.load_mujoco_config(), None)
     return {"osl_mujoco.py": _sha(Path(osl_mujoco.__file__)),
@@ -170,7 +170,7 @@ def fsm_figures(s: dict[str, Any]) -> dict[str, Any]:
 
 def terrain_config() -> dict[str, Any]:
     """The terrain's parameters the document names (mujoco.toml [terrain])."""
-    from kneectl.plant.osl_mujoco import load_mujoco_config
+    from kneectl.devices.osl_mujoco import load_mujoco_config
 
     t = load_mujoco_config().terrain
     return {"run_in_m": t.run_in_m, "ramp_slope_deg": t.ramp_slope_deg,
@@ -245,7 +245,7 @@ def render(res: dict[str, Any]) -> str:
         "",
         f"Each controller drives the prosthetic knee of myo-sim's `myolegs_osl` model for "
         f"{res['duration_s']:g} s: the same model, human side, sensor noise and seed "
-        "(`kneectl.plant.osl_mujoco`, `kneectl/data/mujoco.toml`). The human walks a pattern "
+        "(`kneectl.devices.osl_mujoco`, `kneectl/data/mujoco.toml`). The human walks a pattern "
         "solved for this model by inverse kinematics (109 steps/min, 0.82 m/s) on position "
         "servos; the pelvis is guided forward, its height pulled to the pattern's with at most "
         "20 % of the body weight. Scored from the end of the start ramp "
@@ -325,7 +325,7 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
         f"of {c['stair_rise_m'] * 100:g} cm rise and {c['stair_tread_m'] * 100:g} cm tread "
         "(step over step), then level again (`kneectl/data/mujoco.toml` [terrain]). The "
         "human side's pattern is solved from the footfalls on it "
-        "(`kneectl.plant.osl_mujoco.TerrainPattern`); the simulator's truth says per control "
+        "(`kneectl.devices.osl_mujoco.TerrainPattern`); the simulator's truth says per control "
         "period what the user is doing (`terrain_portion`: standing, level, ramp up / down, "
         "stairs up / down). **agreement**: the PRM's portion family equal to it, on the "
         "frames outside one stride after each change of it; **on the terrain**: the same on "

@@ -23,10 +23,10 @@ import numpy as np
 from kneectl import __version__
 from kneectl._config import StrictModel, load_model
 from kneectl._io import atomic_write_bytes
+from kneectl.devices.device import NAN, Device, DeviceWrapper, SensorFrame, nan_pressure_at
+from kneectl.devices.sim import RecordingReplay, SimulatedLeg
 from kneectl.errors import InputError
-from kneectl.plant.device import NAN, Device, DeviceWrapper, SensorFrame, nan_pressure_at
 from kneectl.plant.leg import KneeTestRig, WalkingLegSim
-from kneectl.plant.sim import RecordingReplay, SimulatedLeg
 from kneectl.plant.thigh import load_thigh_template
 from kneectl.recognition.config import PRMConfig, load_prm_config
 from kneectl.regulation.pid import RegulatorConfig, load_regulator_config
@@ -173,7 +173,7 @@ def inject_nan(device: Device, at_s: float | None) -> Device:
 def inject_faults(device: Device, controller: Controller, injections: list[Injection],
                   calibration: Calibration) -> Device:
     """``--inject KIND@T...`` (:mod:`kneectl.runtime.faults`) through the hooks: a
-    :class:`~kneectl.plant.device.DeviceWrapper` corrupts the frames read (pressure samples,
+    :class:`~kneectl.devices.device.DeviceWrapper` corrupts the frames read (pressure samples,
     their timestamps and arrival; encoder and velocity readings), the controller's
     ``command_hook`` the regulator's command and ``extra_compute`` the period's compute time,
     and a simulated leg's ``load_factor`` / ``actuator_gain`` its plant. ``calibration`` sizes
@@ -485,14 +485,14 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
                     prm: PRMConfig | None = None, model_path: Path | None = None,
                     seed: int | None = None, terrain: str | None = None) -> RunPlan:
     """Compose a run of the controller on the Open-Source Leg in MuJoCo
-    (:class:`~kneectl.plant.osl_mujoco.OSLMuJoCo`, ``kneectl run --device mujoco``): the
+    (:class:`~kneectl.devices.osl_mujoco.OSLMuJoCo`, ``kneectl run --device mujoco``): the
     body mass is the model's (73.7 kg), the prosthetic side its right, the pressures the
     simulated insoles' (N, calibrated by construction: zero 0 N, the model's weight) unless
     ``calibration`` is given; ``terrain``: what the human walks on (``mujoco.toml``
     ``[terrain] kind``; None: the file's, level).
     The device is started here (the model loaded), so that a missing package or a bad model
     file fails before any output is written."""
-    from kneectl.plant.osl_mujoco import OSLMuJoCo, mujoco_config_for
+    from kneectl.devices.osl_mujoco import OSLMuJoCo, mujoco_config_for
 
     mj_cfg = mujoco_config_for(terrain)  # a bad --terrain before the model is loaded
     prm = prm or load_prm_config()
@@ -521,7 +521,7 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
         "body_mass_kg": round(mass, 3), "body_mass_source": "the MuJoCo model's",
         "tg_mode": tg_mode, "prosthetic_side": "right",
         "simulated_leg": "MuJoCo: myo-sim's myolegs_osl (the Open-Source Leg knee and ankle), "
-                         "human side guided (kneectl.plant.osl_mujoco)",
+                         "human side guided (kneectl.devices.osl_mujoco)",
         "regulator_text": DESCRIPTIONS[regulator] + f" at {rate:g} Hz" + (
             " + the TG moment as feed-forward" if ctrl.regulator.uses_feedforward else ""),
         "injections": [f"{i.kind}@{i.t_s:g}+{i.duration_s:g}:{i.channel}" for i in inj],

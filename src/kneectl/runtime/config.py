@@ -66,7 +66,7 @@ class LSLConfig(StrictModel):
     insole_stream: str = "kneectl-insoles"
     outlet_stream: str = "kneectl-state"
     resolve_timeout_s: float = Field(default=10.0, gt=0)
-    # where the knee's readings come from (plant/lsl.py): the stream's channels 5-6 when it
+    # where the knee's readings come from (devices/lsl.py): the stream's channels 5-6 when it
     # has them, else a simulated knee ("auto"); "stream" refuses a stream without them;
     # "simulated" always drives the simulated knee
     knee: Literal["auto", "stream", "simulated"] = "auto"

@@ -1,7 +1,7 @@
 """The controller: PRM -> TG -> REG -> safety supervisor, one call per control period.
 
-:meth:`Controller.step` takes a :class:`~kneectl.plant.device.SensorFrame` and returns a
-:class:`~kneectl.plant.device.Command`; it knows nothing of where the frame came from (no
+:meth:`Controller.step` takes a :class:`~kneectl.devices.device.SensorFrame` and returns a
+:class:`~kneectl.devices.device.Command`; it knows nothing of where the frame came from (no
 whole-recording arrays, no look-ahead, no device type). Per period:
 
 * when the frame carries a new plantar-pressure sample (its ``pressure_seq`` changed), the
@@ -46,8 +46,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from kneectl.devices.device import Command, GaitState, SensorFrame
 from kneectl.errors import CalibrationError
-from kneectl.plant.device import Command, GaitState, SensorFrame
 from kneectl.recognition.config import PRMConfig
 from kneectl.recognition.portion import Portion
 from kneectl.recognition.prm import PhaseRecognizer, Recognition

@@ -1,15 +1,15 @@
 """``kneectl run --device osl|lsl``: the controller on the Open-Source Leg or a live stream.
 
 * ``lsl``: pressures from the LSL stream named in ``runtime.toml`` ``[lsl]`` (``--lsl-stream``),
-  the controller's state on an outlet (:mod:`kneectl.plant.lsl`); the knee is the stream's
+  the controller's state on an outlet (:mod:`kneectl.devices.lsl`); the knee is the stream's
   (channels 5-6) or, for a stream of insoles alone, a simulated knee test rig driven by the
   commanded torque (``[lsl] knee``; ``summary.json`` ``knee_source`` says which);
-* ``osl``: the OSL knee through opensourceleg (:mod:`kneectl.plant.osl`; ``[osl]`` in
+* ``osl``: the OSL knee through opensourceleg (:mod:`kneectl.devices.osl`; ``[osl]`` in
   ``runtime.toml``), the pressures from a recording played on the clock (default: the bundled
   sample) or from LSL (``--lsl-stream``); ``--osl-offline``: no hardware and no opensourceleg -
   the adapter on kneectl's stand-ins of opensourceleg's actuator and joint encoder, whose
   readings come from a simulated plant driven by the commanded current
-  (:mod:`kneectl.plant.osl_offline`): the walking leg of ``--device sim`` on the recording
+  (:mod:`kneectl.devices.osl_offline`): the walking leg of ``--device sim`` on the recording
   (INPUT, default the bundled sample; its insoles are the recording at the plant's time), or
   the unloaded knee test rig with live insoles (``--lsl-stream``).
 
@@ -25,9 +25,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from kneectl.devices.device import Command, Device, InsoleSource, RecordedInsoles, SensorFrame
+from kneectl.devices.sim import SimulatedKnee
 from kneectl.errors import InputError
-from kneectl.plant.device import Command, Device, InsoleSource, RecordedInsoles, SensorFrame
-from kneectl.plant.sim import SimulatedKnee
 from kneectl.regulation.pid import load_regulator_config
 from kneectl.runtime.compose import (
     DEFAULT_MASS_KG,
@@ -60,7 +60,7 @@ def hardware_device(kind: str, rt: RuntimeConfig, input: Path | None = None,
     simulated plant is stepped at; ``mass_kg``: the walking leg's body mass, offline)."""
     rate = float(rate_hz or rt.loop.rate_hz)
     if kind == "lsl":
-        from kneectl.plant.lsl import LslDevice, LslInsoles
+        from kneectl.devices.lsl import LslDevice, LslInsoles
 
         return LslDevice(LslInsoles(lsl_stream or rt.lsl.insole_stream,
                                     timeout_s=rt.lsl.resolve_timeout_s), rt.lsl.outlet_stream,
@@ -70,12 +70,12 @@ def hardware_device(kind: str, rt: RuntimeConfig, input: Path | None = None,
     c = rt.osl
     if osl_offline:
         return offline_osl_device(rt, rate, input, lsl_stream, mass_kg, prosthetic_side)
-    from kneectl.plant.osl import OSLKnee, _osl
+    from kneectl.devices.osl import OSLKnee, _osl
 
     _osl()
     insoles: InsoleSource
     if lsl_stream is not None:
-        from kneectl.plant.lsl import LslInsoles
+        from kneectl.devices.lsl import LslInsoles
 
         insoles = LslInsoles(lsl_stream, timeout_s=rt.lsl.resolve_timeout_s)
     else:
@@ -97,15 +97,15 @@ def offline_osl_device(rt: RuntimeConfig, rate_hz: float, input: Path | None = N
                        lsl_stream: str | None = None, mass_kg: float | None = None,
                        prosthetic_side: str = "right") -> Device:
     """``--device osl --osl-offline``: the OSL adapter on the stand-ins of
-    :mod:`kneectl.plant.osl_offline`, the walking leg on the recording behind them (with
+    :mod:`kneectl.devices.osl_offline`, the walking leg on the recording behind them (with
     ``lsl_stream``: the knee test rig, the insoles live); no stance brake (the OSL has none)."""
-    from kneectl.plant.osl import OSLKnee
-    from kneectl.plant.osl_offline import OfflineActuator, OfflineJointEncoder, OfflineOSL
+    from kneectl.devices.osl import OSLKnee
+    from kneectl.devices.osl_offline import OfflineActuator, OfflineJointEncoder, OfflineOSL
 
     c = rt.osl
     insoles: InsoleSource
     if lsl_stream is not None:
-        from kneectl.plant.lsl import LslInsoles
+        from kneectl.devices.lsl import LslInsoles
 
         hw = OfflineOSL(simulated_knee(rt, rate_hz, brake=False), c.gear_ratio, c.flexion_sign)
         insoles = LslInsoles(lsl_stream, timeout_s=rt.lsl.resolve_timeout_s)
@@ -124,8 +124,8 @@ def offline_osl_device(rt: RuntimeConfig, rate_hz: float, input: Path | None = N
 
 def knee_source(dev: Device) -> dict[str, Any]:
     """``summary.json``'s ``knee_source`` (and ``simulated_leg`` for a simulated plant)."""
-    from kneectl.plant.lsl import LslDevice
-    from kneectl.plant.osl import OSLKnee
+    from kneectl.devices.lsl import LslDevice
+    from kneectl.devices.osl import OSLKnee
 
     if isinstance(dev, LslDevice):
         out: dict[str, Any] = {"knee_source": dev.knee_text}
@@ -139,8 +139,8 @@ def knee_source(dev: Device) -> dict[str, Any]:
 
 
 def _on_knee_rig(dev: Device) -> bool:
-    from kneectl.plant.lsl import LslDevice
-    from kneectl.plant.osl import OSLKnee
+    from kneectl.devices.lsl import LslDevice
+    from kneectl.devices.osl import OSLKnee
 
     if isinstance(dev, LslDevice):
         return dev.knee_source == "simulated"

@@ -8,7 +8,7 @@ queue and converts the stream to ``loop.parquet`` (row groups of :data:`ROW_GROU
 memory; :func:`iter_log` reads them back one at a time); the stream is
 then removed. Memory is flat: blocks are freed once written.
 
-Columns (see :data:`COLUMNS`): the :class:`~kneectl.plant.device.SensorFrame` as read (``t``
+Columns (see :data:`COLUMNS`): the :class:`~kneectl.devices.device.SensorFrame` as read (``t``
 in s from the start, the four raw pressures, ``pressure_seq``, knee angle/velocity in rad and
 rad/s, moment, motor torque/current, ``grf_vertical_n``, thigh angle and rates), the controller's
 decisions (``portion``, ``phase``, TG phase and cycle fraction, set point, TG angle,
@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from kneectl._io import sync_file, sync_folder, temporary_path
-from kneectl.plant.device import Command, SensorFrame
+from kneectl.devices.device import Command, SensorFrame
 from kneectl.recognition.portion import Portion
 from kneectl.runtime.safety import SAFE_MODE_LABELS
 

@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kneectl.devices.device import Command, Device, SensorFrame
 from kneectl.errors import PlantDivergedError
-from kneectl.plant.device import Command, Device, SensorFrame
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import RunLog

@@ -1,7 +1,7 @@
 """``kneectl replay DIR --out DIR2``: the controller of a run re-run on its logged inputs.
 
 The controller is rebuilt from ``DIR/run.json`` (its configuration as it was, the same table),
-a :class:`LogReplay` device serves the logged :class:`~kneectl.plant.device.SensorFrame` s one
+a :class:`LogReplay` device serves the logged :class:`~kneectl.devices.device.SensorFrame` s one
 per control period, and the supervisor is given the compute times it was given
 (``supervised_compute_s``), so its overrun rule decides as it did. Every decision column
 (:data:`~kneectl.runtime.log.DECISION_COLUMNS`:
@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from kneectl._io import atomic_write_bytes
+from kneectl.devices.device import Command, Device, SensorFrame
 from kneectl.errors import InputError
-from kneectl.plant.device import Command, Device, SensorFrame
 from kneectl.runtime.compose import controller_from_manifest
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.log import DECISION_COLUMNS, INPUT_COLUMNS, read_log

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from kneectl._io import RUN_FOLDER_OUTPUTS, atomic_write_bytes, clear_outputs, new_run_id
+from kneectl.devices.device import Command, Device, SensorFrame
 from kneectl.errors import Terminated
-from kneectl.plant.device import Command, Device, SensorFrame
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import RunLog

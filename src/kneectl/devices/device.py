@@ -5,7 +5,7 @@ In the spirit of opensourceleg's actuator and sensor bases: typed abstract prope
 ``tag``. Per control period the runtime calls :meth:`Device.read` (a :class:`SensorFrame`), gives
 the frame to the controller and :meth:`Device.write` s the :class:`Command` it returns - nothing
 else. A simulated leg, a replayed recording, the Open-Source Leg and an LSL stream are devices
-(:mod:`kneectl.plant.sim`, :mod:`kneectl.plant.osl`, :mod:`kneectl.plant.lsl`).
+(:mod:`kneectl.devices.sim`, :mod:`kneectl.devices.osl`, :mod:`kneectl.devices.lsl`).
 
 :class:`DeviceWrapper` is the hook for fault injection and sensor models: a device decorator that
 transforms each frame read and each command written (``DeviceWrapper(dev, on_read=f,

@@ -9,7 +9,7 @@ never moves. So the offline run here is kneectl's own stand-ins for the two open
 classes the OSL knee uses, with their readings taken from a simulated plant driven by the torque
 the adapter commands:
 
-* :class:`OfflineActuator` mirrors what :class:`~kneectl.plant.osl.OSLKnee` uses of
+* :class:`OfflineActuator` mirrors what :class:`~kneectl.devices.osl.OSLKnee` uses of
   opensourceleg's ``DephyActuator`` (``start`` / ``stop`` / ``update``,
   ``set_control_mode``, ``set_current_gains``, ``set_output_torque``; ``motor_position`` and
   ``output_position`` in rad, ``motor_velocity`` / ``output_velocity`` in rad/s,
@@ -23,16 +23,16 @@ the adapter commands:
 * :class:`OfflineJointEncoder` mirrors opensourceleg's ``AS5048B`` (``position`` in rad): the
   plant's simulated 14-bit joint encoder.
 * :class:`OfflineOSL` holds the plant and steps it: each ``actuator.update()`` (once per control
-  period, from :meth:`~kneectl.plant.osl.OSLKnee.read`) first integrates one control period
+  period, from :meth:`~kneectl.devices.osl.OSLKnee.read`) first integrates one control period
   under the current commanded at the previous period, then samples the plant's sensors; its
   :meth:`~OfflineOSL.clock` is the plant's time, so the run is reproducible and may run
   faster than real time (``--fast``).
 
 The plant is either the simulated walking leg of ``--device sim``
-(:class:`~kneectl.plant.sim.SimulatedLeg`: the thigh replaying the template locked to the
+(:class:`~kneectl.devices.sim.SimulatedLeg`: the thigh replaying the template locked to the
 recording's own gait cycle, the recorded foot force, the same sensor noise; its insoles are then
 the recording's pressures at the plant's time, :attr:`OfflineOSL.insoles`) or, with live insoles
-(``--lsl-stream``), the unloaded knee test rig (:class:`~kneectl.plant.sim.SimulatedKnee`).
+(``--lsl-stream``), the unloaded knee test rig (:class:`~kneectl.devices.sim.SimulatedKnee`).
 The Open-Source Leg has no stance brake: its plant has none either (``brake_capacity_nm = 0``);
 ``Command.brake`` has no effect here, as on the real leg.
 
@@ -45,8 +45,8 @@ from __future__ import annotations
 
 import math
 
-from kneectl.plant.device import NAN, Command, GaitState, InsoleSource, SensorFrame
-from kneectl.plant.sim import SimulatedKnee, SimulatedLeg
+from kneectl.devices.device import NAN, Command, GaitState, InsoleSource, SensorFrame
+from kneectl.devices.sim import SimulatedKnee, SimulatedLeg
 
 # the Dephy ActPack's constants as opensourceleg has them (DEPHY_ACTUATOR_CONSTANTS)
 NM_PER_AMP = 0.1133

@@ -2,7 +2,7 @@
 
 :class:`SimulatedLeg` (``kneectl run --device sim``, the default) puts one of the simulated legs
 of :mod:`kneectl.plant.leg` (walking leg or knee test rig) behind the
-:class:`~kneectl.plant.device.Device` interface:
+:class:`~kneectl.devices.device.Device` interface:
 
 * the **insoles** are a real recording's localized pressures, replayed at the recording's rate
   (a new ``pressure_seq`` per sample; with ``repeat`` the recording starts over at its end);
@@ -43,7 +43,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from kneectl.plant.device import NAN, Command, Device, SensorFrame
+from kneectl.devices.device import NAN, Command, Device, SensorFrame
 from kneectl.plant.leg import KneeTestRig, WalkingLegSim, WorldGait
 from kneectl.trajectory.foot_model import HEEL_SITE, MP_SITE
 

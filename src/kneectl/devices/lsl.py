@@ -6,12 +6,12 @@ read as knee angle (rad) and knee velocity (rad/s) when present). Samples are qu
 arrive and handed to the controller one per control period, oldest first, so that none is lost
 when several arrive between two periods.
 
-:class:`LslDevice` is a :class:`~kneectl.plant.device.Device` around it. Where the knee's
+:class:`LslDevice` is a :class:`~kneectl.devices.device.Device` around it. Where the knee's
 readings come from (``knee_source``, also in ``summary.json`` and on the outlet):
 
 * ``stream``: the stream's channels 5 and 6 (a knee angle and rate measured elsewhere);
 * ``simulated``: a stream of insoles alone has no knee, and none is invented: the controller
-  drives a simulated knee (:class:`~kneectl.plant.sim.SimulatedKnee`, the knee test rig of
+  drives a simulated knee (:class:`~kneectl.devices.sim.SimulatedKnee`, the knee test rig of
   ``--device sim --leg rig`` stepped by the commanded torque once per control period), whose
   encoder, rate, load-cell moment and delivered torque are the frame's - so every hazard of
   the supervisor stays armed and means what it means on a plant. The outlet's ``knee_angle_rad``
@@ -39,9 +39,9 @@ import os
 import time
 from typing import Any
 
+from kneectl.devices.device import NAN, Command, Device, InsoleSource, SensorFrame
+from kneectl.devices.sim import SimulatedKnee
 from kneectl.errors import InputError
-from kneectl.plant.device import NAN, Command, Device, InsoleSource, SensorFrame
-from kneectl.plant.sim import SimulatedKnee
 
 OUTLET_CHANNELS = ("pressure_seq", "torque_nm", "setpoint_rad", "tg_angle_rad", "safe_state",
                    "portion", "phase", "tg_phase", "cycle_fraction", "cadence_steps_per_min",

@@ -93,8 +93,8 @@ import numpy as np
 from pydantic import Field
 
 from kneectl._config import StrictModel, load_model, package_data_path
+from kneectl.devices.device import NAN, Command, Device, SensorFrame
 from kneectl.errors import ConfigError, InputError, PlantDivergedError
-from kneectl.plant.device import NAN, Command, Device, SensorFrame
 from kneectl.plant.terrain import (
     TERRAIN_KINDS,
     TERRAIN_PORTIONS,

@@ -1,9 +1,9 @@
 """The Open-Source Leg's knee through opensourceleg (``pip install kneectl[osl]``).
 
-:class:`OSLKnee` is a :class:`~kneectl.plant.device.Device` around opensourceleg's own classes:
+:class:`OSLKnee` is a :class:`~kneectl.devices.device.Device` around opensourceleg's own classes:
 a knee actuator (any ``opensourceleg.actuators.base.ActuatorBase``; the OSL's is a
 ``DephyActuator``), optionally its joint encoder (``EncoderBase``, e.g. ``AS5048B``), its load cell
-(``LoadcellBase``) and a thigh IMU, plus an :class:`~kneectl.plant.device.InsoleSource` (the
+(``LoadcellBase``) and a thigh IMU, plus an :class:`~kneectl.devices.device.InsoleSource` (the
 OSL has no insoles: a recording played on the clock, or an LSL stream). Per control period
 :meth:`read` updates them and gives a frame (knee angle from the joint encoder if there is one,
 else the actuator's output position; velocity, motor current and torque from the actuator;
@@ -17,7 +17,7 @@ hardware calls are stubs reading 0), which checks this adapter's calls against t
 machine without a leg (:func:`offline_osl`; ``make osl-test``) but measures nothing, so that a
 controller behind it cannot control. ``kneectl run --device osl --osl-offline`` therefore runs
 the adapter on kneectl's stand-ins of those classes with a simulated plant behind them
-(:mod:`kneectl.plant.osl_offline`: the walking leg of ``--device sim``, the torque measured
+(:mod:`kneectl.devices.osl_offline`: the walking leg of ``--device sim``, the torque measured
 from what the plant received, the frame's time the plant's), which needs no opensourceleg.
 
 Sign: kneectl's torques and angles are knee flexion positive; ``flexion_sign`` (+1 or -1)
@@ -30,9 +30,9 @@ import math
 import time
 from typing import Any
 
+from kneectl.devices.device import NAN, Command, Device, InsoleSource, SensorFrame
+from kneectl.devices.osl_offline import CURRENT_MODE, DEFAULT_CURRENT_GAINS, OfflineOSL
 from kneectl.errors import InputError
-from kneectl.plant.device import NAN, Command, Device, InsoleSource, SensorFrame
-from kneectl.plant.osl_offline import CURRENT_MODE, DEFAULT_CURRENT_GAINS, OfflineOSL
 
 # The OSL v2 knee's transmission (opensourceleg's examples: 9 * 83 / 18)
 OSL_KNEE_GEAR_RATIO = 9.0 * 83.0 / 18.0
@@ -65,7 +65,7 @@ class OSLKnee(Device):
         The actuator's current loop (default: opensourceleg's ``DEFAULT_CURRENT_GAINS``).
     offline : OfflineOSL, optional
         The simulated plant behind kneectl's offline stand-ins (``actuator`` and
-        ``joint_encoder`` are then :mod:`kneectl.plant.osl_offline`'s): the frames' time is
+        ``joint_encoder`` are then :mod:`kneectl.devices.osl_offline`'s): the frames' time is
         the plant's, and the plant's true knee angle is logged beside the readings.
     """
 
