@@ -226,15 +226,15 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
     if workers == 0 and scheduler is None:
         for f in files:
             if stop is not None and stop.reason:
-                _raise_stop(stop)
+                stop.raise_as_signal()
             rows[str(f)] = evaluate_one(str(f), mode, nan_policy, time_unit, mass_kg, side)
             if progress is not None:
                 progress(rows[str(f)])
         if stop is not None and stop.reason:
-            _raise_stop(stop)
+            stop.raise_as_signal()
         return [rows[str(f)] for f in files]
     if stop is not None and stop.reason:  # before Dask is even imported
-        _raise_stop(stop)
+        stop.raise_as_signal()
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -293,15 +293,8 @@ def evaluate(files: list[Path], mode: str = "recognize", workers: int = 2,
         finally:
             _shutdown(client, cluster, [f for f in futures if not f.done()])
     if stop.reason:
-        _raise_stop(stop)
+        stop.raise_as_signal()
     return [rows[str(f)] for f in files]
-
-
-def _raise_stop(stop: StopRequest) -> None:
-    """``KeyboardInterrupt`` for a SIGINT, :class:`~kneectl.errors.Terminated` for a SIGTERM."""
-    from kneectl.errors import Terminated
-
-    raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
 
 
 POLL_S = 0.05
@@ -430,7 +423,7 @@ def check_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S,
                          f"({type(exc).__name__})") from None
     if ident is stopped:
         assert stop is not None
-        _raise_stop(stop)
+        stop.raise_as_signal()
     if not isinstance(ident, dict) or ident.get("type") != "Scheduler":
         raise InputError(f"--scheduler {address}: the peer is not a Dask scheduler "
                          f"(identity {str(ident)[:60]})")

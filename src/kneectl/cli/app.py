@@ -990,7 +990,6 @@ def evaluate(
         write_evaluation,
     )
     from kneectl.cli.progress import progress
-    from kneectl.errors import Terminated
     from kneectl.runtime.loop import StopRequest
     from kneectl.runtime.session import stop_on_signals
     from kneectl.sensing.recording import check_body_mass
@@ -1021,7 +1020,7 @@ def evaluate(
         for p in write_evaluation(rows, md, out):
             typer.echo(f"  wrote {p}")
     if stop.reason:  # during the writing: the outputs are complete, the status is the signal's
-        raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
+        stop.raise_as_signal()
     n_bad = sum(not r.get("ok") for r in rows)
     typer.echo(f"{len(rows)} recordings, {len(rows) - n_bad} ok, {n_bad} failed, "
                f"{wall:.1f} s")

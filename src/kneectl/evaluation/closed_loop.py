@@ -25,6 +25,7 @@ from kneectl.evaluation.buckle import (
     BUCKLE_LOAD_SHARE,
     HELD_FLEXED_LOAD_SHARE,
     HELD_FLEXED_S,
+    true_runs,
 )
 from kneectl.evaluation.flexion_load import FlexionUnderLoad, flexion_under_load
 from kneectl.evaluation.mujoco_outcomes import log_labeller, mujoco_outcomes, save_snapshots
@@ -53,12 +54,6 @@ __all__ = ["DEFAULT_MASS_KG", "SAMPLE_MASS_KG", "ClosedLoopRecord", "LoopResult"
 # simulated leg's contact floor (20 N) for at least a quarter of a second
 SWING_FORCE_N = 20.0
 MIN_SWING_S = 0.25
-
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The runs of True in ``mask``: their first indices and one past their last."""
-    d = np.diff(np.concatenate(([0], mask.astype(np.int8), [0])))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-
 
 @dataclass
 class LoopResult:
@@ -180,7 +175,7 @@ class LoopResult:
         straight would never buckle, and would trip its user - swing flexion must stay."""
         if self.grf_vertical_n is None or self.t.size == 0:
             return np.empty(0)
-        starts, ends = _runs(np.nan_to_num(self.grf_vertical_n) < max_force_n)
+        starts, ends = true_runs(np.nan_to_num(self.grf_vertical_n) < max_force_n)
         n = min_swing_s * self.rate_hz
         return np.array([float(np.max(self.knee_deg[a:b]))
                          for a, b in zip(starts, ends, strict=True) if b - a >= n])
@@ -196,7 +191,7 @@ class LoopResult:
             self.knee_deg >= flexion_deg)
         if not m.any():
             return 0.0
-        starts, ends = _runs(m)
+        starts, ends = true_runs(m)
         return float(np.max(ends - starts)) / self.rate_hz
 
 
@@ -360,7 +355,7 @@ class StreamedFigures:
             self._flexing = _pmax(self._flexing, float(np.max(knee[m])))
 
     def _held_add(self, m: np.ndarray) -> None:
-        starts, ends = _runs(m)
+        starts, ends = true_runs(m)
         if not starts.size:
             self._held_run = 0
             return
@@ -376,7 +371,7 @@ class StreamedFigures:
             if self._swing_len >= n_min:
                 self._swings.append(self._swing_peak)
             self._swing_len, self._swing_peak = 0, float("-inf")
-        starts, ends = _runs(swing)
+        starts, ends = true_runs(swing)
         for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
             length, peak = b - a, float(np.max(knee[a:b]))
             if a == 0:  # the run carried from the chunk before

@@ -26,6 +26,7 @@ from kneectl.evaluation.buckle import (
     BUCKLE_LOAD_SHARE,
     HELD_FLEXED_LOAD_SHARE,
     HELD_FLEXED_S,
+    true_runs,
 )
 from kneectl.evaluation.events import EventMatch, match_events
 from kneectl.recognition.config import PRMConfig
@@ -192,9 +193,7 @@ def buckle_frames(knee_deg: np.ndarray, grf_n: np.ndarray, t_s: np.ndarray,
     out = ((knee_deg >= BUCKLE_FLEXION_DEG) & flexing
            & (grf_n >= BUCKLE_LOAD_SHARE * body_weight_n))
     held = (knee_deg >= BUCKLE_FLEXION_DEG) & (grf_n >= HELD_FLEXED_LOAD_SHARE * body_weight_n)
-    edges = np.diff(np.r_[0, held.astype(np.int8), 0])
-    for a, b in zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(),
-                    strict=True):
+    for a, b in zip(*(r.tolist() for r in true_runs(held)), strict=True):
         if (b - a) * dt >= HELD_FLEXED_S:
             out[a:b] = True
     return out

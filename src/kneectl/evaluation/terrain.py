@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from kneectl.evaluation.buckle import true_runs
+
 PRM_FAMILY: dict[str, str] = {
     "STA": "standing",
     **dict.fromkeys(("BTW", "CTW", "ETW", "ECW"), "level"),
@@ -183,8 +185,8 @@ def segment_outcomes(truth: Any, t_s: Any, cycles: Any, buckled: Any, fallen: An
     out: list[dict[str, Any]] = []
     fell_before = False
     for a, b in zip(starts, ends, strict=True):
-        onsets = t[a:b][np.flatnonzero(np.diff(np.r_[0, bk[a:b].astype(np.int8)]) == 1)]
-        offsets = t[a:b][np.flatnonzero(np.diff(np.r_[bk[a:b].astype(np.int8), 0]) == -1)]
+        first, after = true_runs(bk[a:b])
+        onsets, offsets = t[a:b][first], t[a:b][after - 1]
         # a buckle ends when the knee has held for merge_s (its frames flicker)
         buckles = int(onsets.size - np.sum(onsets[1:] - offsets[:-1] < merge_s))
         fell = bool(fl[a:b].any())

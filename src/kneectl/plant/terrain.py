@@ -29,6 +29,7 @@ first reaching back behind the start, the last on for ever. The geometry (all le
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -163,6 +164,7 @@ class Terrain:
         self.t = t
         self.kind = t.kind
         self.segments = _segments(t)
+        self._starts = [g.start_m for g in self.segments]
         self._slope = math.tan(math.radians(t.ramp_slope_deg))
         inner = self.segments[1:-1]
         self.start_m = inner[0].start_m if inner else t.run_in_m
@@ -179,14 +181,9 @@ class Terrain:
         return self.segments[-1].end_height_m
 
     def segment_at(self, s_m: float) -> Segment:
-        """The segment under ``s_m`` (its start inclusive)."""
-        for g in self.segments[1:]:
-            if s_m < g.start_m:
-                return self._prev(g)
-        return self.segments[-1]
-
-    def _prev(self, g: Segment) -> Segment:
-        return self.segments[self.segments.index(g) - 1]
+        """The segment under ``s_m`` (its start inclusive; of segments starting at one place,
+        e.g. a one-riser flight of no length, the last)."""
+        return self.segments[bisect.bisect_right(self._starts, s_m) - 1]
 
     def height_m(self, s_m: float) -> float:
         """The surface's height (m) at ``s_m`` forward of the pelvis's start."""
@@ -212,8 +209,6 @@ class Terrain:
             if g.kind.startswith("stairs"):
                 pts += [g.start_m + k * self.t.stair_tread_m - 1e-9 for k in range(self.t.steps)]
                 pts += [g.start_m + k * self.t.stair_tread_m for k in range(self.t.steps)]
-        if len(self.segments) == 2:
-            pts += [self.start_m, self.end_m - 1e-9]
         return max(self.height_m(p) for p in pts if lo <= p <= hi)
 
     def boxes(self) -> list[tuple[tuple[float, float, float], tuple[float, float, float], float]]:

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kneectl.devices.device import Command, Device, SensorFrame
-from kneectl.errors import PlantDivergedError
+from kneectl.errors import PlantDivergedError, Terminated
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import RunLog
@@ -53,6 +53,11 @@ class StopRequest:
     """Set ``reason`` (e.g. ``"SIGINT"``) to stop the loop after the current period."""
 
     reason: str = ""
+
+    def raise_as_signal(self) -> None:
+        """Raise what the signal in ``reason`` ends a command with: ``KeyboardInterrupt``
+        for a SIGINT, :class:`~kneectl.errors.Terminated` for a SIGTERM."""
+        raise Terminated() if self.reason == "SIGTERM" else KeyboardInterrupt()
 
 
 @dataclass

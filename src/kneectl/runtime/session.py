@@ -24,7 +24,6 @@ from typing import Any, Protocol
 
 from kneectl._io import RUN_FOLDER_OUTPUTS, atomic_write_bytes, clear_outputs, new_run_id
 from kneectl.devices.device import Command, Device, SensorFrame
-from kneectl.errors import Terminated
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.controller import Controller
 from kneectl.runtime.log import RunLog
@@ -55,12 +54,11 @@ def stop_on_signals(stop: StopRequest) -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    outer: dict[int, Any] = {}
 
     def handler(signum: int, frame: Any) -> None:
         if not stop.reason:
             stop.reason = signal.Signals(signum).name
-        up = outer.get(signum)
+        up = old.get(signal.Signals(signum))  # the handler this one replaced
         if callable(up) and getattr(up, "_kneectl_stop_flag", False):
             up(signum, frame)
 
@@ -69,7 +67,6 @@ def stop_on_signals(stop: StopRequest) -> Iterator[None]:
     # `kneectl ... &` is not for the terminal's Ctrl-C), as Python's own start-up leaves it
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)
            if signal.getsignal(s) is not signal.SIG_IGN}
-    outer.update({int(k): v for k, v in old.items()})
     try:
         yield
     finally:
@@ -141,7 +138,7 @@ def run_session(controller: Controller, device: Device, out_dir: Path,
         # a signal after the loop (while its files were written): the command ends as the
         # signal ends it (130/143, one line), not with exit 0 and its figures drawn (red
         # team: swallowed before)
-        raise Terminated() if stop.reason == "SIGTERM" else KeyboardInterrupt()
+        stop.raise_as_signal()
     return summary
 
 

@@ -216,9 +216,11 @@ class Preprocessor:
 
 
 def _diff(y: FloatArray, fs: float) -> FloatArray:
+    """The backward difference times ``fs`` along the last axis, the first one 0 (the
+    streaming step's, also after a non-finite sample)."""
     out = np.empty_like(y, dtype=np.float64)
-    out[1:] = (y[1:] - y[:-1]) * fs
-    out[:1] = 0.0 * fs  # the streaming step's first difference (0, also after a non-finite y)
+    out[..., 1:] = (y[..., 1:] - y[..., :-1]) * fs
+    out[..., :1] = 0.0 * fs
     return out
 
 
@@ -238,9 +240,9 @@ def filter_chain(rc: FilterCoefficients, dc: FilterCoefficients, fs: float, xt: 
                float(fs), *out)
         return out[0], out[1], out[2], out[3]
     f = filter_batch(rc, xt, x0=xt[:, 0])  # each row starts in steady state at its first frame
-    d1 = filter_batch(dc, _diff_rows(f, fs))
-    d2 = filter_batch(dc, _diff_rows(d1, fs))
-    d3 = filter_batch(dc, _diff_rows(d2, fs))
+    d1 = filter_batch(dc, _diff(f, fs))
+    d2 = filter_batch(dc, _diff(d1, fs))
+    d3 = filter_batch(dc, _diff(d2, fs))
     return f, d1, d2, d3
 
 
@@ -270,7 +272,3 @@ def preprocess_batch(config: PreprocessConfig, sampling_rate_hz: float,
              + (d2 >= th.zv_fr_sec) * FRSEC_BIN + (d3 >= th.zv_fr_trd) * FRTRD_BIN
              + sta[None, :] * STA_BIN).astype(np.int64)
     return BatchFeatures(f.T.copy(), d1.T.copy(), d2.T.copy(), d3.T.copy(), codes.T.copy(), sta)
-
-
-def _diff_rows(y: FloatArray, fs: float) -> FloatArray:
-    return np.stack([_diff(y[j], fs) for j in range(y.shape[0])])
