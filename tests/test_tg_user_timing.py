@@ -1,4 +1,4 @@
-"""Timing from the user (issue 24): the TG's ``[timing] mode = "user_split"``, off by default,
+"""Timing from the user (issue 24): the TG's ``[timing] mode = "user_split"`` (the packaged mode),
 its streaming step and batch face, and its leave-one-subject-out scores on ../shared/data."""
 
 from __future__ import annotations
@@ -51,9 +51,11 @@ def strides(shares: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate(hs), np.concatenate(to), np.full(n, CADENCE)
 
 
-def test_default_timing_is_the_table_and_the_toml_says_so() -> None:
+def test_packaged_timing_is_the_users_and_the_models_default_the_table() -> None:
+    """The packaged tg.toml ships user_split (issue 24); TimingConfig's own default stays the
+    table's clock, so that a configuration written without [timing] keeps its behaviour."""
     cfg = load_tg_config()
-    assert cfg.timing.mode == "table"
+    assert cfg.timing.mode == "user_split"
     assert TGConfig().timing.mode == "table"
 
 
@@ -68,7 +70,7 @@ def test_bad_timing_field_names_file_and_field(tmp_path: Path) -> None:
 
 
 def test_table_mode_ignores_toe_offs(table: CompiledTable) -> None:
-    """The default behaviour does not change: toe-off events are not read by 'table'."""
+    """The table's clock ("table" mode) does not read toe-off events."""
     hs, to, cad = strides([0.66, 0.66, 0.66])
     por = np.full(hs.size, int(Portion.CTW))
     a = generate_batch(table, FS_HZ, por, hs, cad, config=TGConfig())

@@ -276,10 +276,16 @@ def test_tg_validation_targets(tg_res) -> None:  # type: ignore[no-untyped-def]
     assert st["cross_angle_shape_tg_mean"] <= ANGLE_TARGET_DEG
     assert st["cross_angle_tg_mean"] < min(st["cross_angle_mean_mean"],
                                            st["cross_angle_nearest_mean"])
-    # gait-lab leave-one-subject-out, once the user's offset is removed: below both baselines
-    assert st["gaitlab_angle_shape_tg_mean"] <= ANGLE_TARGET_DEG
-    assert st["gaitlab_angle_shape_tg_mean"] < min(st["gaitlab_angle_shape_mean_mean"],
-                                                   st["gaitlab_angle_shape_nearest_mean"])
+    # gait-lab leave-one-subject-out, once the user's offset is removed: the shipped TG (the
+    # packaged tg.toml's user_split timing, streamed) below both baselines. The table's own
+    # clock no longer is once the Turn trials are in the pool (docs/validation.md says so)
+    from kneectl.evaluation.tg import USER_TIMED, method_scores
+
+    sc = {m.method: m for m in method_scores(tg_res.folds)}
+    assert sc[USER_TIMED].shape_mean_deg <= ANGLE_TARGET_DEG
+    assert sc[USER_TIMED].shape_mean_deg < min(sc["mean curve"].shape_mean_deg,
+                                               sc["nearest curve"].shape_mean_deg)
+    assert st["gaitlab_angle_shape_mean_mean"] == sc["mean curve"].shape_mean_deg
     # the shipped table on unseen gait-lab trials, with the user's offset
     assert st["unseen_first_stride_cycles"] >= 3 and st["unseen_standing_cycles"] >= 4
     assert st["unseen_first_stride_tg_worst"] <= UNSEEN_ANGLE_TARGET_DEG
@@ -1002,6 +1008,44 @@ def test_sign_flip_test_is_the_exact_paired_permutation_test() -> None:
         ref = stats.permutation_test((v,), np.mean, permutation_type="samples",
                                      n_resamples=np.inf, alternative="two-sided").pvalue
         assert sign_flip_p(v) == pytest.approx(ref, rel=1e-12)
+
+
+def test_sign_flip_beyond_enumeration_counts_the_patterns() -> None:
+    """Beyond 24 differences the patterns are counted by subset sums of the rounded
+    magnitudes: on integer differences (no rounding) that count is exact, the same as the
+    enumeration where both apply, and agrees with a large random sample of sign patterns."""
+    from kneectl.evaluation import tg as T
+
+    # integers up to |16|: the grid (max |d| / 2**16 = 1/4096) holds them exactly, ties
+    # included, so counted == enumerated
+    rng = np.random.default_rng(11)
+    for n in (6, 15, 22):
+        v = rng.integers(-8, 12, n).astype(float)
+        v[0] = 16.0
+        assert T._sign_flip_p_counted(v) == T.sign_flip_p(v)
+    # hand-countable beyond 24: 30 equal differences, only the all-same patterns as extreme
+    assert T.sign_flip_p(np.full(30, -0.4)) == 2.0 / 2.0**30
+    assert T.sign_flip_p(np.zeros(40)) == 1.0
+    v = rng.normal(0.35, 1.0, 40)
+    p = T.sign_flip_p(v)
+    signs = rng.choice([-1.0, 1.0], size=(400_000, v.size))
+    mc = float(np.mean(np.abs(signs @ v) >= abs(v.sum())))
+    assert abs(p - mc) < 4.0 * np.sqrt(p * (1 - p) / signs.shape[0]) + 1e-4
+    with pytest.raises(ValueError, match="at most 50"):
+        T.sign_flip_p(np.ones(51))
+
+
+def test_per_subject_differences_average_each_subjects_curves() -> None:
+    from kneectl.evaluation.tg import Fold, per_subject_differences
+
+    def fold(subject: str, tg: float, mean: float) -> Fold:
+        return Fold("p", f"{subject}:{tg}", subject, "CTW", 100.0,
+                    {"TG": tg, "mean curve": mean}, {}, 0.0, 0)
+
+    folds = [fold("a", 1.0, 2.0), fold("a", 3.0, 2.0), fold("b", 1.0, 4.0),
+             fold("c", float("nan"), 1.0)]
+    d = per_subject_differences(folds, "TG", "mean curve")
+    np.testing.assert_array_equal(d, [0.0, -3.0])  # a: (-1 + 1) / 2 is a tie; c: no pair
 
 
 def test_paired_comparison_counts_ties_as_ties() -> None:

@@ -335,12 +335,20 @@ BIOMECHZOO_CITATION = ("Dixon PC et al. biomechZoo. Comput Methods Programs Biom
                        "1-10; sample study C3D files, MIT licence (McGill MOTION Lab)")
 
 
-def biomechzoo_cycles(data_dir: Path) -> list[TrainingCycle]:
-    """The complete gait cycles of the biomechZoo Straight trials (children, Plug-in-Gait knee
-    angle; both sides). Moments are left out (None): the files label them N·mm and the
-    per-kilogram scaling was not checked."""
+def biomechzoo_cycles(data_dir: Path, conditions: tuple[str, ...] = ("Straight",),
+                      ) -> list[TrainingCycle]:
+    """The complete gait cycles of the biomechZoo trials of ``conditions`` ("Straight",
+    "Turn"; children, Plug-in-Gait knee angle; both sides), in session order: by subject, then
+    by the trial's number (each subject's Straight trial was recorded before its Turn trial).
+    Moments are left out (None): the files label them N·mm and the per-kilogram scaling was
+    not checked."""
+    for cond in conditions:
+        if cond not in ("Straight", "Turn"):
+            raise ValueError(f"biomechzoo_cycles: unknown condition '{cond}' (Straight, Turn)")
+    files = [f for cond in conditions
+             for f in (data_dir / BIOMECHZOO_DIR).glob(f"{cond}_*.c3d")]
     out = []
-    for f in sorted((data_dir / BIOMECHZOO_DIR).glob("Straight_*.c3d")):
+    for f in sorted(files, key=lambda f: f.stem.split("_", 1)[1]):
         out += [dataclasses.replace(c, knee_moment_nm_per_kg=None) for c in c3d_cycles(f)]
     return out
 

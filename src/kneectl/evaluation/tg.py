@@ -12,8 +12,9 @@ in the same fold:
 * **gait-lab, leave-one-subject-out**: the shipped table's recipe (the measured cycles pooled at
   their mean cadence + the speed model's modelled cadences, :mod:`kneectl.trajectory.build`)
   from every other subject's cycles - BMClab's pilot subject (walk1 + walk2) and
-  BiomecII2018_gait_n, gait-pig.c3d, and the four biomechZoo children - predicts each cycle of
-  the held-out subject;
+  BiomecII2018_gait_n, gait-pig.c3d, and the four biomechZoo children's Straight and Turn
+  trials (a Turn trial's approach, turning and exit strides) - predicts each cycle of the
+  held-out subject;
 * **unseen gait-lab trials, shipped table** (item: a knee zero that fits the user): the
   packaged table on the C3D trials it was not built from, without offset, with the offset from
   a standing calibration (biomechZoo's Static trials) and with the offset learned from the
@@ -283,12 +284,21 @@ def recipe_table(cycles: list[TrainingCycle], recipe: Recipe) -> TableFile:
     return build_table([base, *mod], [BOVI_SOURCE], linear_variant=False, speed_fit="bins")
 
 
+GAITLAB_BIOMECHZOO = ("Straight", "Turn")
+"""The biomechZoo conditions in the gait-lab pool (issue 24: the straight and the turning
+trials; a Turn trial's cycles are its approach, turn and exit strides, scored as level
+walking: the TG has no curve entries, docs/turns.md)."""
+
+
 def gait_lab_pool(data_dir: Path) -> list[TrainingCycle]:
+    """Every gait-lab cycle the project may use for the leave-one-subject-out protocol, each
+    knee's strides in time order: BMClab (walk1, walk2, BiomecII2018_gait_n), gait-pig.c3d,
+    and the biomechZoo Straight and Turn trials (:data:`GAITLAB_BIOMECHZOO`)."""
     pool = bmclab_cycles(data_dir)
     if (data_dir / C3D_FILE).exists():
         pool += c3d_cycles(data_dir / C3D_FILE)
     if (data_dir / BIOMECHZOO_DIR).is_dir():
-        pool += biomechzoo_cycles(data_dir)
+        pool += biomechzoo_cycles(data_dir, GAITLAB_BIOMECHZOO)
     return pool
 
 
@@ -540,22 +550,47 @@ def landmark_summary(folds: list[Fold]) -> dict[str, dict[str, dict[str, float]]
     return out
 
 
+SIGN_FLIP_ENUMERATE_MAX = 24
+"""Up to this many differences :func:`sign_flip_p` enumerates the sign patterns; beyond, it
+counts them by subset sums over the quantized magnitudes (:data:`SIGN_FLIP_LEVELS`)."""
+SIGN_FLIP_LEVELS = 1 << 16
+"""Beyond :data:`SIGN_FLIP_ENUMERATE_MAX` differences, each |difference| is rounded to a
+multiple of max |difference| / this many levels before the patterns are counted."""
+SIGN_FLIP_MAX = 50  # the pattern counts stay exact integers in float64 up to 2**53
+
+
 def sign_flip_p(d: np.ndarray) -> float:
     """Two-sided p-value of the exact sign-flip (paired permutation) test that the paired
     differences ``d`` have mean 0: the share of the ``2**n`` sign patterns whose |mean| is at
-    least the observed one (NaN without a finite difference; at most 24 differences).
+    least the observed one (NaN without a finite difference; at most :data:`SIGN_FLIP_MAX`).
 
     Under the null hypothesis each difference is as likely positive as negative, so every
     pattern of signs is equally likely; with n differences the smallest p-value is
     ``2 / 2**n`` (n = 4: 0.125, so no four-curve comparison can reach 0.05).
+
+    Up to :data:`SIGN_FLIP_ENUMERATE_MAX` differences the patterns are enumerated. Beyond,
+    the magnitudes are rounded to integers ``q_i`` on a grid of max |d| /
+    :data:`SIGN_FLIP_LEVELS` and the patterns counted exactly by their subset sums: a
+    pattern whose positive terms sum to ``A`` has signed sum ``2 A - S`` (``S = sum q_i``),
+    and the number of subsets with each ``A`` is a 0/1-knapsack count (Good 2005,
+    *Permutation, Parametric and Bootstrap Tests of Hypotheses*, 3rd ed., sec. 3.6). The
+    p-value is then exact for the rounded differences (no random draws).
+
+    Examples
+    --------
+    >>> sign_flip_p(np.array([-1.0, -2.0, -3.0, -4.0]))
+    0.125
     """
     v = np.asarray(d, dtype=np.float64)
     v = v[np.isfinite(v)]
     n = v.size
     if n == 0:
         return float("nan")
-    if n > 24:
-        raise ValueError(f"sign_flip_p: {n} differences (exact test for at most 24)")
+    if n > SIGN_FLIP_MAX:
+        raise ValueError(f"sign_flip_p: {n} differences (exact test for at most "
+                         f"{SIGN_FLIP_MAX})")
+    if n > SIGN_FLIP_ENUMERATE_MAX:
+        return _sign_flip_p_counted(v)
     obs = abs(float(v.sum())) * (1 - 1e-12)
     bits = np.arange(n, dtype=np.int64)
     hits = 0
@@ -565,6 +600,43 @@ def sign_flip_p(d: np.ndarray) -> float:
         signs = 1.0 - 2.0 * ((codes >> bits) & 1)
         hits += int(np.count_nonzero(np.abs(signs @ v) >= obs))
     return hits / float(1 << n)
+
+
+def _sign_flip_p_counted(v: np.ndarray) -> float:
+    """:func:`sign_flip_p` by subset-sum counts over the quantized magnitudes."""
+    scale = float(np.max(np.abs(v)))
+    if scale == 0.0:
+        return 1.0
+    q = np.rint(np.abs(v) / scale * SIGN_FLIP_LEVELS).astype(np.int64)
+    obs = abs(int(np.sum(np.sign(v).astype(np.int64) * q)))
+    total = int(q.sum())
+    counts = np.zeros(total + 1, dtype=np.float64)  # counts[A]: subsets whose q sum to A
+    counts[0] = 1.0
+    top = 0
+    for qi in q:
+        if qi:
+            counts[qi:top + qi + 1] += counts[:top + 1].copy()
+        else:
+            counts[:top + 1] *= 2.0
+        top += int(qi)
+    a = np.arange(total + 1, dtype=np.int64)
+    hits = float(counts[np.abs(2 * a - total) >= obs].sum())
+    return hits / float(2.0 ** v.size)
+
+
+def per_subject_differences(folds: list[Fold], method: str, baseline: str,
+                            quantity: str = "angle") -> np.ndarray:
+    """Per held-out subject, the mean over its curves of ``method``'s RMSE minus
+    ``baseline``'s (``quantity``: 'angle' or 'angle_shape'), in the folds' subject order: the
+    paired test's unit when the curves of one subject are not independent."""
+    per: dict[str, list[float]] = {}
+    for f in folds:
+        x = getattr(f, quantity)[method] - getattr(f, quantity)[baseline]
+        if np.isfinite(x):
+            per.setdefault(f.subject, []).append(x)
+    d = np.array([float(np.mean(v)) for v in per.values()])
+    d[np.abs(d) < PAIRED_TIE] = 0.0
+    return d
 
 
 @dataclass(frozen=True)
@@ -779,6 +851,7 @@ def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, floa
 __all__ = ["ANGLE_TARGET_DEG", "MOMENT_TARGET", "UNSEEN_ANGLE_TARGET_DEG", "USER_FLOOR",
            "USER_TIMED",
            "Fold", "MethodScore", "ModelledCheck", "Recipe", "TGResults", "UnseenCycle",
-           "inverse_dynamics_check", "method_scores", "paired_methods", "predict_cycle",
-           "protocol_summary", "recipe_table", "stream_user_timed", "tg_results",
+           "inverse_dynamics_check", "method_scores", "paired_methods",
+           "per_subject_differences", "predict_cycle", "protocol_summary", "recipe_table",
+           "sign_flip_p", "stream_user_timed", "tg_results",
            "user_timing_bar", "user_timing_config"]

@@ -15,6 +15,8 @@ from kneectl.evaluation.tg import (
     MODELLED_METHODS,
     MOMENT_TARGET,
     PAIRED_ALPHA,
+    SIGN_FLIP_ENUMERATE_MAX,
+    SIGN_FLIP_LEVELS,
     STANCE_WINDOW,
     SWING_PEAK_FLOOR_DEG,
     SWING_TIMING_BAR_MS,
@@ -29,7 +31,9 @@ from kneectl.evaluation.tg import (
     method_scores,
     paired_comparison,
     paired_methods,
+    per_subject_differences,
     protocol_summary,
+    sign_flip_p,
     tg_results,
     user_timing_bar,
 )
@@ -95,7 +99,7 @@ def _user_timing_lines(res: TGResults) -> list[str]:
     tm = load_tg_config().timing  # the evaluation's timing settings (besides the mode)
     lines = ["", "### Timing from the user (issue 24), gait-lab leave-one-subject-out", "",
              f"'{USER_TIMED}': the same fold's table with `[timing] mode = \"user_split\"` "
-             "(`tg.toml`; off by default): the streaming TG run over each held-out knee's "
+             "(the packaged `tg.toml`'s mode): the streaming TG run over each held-out knee's "
              "strides in time order at "
              f"{USER_TIMING_FS_HZ:g} Hz, fed a heel strike at each stride's start, the file's "
              "toe-off and the cadence. The table's stance is played over the stance share "
@@ -127,18 +131,27 @@ def _user_timing_lines(res: TGResults) -> list[str]:
                      f"{_f(sc.swing_peak_ms, '.0f')} | {_f(sc.stance_peak_deg, '.1f')} | "
                      f"{sc.worst_subject} ({sc.worst_subject_rmse_deg:.2f}) |")
     lines += ["", "Paired (the method minus the other; negative: the method is better; exact "
-              "sign-flip test as above):", "",
+              "sign-flip test as above, beyond "
+              f"{SIGN_FLIP_ENUMERATE_MAX} curves by subset-sum counts over the differences "
+              f"rounded to 1/{SIGN_FLIP_LEVELS} of the largest). 'per subject': the same test on "
+              "each held-out subject's mean difference over its curves, the unit the folds "
+              "leave out (a subject's curves are not independent; with 7 subjects the smallest "
+              "possible p is 2 / 2^7 = 0.016):", "",
               "| method | against | quantity | curves | mean difference | method better on | p "
-              "| verdict |", "|---|---|---|---|---|---|---|---|"]
+              "| verdict | per subject: better on, p |", "|---|---|---|---|---|---|---|---|---|"]
     methods = [m for m in (USER_TIMED, USER_FLOOR) if any(sc.method == m for sc in scores)]
+    gaitlab = [f for f in res.folds if f.protocol == GAITLAB]
     for method in methods:
         for base in ("mean curve", "nearest curve", "TG"):
             for q, qn in (("angle", "angle"), ("angle_shape", "angle, own offset removed")):
                 pr = paired_methods(res.folds, method, base, q)
                 verdict = pr.verdict.replace("TG", "method")
+                ds = per_subject_differences(gaitlab, method, base, q)
                 lines.append(f"| {method} | {base} | {qn} | {pr.n} | "
                              f"{pr.mean_difference:+.2f} | {pr.tg_better} of {pr.n} | "
-                             f"{_f(pr.p_value, '.3f')} | {verdict} |")
+                             f"{_f(pr.p_value, '.3f')} | {verdict} | "
+                             f"{int(np.count_nonzero(ds < 0))} of {ds.size}, "
+                             f"{_f(sign_flip_p(ds), '.3f')} |")
     lines.append("")
     for method in methods:
         bar = user_timing_bar(res.folds, method)

@@ -82,7 +82,8 @@ class TimingConfig(StrictModel):
 
     mode: Literal["table", "user_split"] = "table"
     """``table``: the cycle fraction is the time since the heel strike over the stride time at
-    the cadence (the shipped behaviour). ``user_split``: the table's stance (up to the gate's
+    the cadence (the model's default: the patent's clock). ``user_split`` (the packaged
+    ``tg.toml``'s choice since issue 24): the table's stance (up to the gate's
     ``stance_fraction``) is stretched over this user's measured stance and the table's swing
     over the time left of the stride after this step's measured toe-off (piecewise-linear
     landmark registration, Helwig et al. 2011)."""

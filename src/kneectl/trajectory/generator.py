@@ -72,8 +72,9 @@ A TG that ran on the clock into pre-swing or swing while the foot still carries 
 would command knee flexion under load: on the simulated walking leg the knee then buckles
 (13 of the 15 gaitpdb recordings before the gate).
 
-**Timing from the user** (``[timing] mode = "user_split"`` in ``tg.toml``; off by default,
-``"table"``): the clock above plays the table's stance (0 to ``stance_fraction``, the table's
+**Timing from the user** (``[timing] mode = "user_split"``, the packaged ``tg.toml``'s mode
+since issue 24; ``"table"``, :class:`~kneectl.trajectory.config.TimingConfig`'s default, is the
+plain clock): the clock above plays the table's stance (0 to ``stance_fraction``, the table's
 toe-off) and its swing in the table's proportions of a stride. A user whose stance takes 0.57 of
 the stride (the biomechZoo children) or 0.62 (BMClab) then meets the table's swing early or
 late. In ``user_split`` the clock is warped piecewise-linearly between the two gait events the
