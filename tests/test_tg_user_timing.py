@@ -54,9 +54,14 @@ def strides(shares: list[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def test_packaged_timing_is_the_users_and_the_models_default_the_table() -> None:
     """The packaged tg.toml ships user_split (issue 24); TimingConfig's own default stays the
     table's clock, so that a configuration written without [timing] keeps its behaviour."""
+    from kneectl.evaluation.tg import SWING_PEAK_FLOOR_DEG
+
     cfg = load_tg_config()
     assert cfg.timing.mode == "user_split"
+    # the evaluation's USER_FLOOR method is the packaged timing
+    assert cfg.timing.swing_peak_min_deg == SWING_PEAK_FLOOR_DEG
     assert TGConfig().timing.mode == "table"
+    assert TGConfig().timing.swing_peak_min_deg is None
 
 
 def test_bad_timing_field_names_file_and_field(tmp_path: Path) -> None:

@@ -110,7 +110,12 @@ def test_batch_against_an_independent_computation() -> None:
     n = 400
     hs = np.zeros(n, dtype=bool)
     hs[[10, 10 + stride, 10 + 2 * stride]] = True
-    out = generate_batch(ct, fs, np.full(n, int(Portion.CTW)), hs, np.full(n, cad))
+    # the table's own clock, without the packaged swing floor (tests/test_tg_user_timing.py
+    # checks the floor and the user's timing)
+    from kneectl.trajectory.config import TGConfig
+
+    out = generate_batch(ct, fs, np.full(n, int(Portion.CTW)), hs, np.full(n, cad),
+                         config=TGConfig())
     speeds = sorted({e.speed_steps_per_min for e in t.entries if e.portion == "CTW"})
     lo = max(s for s in speeds if s <= cad)
     hi = min(s for s in speeds if s >= cad)

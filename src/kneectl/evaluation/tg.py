@@ -303,9 +303,11 @@ def gait_lab_pool(data_dir: Path) -> list[TrainingCycle]:
 
 
 USER_TIMED = "TG, user timing"
-"""The TG with ``[timing] mode = "user_split"`` (issue 24), scored on the gait-lab folds."""
+"""The TG with ``[timing] mode = "user_split"`` and no swing floor (issue 24), scored on the
+gait-lab folds."""
 USER_FLOOR = "TG, user timing + swing floor"
-"""The same with the swing-peak floor (``swing_peak_min_deg``) at :data:`SWING_PEAK_FLOOR_DEG`."""
+"""The same with the swing-peak floor (``swing_peak_min_deg``) at :data:`SWING_PEAK_FLOOR_DEG`:
+the packaged ``tg.toml``'s timing, i.e. the shipped TG."""
 SWING_PEAK_FLOOR_DEG = 55.0  # issue 24: the swing peak that clears the toe (fixed, not fitted)
 USER_TIMING_FS_HZ = 200.0
 """Frame rate (Hz) at which the evaluation streams the TG over a held-out stride."""
@@ -325,8 +327,11 @@ def user_timing_config(train: list[TrainingCycle],
     cfg = load_tg_config()
     gate = GateConfig.model_validate({**cfg.gate.model_dump(),
                                       "stance_fraction": float(np.mean(offs))})
+    # the packaged timing settings with user_split and without the swing floor (the floor is
+    # its own method, USER_FLOOR)
     tm = timing or TimingConfig.model_validate({**cfg.timing.model_dump(),
-                                                "mode": "user_split"})
+                                                "mode": "user_split",
+                                                "swing_peak_min_deg": None})
     return TGConfig(gate=gate, timing=tm, knee=cfg.knee, build=cfg.build)
 
 
@@ -627,11 +632,12 @@ def _sign_flip_p_counted(v: np.ndarray) -> float:
 def per_subject_differences(folds: list[Fold], method: str, baseline: str,
                             quantity: str = "angle") -> np.ndarray:
     """Per held-out subject, the mean over its curves of ``method``'s RMSE minus
-    ``baseline``'s (``quantity``: 'angle' or 'angle_shape'), in the folds' subject order: the
+    ``baseline``'s (``quantity``: as :func:`paired_methods`), in the folds' subject order: the
     paired test's unit when the curves of one subject are not independent."""
     per: dict[str, list[float]] = {}
+    nan = float("nan")
     for f in folds:
-        x = getattr(f, quantity)[method] - getattr(f, quantity)[baseline]
+        x = getattr(f, quantity).get(method, nan) - getattr(f, quantity).get(baseline, nan)
         if np.isfinite(x):
             per.setdefault(f.subject, []).append(x)
     d = np.array([float(np.mean(v)) for v in per.values()])
@@ -736,9 +742,13 @@ def method_scores(folds: list[Fold], protocol: str = GAITLAB,
 def paired_methods(folds: list[Fold], method: str, baseline: str, quantity: str = "angle",
                    protocol: str = GAITLAB) -> Paired:
     """``method`` against ``baseline`` over ``protocol``'s curves: per-curve RMSE differences
-    (``quantity``: 'angle' or 'angle_shape'), their mean and the exact sign-flip test."""
+    (``quantity``: 'angle', 'angle_first_stride' or 'angle_shape'; curves without both are
+    left out: a knee's first stride has no first-stride offset), their mean and the exact
+    sign-flip test."""
     fs = [f for f in folds if f.protocol == protocol]
-    d = np.array([getattr(f, quantity)[method] - getattr(f, quantity)[baseline] for f in fs])
+    nan = float("nan")
+    d = np.array([getattr(f, quantity).get(method, nan) - getattr(f, quantity).get(baseline, nan)
+                  for f in fs])
     d = d[np.isfinite(d)]
     d[np.abs(d) < PAIRED_TIE] = 0.0
     return Paired(protocol, quantity, baseline, int(d.size),

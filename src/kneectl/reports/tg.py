@@ -97,9 +97,14 @@ def _user_timing_lines(res: TGResults) -> list[str]:
     if not any(sc.method == USER_TIMED for sc in scores):
         return []
     tm = load_tg_config().timing  # the evaluation's timing settings (besides the mode)
+    gaitlab = [f for f in res.folds if f.protocol == GAITLAB]
+    turn = sum(1 for f in gaitlab if f.label.startswith("Turn_"))
+    pool = (f"{len(gaitlab)} curves of {len({f.subject for f in gaitlab})} subjects, "
+            f"{turn} of them from the biomechZoo Turn trials (their approach, turning and exit "
+            "strides, scored as level walking)")
     lines = ["", "### Timing from the user (issue 24), gait-lab leave-one-subject-out", "",
              f"'{USER_TIMED}': the same fold's table with `[timing] mode = \"user_split\"` "
-             "(the packaged `tg.toml`'s mode): the streaming TG run over each held-out knee's "
+             "(no swing floor): the streaming TG run over each held-out knee's "
              "strides in time order at "
              f"{USER_TIMING_FS_HZ:g} Hz, fed a heel strike at each stride's start, the file's "
              "toe-off and the cadence. The table's stance is played over the stance share "
@@ -107,14 +112,16 @@ def _user_timing_lines(res: TGResults) -> list[str]:
              "clock), its swing over the time left of the stride after the measured toe-off "
              "(piecewise-linear landmark registration, Helwig et al. 2011); the table's toe-off "
              "is the training cycles' mean toe-off fraction. "
-             f"'{USER_FLOOR}': the same with `swing_peak_min_deg = {SWING_PEAK_FLOOR_DEG:g}` "
+             f"'{USER_FLOOR}', the shipped TG's timing (the packaged `tg.toml`): the same "
+             f"with `swing_peak_min_deg = {SWING_PEAK_FLOOR_DEG:g}` "
              f"(level walking from {tm.swing_floor_min_cadence_steps_per_min:g} steps/min on: "
              "where the table's swing peak at the cadence is lower, the swing above the toe-off "
              "angle is scaled up to it, the scale moving by at most "
-             f"{tm.max_swing_gain_change_per_stride:g} per stride from 1). The shipped TG and "
-             "the baselines are placed by the cycle fraction between the file's own foot "
+             f"{tm.max_swing_gain_change_per_stride:g} per stride from 1). 'TG' (the same "
+             "table on its own clock, `mode = \"table\"`, as in the tables above) and the "
+             "baselines are placed by the cycle fraction between the file's own foot "
              "strikes (they know where the stride ends; the streamed TG knows only the "
-             "cadence). Per curve "
+             f"cadence). The pool: {pool}. Per curve "
              "RMSE^2 = offset^2 + shape^2 (offset: |mean error|; shape: the RMSE left once it "
              "is removed); landmarks as above (mean absolute error); worst subject: the one "
              "whose curves' mean RMSE is the largest. Bar (issue 24, fixed before measuring): "
@@ -140,10 +147,11 @@ def _user_timing_lines(res: TGResults) -> list[str]:
               "| method | against | quantity | curves | mean difference | method better on | p "
               "| verdict | per subject: better on, p |", "|---|---|---|---|---|---|---|---|---|"]
     methods = [m for m in (USER_TIMED, USER_FLOOR) if any(sc.method == m for sc in scores)]
-    gaitlab = [f for f in res.folds if f.protocol == GAITLAB]
     for method in methods:
         for base in ("mean curve", "nearest curve", "TG"):
-            for q, qn in (("angle", "angle"), ("angle_shape", "angle, own offset removed")):
+            for q, qn in (("angle", "angle"),
+                          ("angle_first_stride", "angle, first-stride offset"),
+                          ("angle_shape", "angle, own offset removed")):
                 pr = paired_methods(res.folds, method, base, q)
                 verdict = pr.verdict.replace("TG", "method")
                 ds = per_subject_differences(gaitlab, method, base, q)
@@ -183,7 +191,11 @@ def render_tg(res: TGResults) -> list[str]:
         "the training curves, ignoring cadence) and the **nearest curve** (the training curve "
         "of the nearest cadence). Targets, fixed before measuring: angle RMSE <= "
         f"{ANGLE_TARGET_DEG:g} deg, moment RMSE <= {MOMENT_TARGET:g} N·m/kg (mean over the "
-        "held-out curves), and the TG below both baselines.", "",
+        "held-out curves), and the TG below both baselines. 'TG' in these tables is the "
+        "table on its own clock (`[timing] mode = \"table\"`), placed by the cycle fraction "
+        "between the curve's own foot strikes; the shipped TG times stance and swing from the "
+        "user (`user_split`), scored streaming on the gait-lab folds in \"Timing from the "
+        "user\" below.", "",
         "| protocol | quantity | held-out curves | TG mean (worst) | mean curve mean (worst) | "
         "nearest curve mean (worst) | TG beats both | TG within target |",
         "|---|---|---|---|---|---|---|---|"]

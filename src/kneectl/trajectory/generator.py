@@ -95,7 +95,8 @@ PRM measures, as gait curves are registered between their landmarks (Helwig et a
 The state is three numbers (the share, this stride's toe-off frame and the fraction the swing
 started from); each frame costs O(1).
 
-**Swing-peak floor** (``[timing] swing_peak_min_deg``, either timing mode; off by default):
+**Swing-peak floor** (``[timing] swing_peak_min_deg``, either timing mode; 55 deg in the
+packaged ``tg.toml`` since issue 24, None, i.e. off, in :class:`TimingConfig`):
 in level walking at cadences from ``swing_floor_min_cadence_steps_per_min`` on, where the
 table's swing peak at the cadence is below the floor (the shipped table's is 49-55 deg below
 110 steps/min; the toe needs about 55 to clear), the swing's flexion above the table's toe-off
