@@ -304,6 +304,25 @@ def test_tg_validation_targets(tg_res) -> None:  # type: ignore[no-untyped-def]
         st["modelled_angle_clamped nearest entry (per-cycle bins)_mean"])
 
 
+def test_table_choice_scores_each_non_bmclab_subject_on_its_fold_curves(tg_res) -> None:  # type: ignore[no-untyped-def]
+    """Issue 24's 'more people in the table', measured: one row per gait-lab subject outside
+    BMClab, every curve of it scored by both tables and the mean curve, and the mean curve's
+    RMSEs those of the LOSO folds (the same baseline)."""
+    from kneectl.evaluation.tg import GAITLAB, TABLE_CHOICES
+
+    folds = [f for f in tg_res.folds if f.protocol == GAITLAB]
+    subjects = [s for s in dict.fromkeys(f.subject for f in folds) if not s.startswith("bmclab")]
+    assert [tc.subject for tc in tg_res.table_choice] == subjects
+    for tc in tg_res.table_choice:
+        mine = [f for f in folds if f.subject == tc.subject]
+        assert tc.curves == len(mine)
+        for k in TABLE_CHOICES:
+            assert len(tc.per_curve[k]) == tc.curves
+            assert tc.rmse_deg[k] == pytest.approx(float(np.mean(tc.per_curve[k])))
+        assert sorted(tc.per_curve["mean curve"]) == pytest.approx(
+            sorted(f.angle["mean curve"] for f in mine))
+
+
 def test_folds_leave_whole_subjects_out(tg_res) -> None:  # type: ignore[no-untyped-def]
     from kneectl.datasets.tg_cycles import subject_of
 

@@ -389,6 +389,56 @@ def _knee_of(label: str) -> str:
     return f"{subject_of(label)}:{side[0].upper()}"
 
 
+SHIPPED_SOURCES = "BMClab table (the shipped sources)"
+POOL_TABLE = "every other gait-lab subject's table"
+TABLE_CHOICES = (SHIPPED_SOURCES, POOL_TABLE, "mean curve")
+
+
+@dataclass(frozen=True)
+class TableChoice:
+    """Issue 24's "more people in the table", measured before shipping: one held-out subject
+    (not a BMClab one), its curves' mean angle RMSE (deg) per table, each streamed with the
+    shipped timing (``user_split`` + swing floor)."""
+
+    subject: str
+    curves: int
+    rmse_deg: dict[str, float]
+    per_curve: dict[str, list[float]] = field(default_factory=dict)
+
+
+def table_choice(pool: list[TrainingCycle], recipe: Recipe) -> list[TableChoice]:
+    """Per gait-lab subject outside BMClab: the shipped recipe's table from BMClab's cycles only
+    (the sources ``make table`` ships) against the same recipe from every other subject's
+    cycles (BMClab, gait-pig.c3d and the other biomechZoo children: the table a leave-one-
+    subject-out fold builds), both streamed over the held-out knee's strides with the shipped
+    timing, beside the mean of every other subject's curves (the LOSO baseline)."""
+    out = []
+    for subj in dict.fromkeys(subject_of(c.label) for c in pool):
+        if subj.startswith("bmclab:"):
+            continue
+        held = [c for c in pool if subject_of(c.label) == subj]
+        others = [c for c in pool if subject_of(c.label) != subj]
+        per: dict[str, list[float]] = {k: [] for k in TABLE_CHOICES}
+        for name, train in ((SHIPPED_SOURCES, [c for c in others
+                                               if c.label.startswith("bmclab:")]),
+                            (POOL_TABLE, others)):
+            tab = CompiledTable(recipe_table(train, recipe))
+            cfg = user_timing_config(train)
+            cfg = cfg.model_copy(update={"timing": cfg.timing.model_copy(
+                update={"swing_peak_min_deg": SWING_PEAK_FLOOR_DEG})})
+            for knee in dict.fromkeys(_knee_of(h.label) for h in held):
+                strides = [h for h in held if _knee_of(h.label) == knee]  # in time order
+                for h, a in zip(strides, stream_user_timed(tab, strides, cfg), strict=True):
+                    per[name].append(_rmse(a, h.knee_angle_deg))
+        for knee in dict.fromkeys(_knee_of(h.label) for h in held):
+            for h in (h for h in held if _knee_of(h.label) == knee):
+                mean_a = np.mean([_at(c, h.cycle) for c in others], axis=0)
+                per["mean curve"].append(_rmse(mean_a, h.knee_angle_deg))
+        out.append(TableChoice(subj, len(held), {k: float(np.mean(v)) for k, v in per.items()},
+                               per))
+    return out
+
+
 @dataclass
 class UnseenCycle:
     """One cycle of a gait-lab trial the shipped table was not built from (angle RMSE, deg)."""
@@ -519,6 +569,8 @@ class TGResults:
     summary: dict[str, float] = field(default_factory=dict)
     speed_fits: SpeedFits = field(default_factory=list)
     """The cadence model each outer-fold table's inner CV chose (normative protocols)."""
+    table_choice: list[TableChoice] = field(default_factory=list)
+    """The BMClab-only table against every other gait-lab subject's (:func:`table_choice`)."""
 
 
 def _stats(values: list[float]) -> tuple[float, float]:
@@ -786,12 +838,14 @@ def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
                       wbds.leg_length_m)
     recipe_b = Recipe(speed_model(data_dir, "bovi", wbds.leg_length_m),
                       wbds.cadence_steps_per_min, wbds.leg_length_m)
-    folds += _gaitlab_folds(gait_lab_pool(data_dir), recipe_s)
+    pool = gait_lab_pool(data_dir)
+    folds += _gaitlab_folds(pool, recipe_s)
     shipped = load_table(shipped_path or default_table_path())
     res = TGResults(folds, _unseen(data_dir, shipped),
                     _modelled_checks(data_dir, bovi, sz, recipe_s, recipe_b),
                     inverse_dynamics_check(data_dir), shipped.created_by,
-                    standing_vs_late_stance(data_dir), speed_fits=choices)
+                    standing_vs_late_stance(data_dir), speed_fits=choices,
+                    table_choice=table_choice(pool, recipe_s))
     summ = protocol_summary(folds)
     for key, per in summ.items():
         proto, q = key.split("|")
@@ -860,8 +914,9 @@ def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, floa
 
 __all__ = ["ANGLE_TARGET_DEG", "MOMENT_TARGET", "UNSEEN_ANGLE_TARGET_DEG", "USER_FLOOR",
            "USER_TIMED",
-           "Fold", "MethodScore", "ModelledCheck", "Recipe", "TGResults", "UnseenCycle",
+           "Fold", "MethodScore", "ModelledCheck", "Recipe", "TGResults", "TableChoice",
+           "UnseenCycle",
            "inverse_dynamics_check", "method_scores", "paired_methods",
            "per_subject_differences", "predict_cycle", "protocol_summary", "recipe_table",
-           "sign_flip_p", "stream_user_timed", "tg_results",
+           "sign_flip_p", "stream_user_timed", "table_choice", "tg_results",
            "user_timing_bar", "user_timing_config"]

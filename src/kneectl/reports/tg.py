@@ -15,12 +15,15 @@ from kneectl.evaluation.tg import (
     MODELLED_METHODS,
     MOMENT_TARGET,
     PAIRED_ALPHA,
+    POOL_TABLE,
+    SHIPPED_SOURCES,
     SIGN_FLIP_ENUMERATE_MAX,
     SIGN_FLIP_LEVELS,
     STANCE_WINDOW,
     SWING_PEAK_FLOOR_DEG,
     SWING_TIMING_BAR_MS,
     SWING_WINDOW,
+    TABLE_CHOICES,
     UNSEEN_ANGLE_AIM_DEG,
     UNSEEN_ANGLE_TARGET_DEG,
     USER_FLOOR,
@@ -171,6 +174,47 @@ def _user_timing_lines(res: TGResults) -> list[str]:
         lines.append(f"- issue 24's bar for {method}: "
                      + "; ".join(f"{name} {'yes' if ok else '**no**'}" for name, ok in parts)
                      + ": " + ("**met**" if bar["met"] else "**not met**"))
+    return lines + _table_choice_lines(res)
+
+
+def _table_choice_lines(res: TGResults) -> list[str]:
+    """More people in the table? The BMClab-only table against every other subject's."""
+    if not res.table_choice:
+        return []
+    lines = ["", "#### More people in the table?", "",
+             "Before the biomechZoo children (MIT) go into the shipped table: per held-out "
+             f"subject outside BMClab, '{SHIPPED_SOURCES}' (the recipe on BMClab's cycles only, "
+             "as `make table` builds it) against "
+             f"'{POOL_TABLE}' (the recipe on every other subject's cycles, BMClab, gait-pig.c3d "
+             "and the other children: the table a fold above builds), both streamed with the "
+             "shipped timing, beside the mean curve of every other subject's curves. Mean angle "
+             "RMSE over the subject's curves (deg):", "",
+             "| subject | curves | " + " | ".join(TABLE_CHOICES) + " |",
+             "|---|---|" + "---|" * len(TABLE_CHOICES)]
+    for tc in res.table_choice:
+        lines.append(f"| {tc.subject} | {tc.curves} | "
+                     + " | ".join(f"{tc.rmse_deg[k]:.2f}" for k in TABLE_CHOICES) + " |")
+    allc = {k: [x for tc in res.table_choice for x in tc.per_curve[k]] for k in TABLE_CHOICES}
+    d = np.array(allc[SHIPPED_SOURCES]) - np.array(allc[POOL_TABLE])
+    better = sum(1 for tc in res.table_choice
+                 if tc.rmse_deg[SHIPPED_SOURCES] < tc.rmse_deg[POOL_TABLE])
+    n = len(allc[SHIPPED_SOURCES])
+    p = sign_flip_p(d)
+    if np.isfinite(p) and p < PAIRED_ALPHA and float(np.mean(d)) > 0:
+        verdict = ("The pooled table is closer: the shipped table should take the other "
+                   "subjects (not done here).")
+    elif np.isfinite(p) and p < PAIRED_ALPHA:
+        verdict = "The BMClab table is closer: shipped as it is."
+    else:
+        verdict = ("No difference shown: the shipped table stays BMClab's (adults, the users "
+                   "the device is for; the children's cycles add no accuracy on people the "
+                   "table has not seen).")
+    lines += ["", f"- over the {n} curves: "
+              + "; ".join(f"{k} {np.mean(allc[k]):.2f}" for k in TABLE_CHOICES)
+              + f"; the BMClab table minus the pooled one {np.mean(d):+.2f} deg per curve "
+              f"(better on {int(np.count_nonzero(d < 0))} of {n} curves and {better} of "
+              f"{len(res.table_choice)} subjects; sign-flip p = {_f(p, '.3f')}). "
+              + verdict]
     return lines
 
 
