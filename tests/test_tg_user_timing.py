@@ -298,3 +298,34 @@ def test_gait_lab_scores_the_user_timed_tg(gait_lab_folds: list) -> None:  # typ
     assert bar["met"] == float(bar["rmse_below_mean_curve"] and bar["paired_p_below_alpha"]
                                and bar["swing_timing_within_bar"])
     assert 0.0 < bar["p_value"] <= 1.0
+
+
+def test_a_first_stride_begun_before_any_cadence_keeps_its_time(table: CompiledTable) -> None:
+    """Without contacts (a gait-lab trial begun mid-walk) the first heel strike comes before
+    any cadence: the stride runs on the default cadence's clock, and once the cadence is
+    known the time since the strike still counts - not a stride held at phase 0 and then
+    replayed late (which had cost 20-25 deg RMSE on single-stride C3D knees)."""
+    hs, to, cad = strides([0.6, 0.6])
+    first_cadence = 40  # the other foot's strike: a cadence from frame 40 on
+    cad[:first_cadence] = np.nan
+    por = np.full(hs.size, int(Portion.CTW))
+    default = TrajectoryGenerator.from_config(table, FS_HZ, config=user_split())
+    stride_default = 120.0 * FS_HZ / default._default_cadence  # frames
+    for cfg in (user_split(), TGConfig()):
+        out = generate_batch(table, FS_HZ, por, hs, cad, config=cfg, toe_off_prosthetic=to)
+        frac = out["cycle_fraction"]
+        # the clock runs from the strike on the default cadence
+        assert frac[first_cadence - 1] == pytest.approx((first_cadence - 1) / stride_default)
+        assert frac[first_cadence - 1] > 0.2
+        if cfg.timing.mode == "user_split":
+            # ... and goes on from where it was: no jump back to the strike's phase
+            assert frac[first_cadence] >= frac[first_cadence - 1] - 1e-12
+            assert frac[first_cadence] - frac[first_cadence - 1] < 0.05
+        else:  # the table's clock: the time since the strike over the stride at the cadence
+            assert frac[first_cadence] == pytest.approx(first_cadence / STRIDE)
+    # with contacts the gate decides a first step: the knee waits at the strike's phase
+    ct = np.zeros((hs.size, 2), dtype=bool)
+    ct[:72, 0] = True
+    ct[60:, 1] = True
+    gated = generate_batch(table, FS_HZ, por, hs, cad, config=user_split(), contact=ct)
+    assert np.all(gated["cycle_fraction"][:first_cadence] == 0.0)

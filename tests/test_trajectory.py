@@ -1169,3 +1169,51 @@ def test_landmark_errors_find_a_known_late_short_swing() -> None:
     assert e["swing_peak_ms"] == pytest.approx(60.0, abs=1.3)
     assert e["swing_peak_deg"] == pytest.approx(-6.0, abs=0.05)
     assert e["stance_peak_deg"] == pytest.approx(0.0, abs=0.3)
+
+
+def test_trajectory_on_a_c3d_trial_reads_the_files_toe_offs(shared_data: Path) -> None:
+    """``kneectl trajectory`` on a C3D trial feeds the file's foot-off events to the TG: with
+    the packaged user_split timing the swing starts at each measured toe-off (the cycle
+    fraction goes to the table's toe-off there), not where the table's clock happens to be."""
+    from kneectl.apps.trajectory import run_trajectory
+    from kneectl.trajectory.config import load_tg_config
+
+    path = shared_data / "c3d-org-gait-samples" / "gait-pig.c3d"
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    sf = load_tg_config().gate.stance_fraction
+    jumped = 0
+    for side in ("right", "left"):
+        r = run_trajectory(path, None, side, None, None)
+        assert "toe-offs" in r.note
+        first = float(r.strikes[side][0])
+        for tm in r.toe_offs[side]:
+            if tm <= first:
+                continue
+            k = int(np.argmin(np.abs(r.t - tm)))
+            assert r.out["cycle_fraction"][k] >= sf - 1e-9, (side, tm)
+            jumped += int(r.out["cycle_fraction"][k - 1] < sf - 0.01)
+    assert jumped >= 2  # the event moved the clock (the user's stance is the shorter)
+
+
+def test_trajectory_trials_score_what_kneectl_trajectory_outputs(tg_res, shared_data: Path,  # type: ignore[no-untyped-def]
+                                                                 ) -> None:
+    """The validation's 'kneectl trajectory on gait-lab trials' scores the command's own
+    output: for one knee, its per-cycle RMSEs recomputed from run_trajectory's knee angle."""
+    from kneectl.apps.trajectory import run_trajectory
+    from kneectl.evaluation.tg import TRAJ_TG
+
+    k = next(k for k in tg_res.trajectory_trials if k.cycles >= 2)
+    path = next(p for p in shared_data.rglob(k.trial))
+    r = run_trajectory(path, None, k.side, None, None)
+    st = r.strikes[k.side]
+    got = []
+    for a, b in zip(st[:-1], st[1:], strict=True):
+        sel = (r.t >= a) & (r.t < b)
+        ok = sel & np.isfinite(r.measured_angle_deg)
+        if sel.sum() >= 10 and ok.any():
+            got.append(float(np.sqrt(np.mean((r.out["knee_angle_deg"][ok]
+                                              - r.measured_angle_deg[ok]) ** 2))))
+    assert got == pytest.approx(k.per_cycle[TRAJ_TG], rel=1e-12)
+    assert len({(t.trial, t.side) for t in tg_res.trajectory_trials}) == len(
+        tg_res.trajectory_trials) >= 16

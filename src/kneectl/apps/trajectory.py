@@ -13,7 +13,6 @@ import numpy as np
 from kneectl import __version__
 from kneectl._io import atomic_write_bytes
 from kneectl.errors import InputError
-from kneectl.recognition.gait_events import CadenceEstimator
 from kneectl.recognition.portion import Portion
 from kneectl.reports.gait import Figure, GaitSeries, clip_window, report_html, window_png
 from kneectl.resources import default_table_path
@@ -272,51 +271,33 @@ class TrajectoryRun:
     warnings: list[str] = field(default_factory=list)
 
 
-def _cadence_from_strikes(n: int, fs: float, strikes: dict[str, np.ndarray],
-                          t0: float) -> np.ndarray:
-    est = CadenceEstimator(fs)
-    ev = sorted([(int(round((tm - t0) * fs)), 0) for tm in strikes.get("left", [])]
-                + [(int(round((tm - t0) * fs)), 1) for tm in strikes.get("right", [])])
-    cad = np.full(n, np.nan)
-    for k, foot in ev:
-        if 0 <= k < n:
-            cad[k:] = est.heel_strike(k, foot)
-    return cad
-
-
 def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | None,
                    layout: str | None, mode: str = "time", time_unit: str = "s"
                    ) -> TrajectoryRun:
     table = CompiledTable(load_table(table_path or default_table_path()))
     if path.suffix.lower() == ".c3d" or fmt == "c3d":
-        from kneectl.datasets.c3d import read_c3d_trial
+        from kneectl.datasets.c3d import read_c3d_trial, trial_events
 
         tr = read_c3d_trial(path, side)
         n = tr.t.size
-        hs = np.zeros(n, dtype=bool)
-        for tm in tr.strikes[side]:
-            k = int(round((tm - tr.t[0]) * tr.rate_hz))
-            if 0 <= k < n:
-                hs[k] = True
-        cad = _cadence_from_strikes(n, tr.rate_hz, tr.strikes, float(tr.t[0]))
+        ev = trial_events(tr, side)
+        hs, cad, offs = ev.heel_strike, ev.cadence_steps_per_min, ev.toe_off_times_s
         portion = np.full(n, int(Portion.CTW), dtype=np.int64)
-        out = generate_batch(table, tr.rate_hz, portion, hs, cad, None, side, "time")
+        # the file's toe-offs of this foot: the user's stance/swing split, which the packaged
+        # timing (user_split) reads where there are no contacts
+        out = generate_batch(table, tr.rate_hz, portion, hs, cad, None, side, "time",
+                             toe_off_prosthetic=ev.toe_off)
         measured_m = tr.knee_moment_nm_per_kg
         if measured_m is not None:
             # the file's moment lacks the ground reaction where the foot is off the plates
             measured_m = np.where(tr.moment_reference_valid(), measured_m, np.nan)
-        note = ("no plantar pressures: time-dependent equations, gait events from "
-                f"the {tr.strike_source}, portion CTW; measured moment only over "
+        note = ("no plantar pressures: time-dependent equations, gait events (strikes and "
+                f"toe-offs) from the {tr.strike_source}, portion CTW; measured moment only over "
                 "cycles on a force plate")
         user = None
         if tr.knee_angle_deg is not None:
             user, msg = _first_stride_offset(out["knee_angle_deg"], tr.knee_angle_deg, hs)
             note += "; " + msg
-        if tr.strike_source == "EVENT group" and tr.data is not None:
-            offs = {f: tr.data.event_times(f, "off") for f in ("left", "right")}
-        else:
-            offs = {f: np.asarray(tr.plate_contacts.get(f, np.empty((0, 2)))[:, 1])
-                    for f in ("left", "right")}
         return TrajectoryRun(str(path), tr.t, portion, cad, out, tr.knee_angle_deg,
                              measured_m, note, user, dict(tr.strikes), offs, tr.strike_source,
                              list(tr.data.warnings) if tr.data is not None else [])

@@ -87,3 +87,46 @@ def read_c3d_trial(path: str | Path, side: str = "right", events: str = "auto") 
                     {k: np.asarray(sorted(v), dtype=float).reshape(-1, 2)
                      for k, v in contacts.items()},
                     d.body_mass_kg, d.body_mass_source, d)
+
+
+@dataclass(frozen=True)
+class TrialEvents:
+    """A C3D trial's gait events on its point frames, as the TG takes them without plantar
+    pressures: the heel strikes and toe-offs of one foot and the cadence from both feet's
+    strikes (steps/min; NaN before the second strike of either foot)."""
+
+    heel_strike: np.ndarray   # bool (n,), the foot's strikes
+    toe_off: np.ndarray       # bool (n,), the foot's toe-offs
+    cadence_steps_per_min: np.ndarray
+    toe_off_times_s: dict[str, np.ndarray]  # per foot, on the file's clock
+
+
+def trial_events(tr: C3DTrial, side: str) -> TrialEvents:
+    """The TG's event inputs for ``side`` of ``tr``: strikes from the trial's source (EVENT
+    group or plates), toe-offs from the EVENT group's foot-offs or the plate contacts' ends,
+    cadence by :class:`kneectl.recognition.gait_events.CadenceEstimator` over both feet's
+    strikes in time order."""
+    from kneectl.recognition.gait_events import CadenceEstimator
+
+    n = tr.t.size
+    t0 = float(tr.t[0])
+
+    def frames(times: np.ndarray) -> list[int]:
+        return [k for k in (int(round((tm - t0) * tr.rate_hz)) for tm in times) if 0 <= k < n]
+
+    if tr.strike_source == "EVENT group" and tr.data is not None:
+        offs = {f: tr.data.event_times(f, "off") for f in ("left", "right")}
+    else:
+        offs = {f: np.asarray(tr.plate_contacts.get(f, np.empty((0, 2)))[:, 1])
+                for f in ("left", "right")}
+    hs = np.zeros(n, dtype=bool)
+    hs[frames(tr.strikes[side])] = True
+    to = np.zeros(n, dtype=bool)
+    to[frames(offs[side])] = True
+    est = CadenceEstimator(tr.rate_hz)
+    ev = sorted([(k, 0) for k in frames(tr.strikes.get("left", np.empty(0)))]
+                + [(k, 1) for k in frames(tr.strikes.get("right", np.empty(0)))])
+    cad = np.full(n, np.nan)
+    for k, foot in ev:
+        cad[k:] = est.heel_strike(k, foot)
+    return TrialEvents(hs, to, cad, offs)

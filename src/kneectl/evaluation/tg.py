@@ -439,6 +439,87 @@ def table_choice(pool: list[TrainingCycle], recipe: Recipe) -> list[TableChoice]
     return out
 
 
+TRAJ_TG = "TG (kneectl trajectory)"
+TRAJ_TABLE_CLOCK = "TG, table clock"
+TRAJ_BOVI = "Bovi natural-speed mean"
+TRAJ_METHODS = (TRAJ_TG, TRAJ_TABLE_CLOCK, TRAJ_BOVI)
+
+
+@dataclass(frozen=True)
+class TrialKnee:
+    """One knee of a gait-lab C3D trial run as ``kneectl trajectory`` runs it (the shipped
+    table and TG on the file's strikes, toe-offs and cadence, no plantar pressures): per method
+    the per-cycle angle RMSE (deg) over the complete cycles between the file's strikes."""
+
+    trial: str
+    side: str
+    subject: str
+    per_cycle: dict[str, list[float]]
+    bias_deg: float
+    """The shipped TG's mean error over the cycles (prediction minus the file, deg)."""
+
+    @property
+    def cycles(self) -> int:
+        return len(self.per_cycle[TRAJ_TG])
+
+    def rmse(self, method: str) -> float:
+        return float(np.mean(self.per_cycle[method]))
+
+
+def trajectory_trials(data_dir: Path, shipped: TableFile) -> list[TrialKnee]:
+    """Every knee of the biomechZoo Straight and Turn trials and gait-pig.c3d through the
+    shipped TG as ``kneectl trajectory`` runs a C3D trial (:func:`kneectl.datasets.c3d.
+    trial_events`; the packaged ``tg.toml``), beside the same TG on the table's own clock and
+    Bovi et al.'s two natural-speed curves' mean stretched between the same strikes (the
+    textbook curve of issue 24; Bovi's data has no licence: used to check, not shipped)."""
+    from kneectl.datasets.c3d import read_c3d_trial, trial_events
+    from kneectl.trajectory.config import load_tg_config
+    from kneectl.trajectory.generator import generate_batch
+
+    natural = [c for c in bovi_cycles(data_dir) if c.label.endswith(":Natural")]
+    files = []
+    if (data_dir / BIOMECHZOO_DIR).is_dir():
+        files += sorted((data_dir / BIOMECHZOO_DIR).glob("Straight_*.c3d"))
+        files += sorted((data_dir / BIOMECHZOO_DIR).glob("Turn_*.c3d"))
+    if (data_dir / C3D_FILE).exists():
+        files.append(data_dir / C3D_FILE)
+    tab = CompiledTable(shipped)
+    cfg = load_tg_config()
+    table_clock = cfg.model_copy(update={"timing": cfg.timing.model_copy(
+        update={"mode": "table"})})
+    out = []
+    for f in files:
+        for side in ("right", "left"):
+            tr = read_c3d_trial(f, side)
+            if tr.knee_angle_deg is None:
+                continue
+            ev = trial_events(tr, side)
+            por = np.full(tr.t.size, int(Portion.CTW), dtype=np.int64)
+            pred = {m: generate_batch(tab, tr.rate_hz, por, ev.heel_strike,
+                                      ev.cadence_steps_per_min, None, side, "time",
+                                      config=c, toe_off_prosthetic=ev.toe_off)["knee_angle_deg"]
+                    for m, c in ((TRAJ_TG, cfg), (TRAJ_TABLE_CLOCK, table_clock))}
+            per: dict[str, list[float]] = {m: [] for m in TRAJ_METHODS}
+            errs = []
+            st = tr.strikes[side]
+            for a, b in zip(st[:-1], st[1:], strict=True):
+                sel = (tr.t >= a) & (tr.t < b)
+                ref = tr.knee_angle_deg[sel]
+                if sel.sum() < 10 or not np.isfinite(ref).any():
+                    continue
+                x = (tr.t[sel] - a) / (b - a)
+                bovi = np.mean([np.interp(x, c.cycle, c.knee_angle_deg) for c in natural],
+                               axis=0)
+                for m in (TRAJ_TG, TRAJ_TABLE_CLOCK):
+                    per[m].append(_rmse(pred[m][sel], ref))
+                per[TRAJ_BOVI].append(_rmse(bovi, ref))
+                errs.append(_bias(pred[TRAJ_TG][sel], ref))
+            if per[TRAJ_TG]:
+                out.append(TrialKnee(f.name, side, subject_of(f"{f.name}:{side}"), per,
+                                     float(np.mean(errs))))
+    return out
+
+
 @dataclass
 class UnseenCycle:
     """One cycle of a gait-lab trial the shipped table was not built from (angle RMSE, deg)."""
@@ -571,6 +652,8 @@ class TGResults:
     """The cadence model each outer-fold table's inner CV chose (normative protocols)."""
     table_choice: list[TableChoice] = field(default_factory=list)
     """The BMClab-only table against every other gait-lab subject's (:func:`table_choice`)."""
+    trajectory_trials: list[TrialKnee] = field(default_factory=list)
+    """The shipped TG on gait-lab C3D trials as ``kneectl trajectory`` runs them."""
 
 
 def _stats(values: list[float]) -> tuple[float, float]:
@@ -845,7 +928,8 @@ def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
                     _modelled_checks(data_dir, bovi, sz, recipe_s, recipe_b),
                     inverse_dynamics_check(data_dir), shipped.created_by,
                     standing_vs_late_stance(data_dir), speed_fits=choices,
-                    table_choice=table_choice(pool, recipe_s))
+                    table_choice=table_choice(pool, recipe_s),
+                    trajectory_trials=trajectory_trials(data_dir, shipped))
     summ = protocol_summary(folds)
     for key, per in summ.items():
         proto, q = key.split("|")
@@ -915,8 +999,9 @@ def inverse_dynamics_check(data_dir: Path) -> list[tuple[str, float, float, floa
 __all__ = ["ANGLE_TARGET_DEG", "MOMENT_TARGET", "UNSEEN_ANGLE_TARGET_DEG", "USER_FLOOR",
            "USER_TIMED",
            "Fold", "MethodScore", "ModelledCheck", "Recipe", "TGResults", "TableChoice",
-           "UnseenCycle",
+           "TrialKnee", "UnseenCycle",
            "inverse_dynamics_check", "method_scores", "paired_methods",
            "per_subject_differences", "predict_cycle", "protocol_summary", "recipe_table",
            "sign_flip_p", "stream_user_timed", "table_choice", "tg_results",
+           "trajectory_trials",
            "user_timing_bar", "user_timing_config"]

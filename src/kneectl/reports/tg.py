@@ -24,6 +24,10 @@ from kneectl.evaluation.tg import (
     SWING_TIMING_BAR_MS,
     SWING_WINDOW,
     TABLE_CHOICES,
+    TRAJ_BOVI,
+    TRAJ_METHODS,
+    TRAJ_TABLE_CLOCK,
+    TRAJ_TG,
     UNSEEN_ANGLE_AIM_DEG,
     UNSEEN_ANGLE_TARGET_DEG,
     USER_FLOOR,
@@ -174,7 +178,53 @@ def _user_timing_lines(res: TGResults) -> list[str]:
         lines.append(f"- issue 24's bar for {method}: "
                      + "; ".join(f"{name} {'yes' if ok else '**no**'}" for name, ok in parts)
                      + ": " + ("**met**" if bar["met"] else "**not met**"))
-    return lines + _table_choice_lines(res)
+    return lines + _table_choice_lines(res) + _trajectory_trial_lines(res)
+
+
+def _trajectory_trial_lines(res: TGResults) -> list[str]:
+    """The shipped TG on gait-lab trials as `kneectl trajectory` runs them."""
+    ks = res.trajectory_trials
+    if not ks:
+        return []
+    lines = ["", "#### `kneectl trajectory` on gait-lab trials", "",
+             "What a lab sees: each knee of the biomechZoo Straight and Turn trials and "
+             "gait-pig.c3d run as `kneectl trajectory <trial.c3d> --side <side>` runs it (the "
+             "shipped table and the packaged `tg.toml`, the file's strikes, toe-offs and "
+             "cadence, no plantar pressures; the table was not built from these trials, but "
+             "they were looked at while the first stride's clock was mended, so they are not "
+             "an unseen check). Per knee the mean over its complete cycles between the file's "
+             f"strikes of the angle RMSE (deg): '{TRAJ_TG}', the same TG on the table's own "
+             f"clock ('{TRAJ_TABLE_CLOCK}', `mode = \"table\"`), and '{TRAJ_BOVI}' (Bovi et "
+             "al. 2011's young and adult natural-speed curves averaged and stretched between "
+             "the same strikes: the textbook curve; Bovi's data has no licence and is only "
+             "read here, not shipped). No knee offset is learned (the file's "
+             "`knee_angle_deg_first_stride_offset` column of `kneectl trajectory` has one); "
+             "bias: the shipped TG minus the file.", "",
+             "| trial | side | subject | cycles | " + " | ".join(TRAJ_METHODS)
+             + " | TG bias (deg) |", "|---|---|---|---|" + "---|" * len(TRAJ_METHODS) + "---|"]
+    for k in ks:
+        lines.append(f"| {k.trial} | {k.side} | {k.subject} | {k.cycles} | "
+                     + " | ".join(f"{k.rmse(m):.2f}" for m in TRAJ_METHODS)
+                     + f" | {k.bias_deg:+.2f} |")
+    tg = np.array([k.rmse(TRAJ_TG) for k in ks])
+    bovi = np.array([k.rmse(TRAJ_BOVI) for k in ks])
+    d = np.array([a - b for k in ks
+                  for a, b in zip(k.per_cycle[TRAJ_TG], k.per_cycle[TRAJ_BOVI], strict=True)])
+    worst = max(ks, key=lambda k: k.rmse(TRAJ_TG))
+    lines += ["", f"- over the {len(ks)} knees: "
+              + "; ".join(f"{m} {np.mean([k.rmse(m) for k in ks]):.2f}" for m in TRAJ_METHODS)
+              + f" (mean of the knees); the shipped TG at least as close as the textbook curve on "
+              f"{int(np.count_nonzero(tg <= bovi))} of {len(ks)} knees; per cycle "
+              f"({d.size}) the TG minus the curve {np.mean(d):+.2f} deg, sign-flip p = "
+              f"{_f(sign_flip_p(d), '.3f')}; worst knee {worst.trial} {worst.side} "
+              f"{worst.rmse(TRAJ_TG):.2f} (bias {worst.bias_deg:+.2f}; a laboratory's knee "
+              "zero against BMClab's is removed only by the user's offset)",
+              "- issue 24's unseen-trial criteria (at least as close as the natural-speed mean "
+              "on 5 of 6 knees, and in the mean) read on these trials: in the mean "
+              + ("yes" if tg.mean() <= bovi.mean() else "**no**") + "; on "
+              f"{np.count_nonzero(tg <= bovi) / len(ks):.0%} of the knees (5 of 6 is 83 %) "
+              + ("yes" if np.count_nonzero(tg <= bovi) * 6 >= 5 * len(ks) else "**no**")]
+    return lines
 
 
 def _table_choice_lines(res: TGResults) -> list[str]:

@@ -225,7 +225,7 @@ class TrajectoryGenerator:
                  "thigh_window_frames", "_off_frames", "_first_swing", "_default_cadence",
                  "first_step_off_load", "_unloaded_frames", "user_split", "share_range",
                  "share_step", "_share", "_off_at", "_f_off", "floor_deg", "floor_min_cadence",
-                 "gain_step", "_floor_curve", "_gain", "_floor_ref")
+                 "gain_step", "_floor_curve", "_gain", "_floor_ref", "_clocked")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -350,6 +350,7 @@ class TrajectoryGenerator:
         self._share = math.nan  # user_split: learned stance share of a stride (NaN: none yet)
         self._off_at = -1  # user_split: this stride's toe-off frame (-1: still in stance)
         self._f_off = 0.0  # user_split: the cycle fraction the swing started from
+        self._clocked = False  # user_split without contacts: this stride's clock has a rate
         self._gain = 1.0  # swing floor: the swing's scale above the toe-off angle (1: table's)
         self._floor_ref = 0.0  # swing floor: the toe-off angle (deg) it scales from
 
@@ -539,6 +540,7 @@ class TrajectoryGenerator:
             if self.user_split:
                 self._learn_share()
                 self._off_at = -1
+                self._clocked = False
             if cad == cad:
                 self._cadence_ref = cad
             if self.floor_deg is not None:
@@ -562,6 +564,12 @@ class TrajectoryGenerator:
             elif self._first_swing:
                 stride_frames = 120.0 * self.fs / self._default_cadence
                 flags |= SWING_FROM_STANDING
+            elif contact is None:
+                # no contacts (a gait-lab trial, a replay): a strike before any cadence - a
+                # trial's first stride, begun mid-walk - runs on the default cadence's clock
+                # instead of standing at phase 0 for the whole stride (with contacts the
+                # gate's rules decide a first step, and the knee waits straight)
+                stride_frames = 120.0 * self.fs / self._default_cadence
             else:
                 stride_frames = math.inf
             user = self.user_split and stride_frames < math.inf
@@ -570,7 +578,14 @@ class TrajectoryGenerator:
                 frac = self._since / stride_frames
             elif contact is None:
                 # user_split without contacts: the PRM's toe-off event ends the stance
-                frac = self._frac + (rate if self._since > 0 else 0.0)
+                if self._clocked:
+                    frac = self._frac + (rate if self._since > 0 else 0.0)
+                else:
+                    # the stride's first frame with a cadence (at its strike, or later when
+                    # the strike came before any cadence - a trial's first stride): the time
+                    # since the strike counts at this rate, as the table's clock counts it
+                    frac = self._since * rate
+                    self._clocked = True
                 if self._off_at < 0 and toe_off_prosthetic and self._since > 0:
                     self._off_at = self._since
                     # the swing starts at the table's toe-off, or where the clock already is
