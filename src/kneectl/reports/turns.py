@@ -20,8 +20,9 @@ share of them the PRM calls ECW, and on the straight walks the share of all fram
   no window (a raw pelvis gyro): the pelvis's rotation within each stride.
 
 The TG during a turn: the PRM's portions, heel strikes, cadence and contacts through
-:func:`kneectl.trajectory.generator.generate_batch` as ``kneectl trajectory`` runs a recording
-through the PRM, on the shipped table; its knee angle with the curve rules on and off, the
+:func:`kneectl.trajectory.generator.generate_batch` as ``kneectl trajectory`` runs a pressure
+recording through the PRM (on a C3D file the command takes the file's events instead), on the
+shipped table; its knee angle with the curve rules on and off, the
 portion and cadence it used, and its RMS difference from the file's ``RKneeAngles`` (prosthesis
 on the right, prm.toml) on turning and other frames.
 
@@ -67,7 +68,7 @@ def _portions(run: RecognitionRun, yaw: np.ndarray, cfg: PRMConfig) -> np.ndarra
 
 
 def _tg(run: RecognitionRun, portion: np.ndarray, table: CompiledTable) -> dict[str, np.ndarray]:
-    """The TG as ``kneectl trajectory`` runs it on a recording through the PRM."""
+    """The TG on the PRM's output, as ``kneectl trajectory`` runs a pressure recording."""
     res = run.result
     s = 1 if run.config.prosthetic_side == "right" else 0
     return generate_batch(table, run.recording.sampling_rate_hz, portion.astype(np.int64),
@@ -257,15 +258,22 @@ def render(res: dict[str, Any]) -> str:
         miss = ", ".join(f"{n} in {p}" for p, n in k["missed_turning_by_portion"].items())
         out.append(f"- {r['trial']}: missed {miss or 'none'}; ECW on "
                    f"{k['curve_frames_not_turning']} frames not turning.")
+    change = max(r["tg"]["knee_angle_max_abs_change_curve_on_off_deg"] for r in rows)
     out += ["",
             "## The TG during a turn", "",
-            "The TG as `kneectl trajectory` runs a recording through the PRM (phase gated by "
-            "the PRM's contacts, time equations, the shipped table), prosthesis on the right. "
+            "The TG on the PRM's output for the trial, as `kneectl trajectory` runs a "
+            "pressure recording (phase gated by the PRM's contacts, time equations, the "
+            "shipped table; on a C3D file the command itself takes the file's strikes and "
+            "toe-offs instead, docs/validation.md), prosthesis on the right. "
             "The shipped table has no ECW entries: ECW falls back to CTW "
             "(`trajectory/build.py` `DEFAULT_FALLBACKS`, flag `fallback_entry`), at the cadence "
             "of the PRM's Equation 5 (no turning-specific speed or curve). So during a turn "
-            "the knee follows the level-walking curve, phase by phase, exactly as it would with "
-            "the curve rules off. The file's knee angle is Plug-in-Gait `RKneeAngles` (no "
+            "the knee follows the level-walking curve, phase by phase, "
+            + ("exactly as it would with the curve rules off" if change == 0.0 else
+               f"within {change:g} deg of what it would with the curve rules off (the "
+               "packaged swing-peak floor, `tg.toml` `swing_peak_min_deg`, scales the swing "
+               "in CTW only)")
+            + ". The file's knee angle is Plug-in-Gait `RKneeAngles` (no "
             "offset learned: the RMS includes the child's own knee zero).", "",
             "| trial | portions in the turn | ECW frames on the CTW table | TG knee change, "
             "curve on vs off | cadence in turn / other | knee RMS vs file, turning / other "
