@@ -329,3 +329,44 @@ def test_a_first_stride_begun_before_any_cadence_keeps_its_time(table: CompiledT
     ct[60:, 1] = True
     gated = generate_batch(table, FS_HZ, por, hs, cad, config=user_split(), contact=ct)
     assert np.all(gated["cycle_fraction"][:first_cadence] == 0.0)
+
+
+def test_a_lone_strike_without_cadence_plays_one_stance_and_stands(table: CompiledTable) -> None:
+    """No contacts, one strike and never a cadence (a stray event in a standing trial): the
+    default cadence's clock plays the stance up to terminal stance and holds there - no swing
+    on an assumed cadence."""
+    n = 600
+    hs = np.zeros(n, dtype=bool)
+    hs[10] = True
+    cad = np.full(n, np.nan)
+    por = np.full(n, int(Portion.CTW))
+    for cfg in (user_split(), TGConfig()):
+        tg = TrajectoryGenerator.from_config(table, FS_HZ, config=cfg)
+        out = generate_batch(table, FS_HZ, por, hs, cad, config=cfg)
+        frac = out["cycle_fraction"]
+        assert frac.max() < tg.terminal
+        assert frac[-1] == pytest.approx(tg.terminal, abs=1e-6)
+        assert np.all(out["flags"][-100:] & STANCE_HELD)
+        assert out["knee_angle_deg"][-1] == out["knee_angle_deg"][-100]
+
+
+def test_a_missing_toe_off_releases_the_stance_at_the_largest_share(table: CompiledTable) -> None:
+    """user_split without contacts: a stride whose toe-off event is missing is held at the
+    table's toe-off only up to stance_share_max of the stride, then swings; it teaches no
+    stance share (the next strides keep the learned one)."""
+    hs, to, cad = strides([0.6, 0.6, 0.6, 0.6, 0.6])
+    third = slice(2 * STRIDE, 3 * STRIDE)
+    lost = to.copy()
+    lost[third] = False
+    por = np.full(hs.size, int(Portion.CTW))
+    cfg = user_split()
+    ref = generate_batch(table, FS_HZ, por, hs, cad, config=cfg, toe_off_prosthetic=to)
+    out = generate_batch(table, FS_HZ, por, hs, cad, config=cfg, toe_off_prosthetic=lost)
+    peak_ref = ref["knee_angle_deg"][third].max()
+    peak = out["knee_angle_deg"][third].max()
+    assert peak > 0.9 * peak_ref  # it swings (held all stride it had peaked at stance level)
+    held = int(np.count_nonzero(out["flags"][third] & STANCE_HELD))
+    assert held <= (cfg.timing.stance_share_max - 0.6) * STRIDE + 2
+    # the stride taught nothing: the next stride is the reference's, frame for frame
+    np.testing.assert_array_equal(out["knee_angle_deg"][3 * STRIDE:],
+                                  ref["knee_angle_deg"][3 * STRIDE:])

@@ -1034,29 +1034,32 @@ def test_sign_flip_test_is_the_exact_paired_permutation_test() -> None:
         assert sign_flip_p(v) == pytest.approx(ref, rel=1e-12)
 
 
-def test_sign_flip_beyond_enumeration_counts_the_patterns() -> None:
-    """Beyond 24 differences the patterns are counted by subset sums of the rounded
-    magnitudes: on integer differences (no rounding) that count is exact, the same as the
-    enumeration where both apply, and agrees with a large random sample of sign patterns."""
+def test_sign_flip_beyond_enumeration_counts_every_pattern() -> None:
+    """Beyond 24 differences the patterns are counted by meeting in the middle: the same
+    p-values as the enumeration where both apply (ties and tiny differences included), hand-
+    countable cases beyond 24, and a large random sample of sign patterns."""
     from kneectl.evaluation import tg as T
 
-    # integers up to |16|: the grid (max |d| / 2**16 = 1/4096) holds them exactly, ties
-    # included, so counted == enumerated
     rng = np.random.default_rng(11)
     for n in (6, 15, 22):
-        v = rng.integers(-8, 12, n).astype(float)
-        v[0] = 16.0
-        assert T._sign_flip_p_counted(v) == T.sign_flip_p(v)
-    # hand-countable beyond 24: 30 equal differences, only the all-same patterns as extreme
+        for v in (rng.normal(0.3, 1.0, n), rng.integers(-3, 4, n).astype(float),
+                  np.round(rng.normal(0.2, 1.0, n), 2)):
+            assert T._sign_flip_p_split(v) == pytest.approx(T.sign_flip_p(v), abs=1e-15)
+    # a zero difference changes no pattern's |sum|: p is the same on either side of 24
+    v = np.array([2.0, 2, 2, -1, 3, -3, -3, -1] * 3)
+    assert T.sign_flip_p(np.append(v, 0.0)) == pytest.approx(T.sign_flip_p(v), abs=1e-15)
+    # hand-countable beyond 24: equal differences, only the all-same patterns as extreme;
+    # one large and many tiny ones of the same sign, too
     assert T.sign_flip_p(np.full(30, -0.4)) == 2.0 / 2.0**30
+    assert T.sign_flip_p(np.r_[1.0, np.full(29, 5e-6)]) == 2.0 / 2.0**30
     assert T.sign_flip_p(np.zeros(40)) == 1.0
     v = rng.normal(0.35, 1.0, 40)
     p = T.sign_flip_p(v)
     signs = rng.choice([-1.0, 1.0], size=(400_000, v.size))
     mc = float(np.mean(np.abs(signs @ v) >= abs(v.sum())))
     assert abs(p - mc) < 4.0 * np.sqrt(p * (1 - p) / signs.shape[0]) + 1e-4
-    with pytest.raises(ValueError, match="at most 50"):
-        T.sign_flip_p(np.ones(51))
+    with pytest.raises(ValueError, match="at most 44"):
+        T.sign_flip_p(np.ones(45))
 
 
 def test_per_subject_differences_average_each_subjects_curves() -> None:

@@ -103,7 +103,8 @@ class TrialEvents:
 
 def trial_events(tr: C3DTrial, side: str) -> TrialEvents:
     """The TG's event inputs for ``side`` of ``tr``: strikes from the trial's source (EVENT
-    group or plates), toe-offs from the EVENT group's foot-offs or the plate contacts' ends,
+    group or plates; a plate contact under way at the first frame is no strike), toe-offs from
+    the EVENT group's foot-offs or the plate contacts' ends,
     cadence by :class:`kneectl.recognition.gait_events.CadenceEstimator` over both feet's
     strikes in time order."""
     from kneectl.recognition.gait_events import CadenceEstimator
@@ -119,13 +120,21 @@ def trial_events(tr: C3DTrial, side: str) -> TrialEvents:
     else:
         offs = {f: np.asarray(tr.plate_contacts.get(f, np.empty((0, 2)))[:, 1])
                 for f in ("left", "right")}
+    def strike_frames(foot: str) -> list[int]:
+        ks = frames(tr.strikes.get(foot, np.empty(0)))
+        if tr.strike_source != "EVENT group":
+            # a plate contact under way when the recording begins is a foot already standing
+            # there, not a strike
+            ks = [k for k in ks if k > 0]
+        return ks
+
     hs = np.zeros(n, dtype=bool)
-    hs[frames(tr.strikes[side])] = True
+    hs[strike_frames(side)] = True
     to = np.zeros(n, dtype=bool)
     to[frames(offs[side])] = True
     est = CadenceEstimator(tr.rate_hz)
-    ev = sorted([(k, 0) for k in frames(tr.strikes.get("left", np.empty(0)))]
-                + [(k, 1) for k in frames(tr.strikes.get("right", np.empty(0)))])
+    ev = sorted([(k, 0) for k in strike_frames("left")]
+                + [(k, 1) for k in strike_frames("right")])
     cad = np.full(n, np.nan)
     for k, foot in ev:
         cad[k:] = est.heel_strike(k, foot)

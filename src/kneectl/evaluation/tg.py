@@ -691,12 +691,9 @@ def landmark_summary(folds: list[Fold]) -> dict[str, dict[str, dict[str, float]]
 
 
 SIGN_FLIP_ENUMERATE_MAX = 24
-"""Up to this many differences :func:`sign_flip_p` enumerates the sign patterns; beyond, it
-counts them by subset sums over the quantized magnitudes (:data:`SIGN_FLIP_LEVELS`)."""
-SIGN_FLIP_LEVELS = 1 << 16
-"""Beyond :data:`SIGN_FLIP_ENUMERATE_MAX` differences, each |difference| is rounded to a
-multiple of max |difference| / this many levels before the patterns are counted."""
-SIGN_FLIP_MAX = 50  # the pattern counts stay exact integers in float64 up to 2**53
+"""Up to this many differences :func:`sign_flip_p` enumerates the sign patterns one by one;
+beyond, it meets in the middle (:func:`_sign_flip_p_split`)."""
+SIGN_FLIP_MAX = 44  # two halves of at most 2**22 signed sums each (~34 MB apiece)
 
 
 def sign_flip_p(d: np.ndarray) -> float:
@@ -709,12 +706,12 @@ def sign_flip_p(d: np.ndarray) -> float:
     ``2 / 2**n`` (n = 4: 0.125, so no four-curve comparison can reach 0.05).
 
     Up to :data:`SIGN_FLIP_ENUMERATE_MAX` differences the patterns are enumerated. Beyond,
-    the magnitudes are rounded to integers ``q_i`` on a grid of max |d| /
-    :data:`SIGN_FLIP_LEVELS` and the patterns counted exactly by their subset sums: a
-    pattern whose positive terms sum to ``A`` has signed sum ``2 A - S`` (``S = sum q_i``),
-    and the number of subsets with each ``A`` is a 0/1-knapsack count (Good 2005,
-    *Permutation, Parametric and Bootstrap Tests of Hypotheses*, 3rd ed., sec. 3.6). The
-    p-value is then exact for the rounded differences (no random draws).
+    every pattern is still counted, by meeting in the middle: the ``2**h`` signed sums of the
+    first half and the ``2**(n-h)`` of the second (sorted), and per first-half sum ``a`` the
+    second-half sums ``b`` with ``|a + b|`` at least the observed (two binary searches), so
+    that the test stays exact, ties included, at ``O(2**(n/2) n)`` (Horowitz & Sahni 1974's
+    split for subset sums; Good 2005, *Permutation, Parametric and Bootstrap Tests of
+    Hypotheses*, 3rd ed., sec. 3.6, for the test).
 
     Examples
     --------
@@ -730,7 +727,7 @@ def sign_flip_p(d: np.ndarray) -> float:
         raise ValueError(f"sign_flip_p: {n} differences (exact test for at most "
                          f"{SIGN_FLIP_MAX})")
     if n > SIGN_FLIP_ENUMERATE_MAX:
-        return _sign_flip_p_counted(v)
+        return _sign_flip_p_split(v)
     obs = abs(float(v.sum())) * (1 - 1e-12)
     bits = np.arange(n, dtype=np.int64)
     hits = 0
@@ -742,26 +739,26 @@ def sign_flip_p(d: np.ndarray) -> float:
     return hits / float(1 << n)
 
 
-def _sign_flip_p_counted(v: np.ndarray) -> float:
-    """:func:`sign_flip_p` by subset-sum counts over the quantized magnitudes."""
-    scale = float(np.max(np.abs(v)))
-    if scale == 0.0:
-        return 1.0
-    q = np.rint(np.abs(v) / scale * SIGN_FLIP_LEVELS).astype(np.int64)
-    obs = abs(int(np.sum(np.sign(v).astype(np.int64) * q)))
-    total = int(q.sum())
-    counts = np.zeros(total + 1, dtype=np.float64)  # counts[A]: subsets whose q sum to A
-    counts[0] = 1.0
-    top = 0
-    for qi in q:
-        if qi:
-            counts[qi:top + qi + 1] += counts[:top + 1].copy()
-        else:
-            counts[:top + 1] *= 2.0
-        top += int(qi)
-    a = np.arange(total + 1, dtype=np.int64)
-    hits = float(counts[np.abs(2 * a - total) >= obs].sum())
-    return hits / float(2.0 ** v.size)
+def _signed_sums(v: np.ndarray) -> np.ndarray:
+    """Every ``sum(s_i v_i)`` over the ``2**len(v)`` sign patterns."""
+    out = np.zeros(1)
+    for x in v:
+        out = np.concatenate((out + x, out - x))
+    return out
+
+
+def _sign_flip_p_split(v: np.ndarray) -> float:
+    """:func:`sign_flip_p` by meeting in the middle (every pattern counted)."""
+    obs = abs(float(v.sum())) * (1 - 1e-12)
+    if obs == 0.0:
+        return 1.0  # every pattern's |sum| is at least 0
+    h = v.size // 2
+    first = _signed_sums(v[:h])
+    second = np.sort(_signed_sums(v[h:]))
+    # a + b >= obs, or a + b <= -obs (disjoint: obs > 0)
+    hi = second.size - np.searchsorted(second, obs - first, side="left")
+    lo = np.searchsorted(second, -obs - first, side="right")
+    return float(int(hi.sum()) + int(lo.sum())) / float(2 ** v.size)
 
 
 def per_subject_differences(folds: list[Fold], method: str, baseline: str,

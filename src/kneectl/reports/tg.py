@@ -18,7 +18,6 @@ from kneectl.evaluation.tg import (
     POOL_TABLE,
     SHIPPED_SOURCES,
     SIGN_FLIP_ENUMERATE_MAX,
-    SIGN_FLIP_LEVELS,
     STANCE_WINDOW,
     SWING_PEAK_FLOOR_DEG,
     SWING_TIMING_BAR_MS,
@@ -146,11 +145,11 @@ def _user_timing_lines(res: TGResults) -> list[str]:
                      f"{sc.worst_subject} ({sc.worst_subject_rmse_deg:.2f}) |")
     lines += ["", "Paired (the method minus the other; negative: the method is better; exact "
               "sign-flip test as above, beyond "
-              f"{SIGN_FLIP_ENUMERATE_MAX} curves by subset-sum counts over the differences "
-              f"rounded to 1/{SIGN_FLIP_LEVELS} of the largest). 'per subject': the same test on "
+              f"{SIGN_FLIP_ENUMERATE_MAX} curves every pattern counted by meeting in the "
+              "middle). 'per subject': the same test on "
               "each held-out subject's mean difference over its curves, the unit the folds "
-              "leave out (a subject's curves are not independent; with 7 subjects the smallest "
-              "possible p is 2 / 2^7 = 0.016):", "",
+              "leave out (a subject's curves are not independent; with m subjects the smallest "
+              "possible p is 2 / 2^m: 0.016 for 7, 0.031 for 6):", "",
               "| method | against | quantity | curves | mean difference | method better on | p "
               "| verdict | per subject: better on, p |", "|---|---|---|---|---|---|---|---|---|"]
     methods = [m for m in (USER_TIMED, USER_FLOOR) if any(sc.method == m for sc in scores)]

@@ -92,8 +92,9 @@ PRM measures, as gait curves are registered between their landmarks (Helwig et a
   only measurements within ``stance_share_range`` are believed (a lost event makes a stride of
   two steps); the swing is given at least ``1 - stance_share_range[1]`` of the stride.
 
-The state is three numbers (the share, this stride's toe-off frame and the fraction the swing
-started from); each frame costs O(1).
+The state is four numbers (the share, this stride's toe-off frame, whether that toe-off was
+assumed - none seen by the largest believed share - and the fraction the swing started from);
+each frame costs O(1).
 
 **Swing-peak floor** (``[timing] swing_peak_min_deg``, either timing mode; 55 deg in the
 packaged ``tg.toml`` since issue 24, None, i.e. off, in :class:`TimingConfig`):
@@ -225,7 +226,7 @@ class TrajectoryGenerator:
                  "thigh_window_frames", "_off_frames", "_first_swing", "_default_cadence",
                  "first_step_off_load", "_unloaded_frames", "user_split", "share_range",
                  "share_step", "_share", "_off_at", "_f_off", "floor_deg", "floor_min_cadence",
-                 "gain_step", "_floor_curve", "_gain", "_floor_ref", "_clocked")
+                 "gain_step", "_floor_curve", "_gain", "_floor_ref", "_off_assumed")
 
     @classmethod
     def from_config(cls, table: CompiledTable, sampling_rate_hz: float,
@@ -350,7 +351,7 @@ class TrajectoryGenerator:
         self._share = math.nan  # user_split: learned stance share of a stride (NaN: none yet)
         self._off_at = -1  # user_split: this stride's toe-off frame (-1: still in stance)
         self._f_off = 0.0  # user_split: the cycle fraction the swing started from
-        self._clocked = False  # user_split without contacts: this stride's clock has a rate
+        self._off_assumed = False  # user_split: this stride's toe-off was missed and assumed
         self._gain = 1.0  # swing floor: the swing's scale above the toe-off angle (1: table's)
         self._floor_ref = 0.0  # swing floor: the toe-off angle (deg) it scales from
 
@@ -403,7 +404,7 @@ class TrajectoryGenerator:
     def _learn_share(self) -> None:
         """At an accepted heel strike (before the count restarts): this stride's stance share,
         believed within ``share_range``, moves the learned one by at most ``share_step``."""
-        if self._off_at <= 0 or self._since < 0 or self._first_swing:
+        if self._off_at <= 0 or self._since < 0 or self._first_swing or self._off_assumed:
             return  # no toe-off measured in a whole stride (or a first step from standing)
         share = self._off_at / (self._since + 1)  # the stride: frames from strike to strike
         if not self.share_range[0] <= share <= self.share_range[1]:
@@ -540,7 +541,7 @@ class TrajectoryGenerator:
             if self.user_split:
                 self._learn_share()
                 self._off_at = -1
-                self._clocked = False
+                self._off_assumed = False
             if cad == cad:
                 self._cadence_ref = cad
             if self.floor_deg is not None:
@@ -559,6 +560,7 @@ class TrajectoryGenerator:
             frac = 0.0
             flags |= NO_GAIT_EVENT
         else:
+            assumed = False  # the stride on the default cadence's clock (no cadence yet)
             if cad == cad and cad > 0:
                 stride_frames = 120.0 * self.fs / cad
             elif self._first_swing:
@@ -566,26 +568,28 @@ class TrajectoryGenerator:
                 flags |= SWING_FROM_STANDING
             elif contact is None:
                 # no contacts (a gait-lab trial, a replay): a strike before any cadence - a
-                # trial's first stride, begun mid-walk - runs on the default cadence's clock
-                # instead of standing at phase 0 for the whole stride (with contacts the
-                # gate's rules decide a first step, and the knee waits straight)
+                # trial's first stride, begun mid-walk - runs its stance on the default
+                # cadence's clock instead of standing at phase 0 for the whole stride; the
+                # swing waits for a measured cadence (a lone strike - a foot set down on a
+                # plate, a stop - plays one stance and stands at terminal stance). With
+                # contacts the gate's rules decide a first step, and the knee waits straight
                 stride_frames = 120.0 * self.fs / self._default_cadence
+                assumed = True
             else:
                 stride_frames = math.inf
             user = self.user_split and stride_frames < math.inf
             rate = self._user_rate(stride_frames) if user else 1.0 / stride_frames
             if contact is None and not user:
                 frac = self._since / stride_frames
+                if assumed and frac > self.terminal - 1e-9:
+                    frac = self.terminal - 1e-9
+                    flags |= STANCE_HELD
             elif contact is None:
                 # user_split without contacts: the PRM's toe-off event ends the stance
-                if self._clocked:
-                    frac = self._frac + (rate if self._since > 0 else 0.0)
-                else:
-                    # the stride's first frame with a cadence (at its strike, or later when
-                    # the strike came before any cadence - a trial's first stride): the time
-                    # since the strike counts at this rate, as the table's clock counts it
-                    frac = self._since * rate
-                    self._clocked = True
+                frac = self._frac + (rate if self._since > 0 else 0.0)
+                if assumed and frac > self.terminal - 1e-9:
+                    frac = self.terminal - 1e-9
+                    flags |= STANCE_HELD
                 if self._off_at < 0 and toe_off_prosthetic and self._since > 0:
                     self._off_at = self._since
                     # the swing starts at the table's toe-off, or where the clock already is
@@ -594,9 +598,18 @@ class TrajectoryGenerator:
                     self._f_off = frac
                 elif self._off_at < 0 and self._share == self._share \
                         and frac > self.stance - 1e-9:
-                    # a measured user's stance lasts until the toe-off: wait before the swing
-                    frac = self.stance - 1e-9
-                    flags |= STANCE_HELD
+                    if self._since < self.share_range[1] * stride_frames:
+                        # a measured user's stance lasts until the toe-off: wait before the
+                        # swing
+                        frac = self.stance - 1e-9
+                        flags |= STANCE_HELD
+                    else:
+                        # no toe-off by the largest believed stance share: the event was lost
+                        # (a trial's missing Foot Off, a PRM's missed toe-off). The swing starts
+                        # here rather than never, and this stride teaches no share
+                        self._off_at = self._since
+                        self._f_off = frac
+                        self._off_assumed = True
                 self._frac = frac
             else:
                 # contact gate: the clock moves the fraction, the feet decide the sub-phase
