@@ -270,9 +270,7 @@ def render(res: dict[str, Any]) -> str:
             "of the PRM's Equation 5 (no turning-specific speed or curve). So during a turn "
             "the knee follows the level-walking curve, phase by phase, "
             + ("exactly as it would with the curve rules off" if change == 0.0 else
-               f"within {change:g} deg of what it would with the curve rules off (the "
-               "packaged swing-peak floor, `tg.toml` `swing_peak_min_deg`, scales the swing "
-               "in CTW only)")
+               f"within {change:g} deg of what it would with the curve rules off")
             + ". The file's knee angle is Plug-in-Gait `RKneeAngles` (no "
             "offset learned: the RMS includes the child's own knee zero).", "",
             "| trial | portions in the turn | ECW frames on the CTW table | TG knee change, "

@@ -98,7 +98,7 @@ each frame costs O(1).
 
 **Swing-peak floor** (``[timing] swing_peak_min_deg``, either timing mode; 55 deg in the
 packaged ``tg.toml`` since issue 24, None, i.e. off, in :class:`TimingConfig`):
-in level walking at cadences from ``swing_floor_min_cadence_steps_per_min`` on, where the
+in level walking (CTW, and ECW: a curve on the level-walking curve) at cadences from ``swing_floor_min_cadence_steps_per_min`` on, where the
 table's swing peak at the cadence is below the floor (the shipped table's is 49-55 deg below
 110 steps/min; the toe needs about 55 to clear), the swing's flexion above the table's toe-off
 angle is scaled by a factor that reaches the floor - continuous at toe-off and once the knee has
@@ -685,9 +685,11 @@ class TrajectoryGenerator:
             portion = Portion.BTW
         a, m, f = self.table.evaluate(portion, phase, tau, cad, p, self.mode)
         g = self._gain
-        if g != 1.0 and frac >= self.stance and portion == Portion.CTW and a > self._floor_ref:
+        if (g != 1.0 and frac >= self.stance and a > self._floor_ref
+                and (portion == Portion.CTW or portion == Portion.ECW)):
             # swing floor: the flexion above the toe-off angle scaled (continuous at toe-off
-            # and once the knee is back below that angle for the landing)
+            # and once the knee is back below that angle for the landing); in level walking,
+            # straight or in a curve (ECW plays the level-walking curve: the same knee)
             a = self._floor_ref + g * (a - self._floor_ref)
         return TGOutput(a, m, phase, frac, flags | f, cad)
 
