@@ -98,11 +98,12 @@ each frame costs O(1).
 
 **Swing-peak floor** (``[timing] swing_peak_min_deg``, either timing mode; 55 deg in the
 packaged ``tg.toml`` since issue 24, None, i.e. off, in :class:`TimingConfig`):
-in level walking (CTW, and ECW: a curve on the level-walking curve) at cadences from ``swing_floor_min_cadence_steps_per_min`` on, where the
-table's swing peak at the cadence is below the floor (the shipped table's is 49-55 deg below
-110 steps/min; the toe needs about 55 to clear), the swing's flexion above the table's toe-off
-angle is scaled by a factor that reaches the floor - continuous at toe-off and once the knee has
-extended below that angle again. The factor moves by at most
+in level walking (CTW, and ECW: a curve on the level-walking curve) at cadences from
+``swing_floor_min_cadence_steps_per_min`` on, where the table's swing peak at the cadence
+is below the floor (the shipped table's is 49-55 deg below 110 steps/min; the toe needs about
+55 to clear), the swing's flexion above the table's toe-off angle is scaled by a factor that
+reaches the floor - continuous at toe-off and once the knee has extended below that angle
+again. The factor moves by at most
 ``max_swing_gain_change_per_stride`` per accepted heel strike (a change the user feels over
 several strides, not within one). The table's peak and toe-off angle per speed bin are found
 once, at construction; per frame it is a multiply.
