@@ -250,3 +250,23 @@ def test_one_absurd_sample_does_not_blind_the_recognition(tmp_path: Path) -> Non
     s = summary(run)
     assert s["implausible_samples"]["held"] == 1
     assert any("implausible" in w for w in s["warnings"])
+
+
+def test_batch_faces_on_no_frames_return_empty_results() -> None:
+    """Zero frames are a (degenerate) recording, not an IndexError: the pre-processor and the
+    batch PRM return arrays of length 0 with the shapes of a longer run."""
+    from kneectl.sensing.calibration import Calibration
+    from kneectl.sensing.preprocess import preprocess_batch
+
+    cfg = load_prm_config()
+    for compiled in (True, False):
+        feats = preprocess_batch(cfg.preprocess, 100.0, np.zeros((0, 4)), compiled=compiled)
+        assert feats.f.shape == feats.d3.shape == feats.codes.shape == (0, 4)
+    cal = Calibration(zero=(0.0,) * 4, weight=1.0, method="walking_mean", span_s=(0.0, 1.0),
+                      rejected_frames=0)
+    res, _ = recognize_batch(cfg, cal, 100.0, np.zeros((0, 4)))
+    one, _ = recognize_batch(cfg, cal, 100.0, np.ones((1, 4)))
+    for name in ("portion", "heel_strike", "toe_off", "contact", "cadence_steps_per_min",
+                 "phase"):
+        a, b = np.asarray(getattr(res, name)), np.asarray(getattr(one, name))
+        assert a.shape == (0, *b.shape[1:]) and a.dtype == b.dtype, name

@@ -233,8 +233,11 @@ def filter_chain(rc: FilterCoefficients, dc: FilterCoefficients, fs: float, xt: 
     ``compiled``: the numba kernel (:mod:`kneectl.sensing._fastpath`) when numba is installed,
     else (or False) :func:`~kneectl.sensing.filters.filter_batch` per round; the same bits.
     """
+    if xt.shape[1] == 0:  # no samples: no features (and no first sample to start from)
+        return (np.empty_like(xt, dtype=np.float64), np.empty_like(xt, dtype=np.float64),
+                np.empty_like(xt, dtype=np.float64), np.empty_like(xt, dtype=np.float64))
     kernel = chain_kernel() if compiled else None
-    if kernel is not None and xt.shape[1] > 0:
+    if kernel is not None:
         out = [np.empty_like(xt) for _ in range(4)]
         kernel(xt, rc.b[1], rc.b[2], rc.a[1], rc.a[2], dc.b[1], dc.b[2], dc.a[1], dc.a[2],
                float(fs), *out)

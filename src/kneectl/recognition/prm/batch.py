@@ -174,7 +174,7 @@ def recognize_batch(config: PRMConfig, calibration: Calibration, sampling_rate_h
         if available[2 * side + 1]:
             fe = detect_contacts(gp, plan.fs, loads[side])
             foot_rises.append(fe.rises)
-            strikes = _accepted_strikes(he.rises, fe.falls, not bool(fe.contact[0]),
+            strikes = _accepted_strikes(he.rises, fe.falls, not (n and bool(fe.contact[0])),
                                         np.maximum(loads[side], 0.0) <= share_cap)
         else:
             fe = he
