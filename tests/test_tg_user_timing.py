@@ -370,3 +370,21 @@ def test_a_missing_toe_off_releases_the_stance_at_the_largest_share(table: Compi
     # the stride taught nothing: the next stride is the reference's, frame for frame
     np.testing.assert_array_equal(out["knee_angle_deg"][3 * STRIDE:],
                                   ref["knee_angle_deg"][3 * STRIDE:])
+
+
+def test_a_toe_off_before_any_cadence_starts_no_swing(table: CompiledTable) -> None:
+    """No contacts: a toe-off event while the stride still runs on the assumed cadence (an
+    event lost from the other foot) starts no swing - the fraction never jumps to the table's
+    toe-off and back - and the clock goes on once a cadence is measured."""
+    n = 300
+    hs = np.zeros(n, dtype=bool)
+    hs[10] = True
+    to = np.zeros(n, dtype=bool)
+    to[40] = True
+    cad = np.full(n, np.nan)
+    cad[120:] = CADENCE
+    por = np.full(n, int(Portion.CTW))
+    out = generate_batch(table, FS_HZ, por, hs, cad, config=user_split(), toe_off_prosthetic=to)
+    frac = out["cycle_fraction"][10:]
+    assert np.diff(frac).min() >= -1e-12  # forward only
+    assert frac[120 - 10] > frac[119 - 10]  # the measured cadence moves it on

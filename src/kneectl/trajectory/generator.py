@@ -591,7 +591,9 @@ class TrajectoryGenerator:
                 if assumed and frac > self.terminal - 1e-9:
                     frac = self.terminal - 1e-9
                     flags |= STANCE_HELD
-                if self._off_at < 0 and toe_off_prosthetic and self._since > 0:
+                if self._off_at < 0 and toe_off_prosthetic and self._since > 0 and not assumed:
+                    # (on the assumed cadence a toe-off starts no swing: the swing waits for a
+                    # measured cadence, and the fraction stays at terminal stance)
                     self._off_at = self._since
                     # the swing starts at the table's toe-off, or where the clock already is
                     # (forward only: a knee does not go back into stance)
