@@ -406,34 +406,34 @@ class TableChoice:
     per_curve: dict[str, list[float]] = field(default_factory=dict)
 
 
-def table_choice(pool: list[TrainingCycle], recipe: Recipe) -> list[TableChoice]:
+def table_choice(pool: list[TrainingCycle], recipe: Recipe, folds: list[Fold],
+                 ) -> list[TableChoice]:
     """Per gait-lab subject outside BMClab: the shipped recipe's table from BMClab's cycles only
-    (the sources ``make table`` ships) against the same recipe from every other subject's
-    cycles (BMClab, gait-pig.c3d and the other biomechZoo children: the table a leave-one-
-    subject-out fold builds), both streamed over the held-out knee's strides with the shipped
-    timing, beside the mean of every other subject's curves (the LOSO baseline)."""
+    (the sources ``make table`` ships), streamed over the held-out knee's strides with the
+    shipped timing, against the same recipe from every other subject's cycles (BMClab,
+    gait-pig.c3d and the other biomechZoo children) and the mean of every other subject's
+    curves - both as the leave-one-subject-out ``folds`` scored them (:data:`USER_FLOOR`,
+    ``mean curve``: the same table, timing and strides)."""
+    scored = {f.label: f for f in folds if f.protocol == GAITLAB}
+    # the BMClab table: the same for every held-out subject (none of them is BMClab's)
+    bmc = [c for c in pool if c.label.startswith("bmclab:")]
+    tab = CompiledTable(recipe_table(bmc, recipe))
+    cfg = user_timing_config(bmc)
+    cfg = cfg.model_copy(update={"timing": cfg.timing.model_copy(
+        update={"swing_peak_min_deg": SWING_PEAK_FLOOR_DEG})})
     out = []
     for subj in dict.fromkeys(subject_of(c.label) for c in pool):
         if subj.startswith("bmclab:"):
             continue
         held = [c for c in pool if subject_of(c.label) == subj]
-        others = [c for c in pool if subject_of(c.label) != subj]
-        per: dict[str, list[float]] = {k: [] for k in TABLE_CHOICES}
-        for name, train in ((SHIPPED_SOURCES, [c for c in others
-                                               if c.label.startswith("bmclab:")]),
-                            (POOL_TABLE, others)):
-            tab = CompiledTable(recipe_table(train, recipe))
-            cfg = user_timing_config(train)
-            cfg = cfg.model_copy(update={"timing": cfg.timing.model_copy(
-                update={"swing_peak_min_deg": SWING_PEAK_FLOOR_DEG})})
-            for knee in dict.fromkeys(_knee_of(h.label) for h in held):
-                strides = [h for h in held if _knee_of(h.label) == knee]  # in time order
-                for h, a in zip(strides, stream_user_timed(tab, strides, cfg), strict=True):
-                    per[name].append(_rmse(a, h.knee_angle_deg))
+        bmc_rmse: dict[str, float] = {}
         for knee in dict.fromkeys(_knee_of(h.label) for h in held):
-            for h in (h for h in held if _knee_of(h.label) == knee):
-                mean_a = np.mean([_at(c, h.cycle) for c in others], axis=0)
-                per["mean curve"].append(_rmse(mean_a, h.knee_angle_deg))
+            strides = [h for h in held if _knee_of(h.label) == knee]  # in time order
+            for h, a in zip(strides, stream_user_timed(tab, strides, cfg), strict=True):
+                bmc_rmse[h.label] = _rmse(a, h.knee_angle_deg)
+        per = {SHIPPED_SOURCES: [bmc_rmse[h.label] for h in held],
+               POOL_TABLE: [scored[h.label].angle[USER_FLOOR] for h in held],
+               "mean curve": [scored[h.label].angle["mean curve"] for h in held]}
         out.append(TableChoice(subj, len(held), {k: float(np.mean(v)) for k, v in per.items()},
                                per))
     return out
@@ -925,7 +925,7 @@ def tg_results(data_dir: Path, shipped_path: Path | None = None) -> TGResults:
                     _modelled_checks(data_dir, bovi, sz, recipe_s, recipe_b),
                     inverse_dynamics_check(data_dir), shipped.created_by,
                     standing_vs_late_stance(data_dir), speed_fits=choices,
-                    table_choice=table_choice(pool, recipe_s),
+                    table_choice=table_choice(pool, recipe_s, folds),
                     trajectory_trials=trajectory_trials(data_dir, shipped))
     summ = protocol_summary(folds)
     for key, per in summ.items():
