@@ -32,10 +32,12 @@ def test_machine_floor_benchmarks_measure_what_they_say(
     mod = bench_module("bench_runtime")
     # another thread holding the GIL for 2 ms every 20 ms stalls the probing loop
     stop = threading.Event()
+    bursts: list[float] = []  # when the hog's bursts began (s, perf_counter)
 
     def hog() -> None:
         while not stop.is_set():
             t0 = time.perf_counter()
+            bursts.append(t0)
             while time.perf_counter() - t0 < 0.002:
                 pass
             time.sleep(0.018)
@@ -43,11 +45,17 @@ def test_machine_floor_benchmarks_measure_what_they_say(
     th = threading.Thread(target=hog, daemon=True)
     th.start()
     try:
+        t_start = time.perf_counter()
         st = mod.machine_stalls(0.3)
+        t_end = time.perf_counter()
     finally:
         stop.set()
         th.join()
-    assert st["machine_stalls_per_s"] >= 10.0
+    # on a loaded machine the hog itself runs less often than every 20 ms: the probe must see
+    # the bursts that happened (two may merge into one stall), not a rate the hog never made
+    shown = sum(1 for b in bursts if t_start <= b <= t_end - 0.002)
+    assert shown >= 3
+    assert st["machine_stalls_per_s"] * (t_end - t_start) >= 0.5 * shown
     assert st["machine_stall_us_p99"] >= st["machine_stall_us_p50"] > mod.STALL_US
     assert 0.0 < st["machine_stolen_share"] < 1.0
     cw = mod.constant_work(20.0, n=300)
