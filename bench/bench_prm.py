@@ -2,7 +2,7 @@
 
 Run on a gaitpdb recording (../shared/data when present, else the bundled 40 s sample).
 Figures: streaming p50/p99 in microseconds per frame (target p50 <= 10 us) and batch frames/s
-(target >= 2 M frames/s), on this machine.
+(issue 22: target >= 5 M frames/s), on this machine.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def main() -> int:
     med = statistics.median(times)
     print(f"  batch: {rec.n_frames / med / 1e6:.2f} M frames/s median "
           f"({rec.n_frames / best / 1e6:.2f} best; {1e3 * med:.1f} ms per recording; "
-          "target >= 2 M frames/s)")
+          "target >= 5 M frames/s)")
 
     # why the batch face keeps two fast paths: each against the kernel it is tied to
     x = cal.normalize(lp.raw)

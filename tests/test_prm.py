@@ -270,3 +270,56 @@ def test_batch_faces_on_no_frames_return_empty_results() -> None:
                  "phase"):
         a, b = np.asarray(getattr(res, name)), np.asarray(getattr(one, name))
         assert a.shape == (0, *b.shape[1:]) and a.dtype == b.dtype, name
+
+
+def test_portion_machine_batch_paths_are_its_step() -> None:
+    """The portion machine's compiled batch form (numba) and its transition-jumping form give
+    :meth:`step`'s portions, on the event masks of a real walk with every rule on (curve and
+    experimental, aux channels synthetic) and on random masks over the same rules."""
+    from kneectl.recognition.portion import PortionStateMachine
+    from kneectl.recognition.prm.plan import Plan
+
+    cfg, rec, lp, cal = _prepare(sample_path())
+    t = rec.t
+    aux = {"gyro_shank_sound": 3.0 * np.sin(2 * np.pi * 0.8 * t),
+           "gyro_thigh_prosthetic": 1.5 * np.sin(2 * np.pi * 0.8 * t + 1.0),
+           "knee_angle": 0.6 + 0.6 * np.sin(2 * np.pi * 0.8 * t + 2.0),
+           "gyro_yaw_pelvis": 0.8 * np.sin(2 * np.pi * 0.05 * t)}
+    cfg = cfg.model_copy(update={"enable_experimental": True, "enable_curve": True})
+    batch, _ = recognize_batch(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, aux)
+    plan = Plan(cfg, cal, rec.sampling_rate_hz, lp.available, frozenset(aux), None, None)
+    assert len(plan.rules) > 10
+    rng = np.random.default_rng(7)
+    # random masks: each rule's events together with a chance of 0.3 per frame
+    rule_of = rng.integers(0, len(plan.rules), 20000)
+    rand = np.array([plan.rules[i].pos for i in rule_of], dtype=np.int64)
+    rand[rng.random(20000) < 0.5] = 0
+    visited = set()
+    for masks in (batch.event_masks, rand):
+        sm = PortionStateMachine(plan.rules, plan.initial_portion)
+        ref = np.array([sm.step(int(m)) for m in masks], dtype=np.int8)
+        visited |= set(ref.tolist())
+        for compiled in (True, False):
+            got = PortionStateMachine(plan.rules, plan.initial_portion).run(masks, compiled)
+            assert got.dtype == np.int8 and np.array_equal(got, ref), compiled
+    assert len(visited) >= 6  # the random masks walk through many portions
+
+
+def test_held_values_compiled_and_numpy_agree() -> None:
+    """The batch PRM's held values (a value decided at an event frame, held until the next):
+    the compiled copy loop equals the NumPy running-maximum form, with repeated frames (the
+    last counts), events at the first and the last frame, and none."""
+    from kneectl.recognition.prm.batch import _held
+
+    rng = np.random.default_rng(3)
+    n = 500
+    cases = [np.sort(rng.choice(n, 40, replace=False)), np.array([0, 0, 7, 7, 7, n - 1]),
+             np.array([n - 1]), np.array([], dtype=np.int64), np.array([3, 3])]
+    for frames in cases:
+        frames = frames.astype(np.int64)
+        for values, fill in ((rng.normal(size=frames.size), np.nan),
+                             (rng.integers(0, 9, frames.size), 0),
+                             (rng.random(frames.size) > 0.5, False)):
+            a = _held(n, frames, values, fill, compiled=True)
+            b = _held(n, frames, values, fill, compiled=False)
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (frames, values)

@@ -7,6 +7,7 @@ any problem into a one-line :class:`~kneectl.errors.ConfigError` naming the file
 
 from __future__ import annotations
 
+import functools
 import json
 import tomllib
 from importlib import resources
@@ -29,6 +30,12 @@ class StrictModel(BaseModel):
 
 def package_data_path(name: str) -> Path:
     """Path of a file shipped in ``kneectl/data``."""
+    return _package_data_path(name)
+
+
+@functools.cache
+def _package_data_path(name: str) -> Path:
+    # importlib.resources costs ~20 us a call; the batch PRM asks for two files per recording
     return Path(str(resources.files("kneectl") / "data" / name))
 
 

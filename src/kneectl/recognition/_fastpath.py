@@ -117,3 +117,58 @@ def contact_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
         return nr, nf
 
     return kernel
+
+
+@lazy_kernel
+def portion_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
+    """The portion state machine (:meth:`~kneectl.recognition.portion.PortionStateMachine.
+    step`) over an array of event masks, compiled; None when numba is not installed.
+
+    The rules of each source portion ``p`` are rows ``first[p]:first[p + 1]`` of ``pos``,
+    ``neg``, ``min_frames`` and ``target``, in the order :meth:`step` tries them. Integer
+    logic only, so equal to the step by construction; ``tests/test_prm.py`` checks it.
+    """
+
+    @jit
+    def kernel(masks: np.ndarray, first: np.ndarray, pos: np.ndarray, neg: np.ndarray,
+               min_frames: np.ndarray, target: np.ndarray, initial: int,
+               out: np.ndarray) -> None:  # pragma: no cover
+        portion = initial
+        frames = 0
+        for k in range(masks.shape[0]):
+            m = masks[k]
+            frames += 1
+            for i in range(first[portion], first[portion + 1]):
+                if m & pos[i] == pos[i] and m & neg[i] == 0 and frames >= min_frames[i]:
+                    portion = target[i]
+                    frames = 0
+                    break
+            out[k] = portion
+
+    return kernel
+
+
+@lazy_kernel
+def hold_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
+    """``out[k] = values[i]`` for the last ``frames[i] <= k`` (of equal frames the last), ``out``
+    left as it is before the first (the caller's fill): the batch PRM's values decided at an
+    event and held until the next (``recognition/prm/batch.py`` ``_held``, whose NumPy form is
+    the reference). Copies only, so equal by construction."""
+
+    @jit
+    def kernel(frames: np.ndarray, values: np.ndarray,
+               out: np.ndarray) -> None:  # pragma: no cover
+        n = out.shape[0]
+        m = frames.shape[0]
+        i = 0
+        k = 0
+        while i < m and frames[i] < n:
+            while i + 1 < m and frames[i + 1] == frames[i]:
+                i += 1
+            end = frames[i + 1] if i + 1 < m and frames[i + 1] < n else n
+            v = values[i]
+            for k in range(frames[i], end):
+                out[k] = v
+            i += 1
+
+    return kernel

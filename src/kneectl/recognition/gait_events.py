@@ -292,9 +292,9 @@ def detect_contacts(params: ContactParams, sampling_rate_hz: float, s: FloatArra
 
 def contact_from_events(n: int, initial: bool, rises: np.ndarray, falls: np.ndarray) -> np.ndarray:
     """Per-frame contact state from rise/fall frames (state after each frame)."""
-    step = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(step, rises, 1)
-    np.add.at(step, falls, -1)
+    # +1 at each rise, -1 at each fall (bincount: the counts np.add.at makes, ~10x faster)
+    step = (np.bincount(np.asarray(rises, dtype=np.int64), minlength=n + 1)[:n + 1]
+            - np.bincount(np.asarray(falls, dtype=np.int64), minlength=n + 1)[:n + 1])
     return np.asarray((np.cumsum(step[:n]) + int(initial)) > 0, dtype=bool)
 
 

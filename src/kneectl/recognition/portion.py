@@ -21,6 +21,7 @@ from pydantic import Field, field_validator, model_validator
 
 from kneectl._config import StrictModel, load_model, package_data_path
 from kneectl.errors import ConfigError
+from kneectl.recognition._fastpath import portion_kernel
 
 
 class Portion(IntEnum):
@@ -266,7 +267,7 @@ class PortionStateMachine:
         Frames since the portion was entered.
     """
 
-    __slots__ = ("_by_source", "portion", "frames_in_portion", "_initial", "rules")
+    __slots__ = ("_by_source", "_arrays", "portion", "frames_in_portion", "_initial", "rules")
 
     def __init__(self, rules: list[CompiledRule], initial: Portion = Portion.STA) -> None:
         self.rules = rules
@@ -274,6 +275,13 @@ class PortionStateMachine:
         for r in rules:
             by[r.source].append((r.pos, r.neg, r.min_frames, r.target))
         self._by_source = [tuple(x) for x in by]
+        # the same rules as arrays, for the compiled batch form: source p's rules are rows
+        # first[p]:first[p + 1]
+        flat = [r for rs in by for r in rs]
+        first = np.zeros(len(by) + 1, dtype=np.int64)
+        first[1:] = np.cumsum([len(rs) for rs in by])
+        self._arrays = (first, *(np.asarray([r[c] for r in flat], dtype=np.int64)
+                                 for c in range(4)))
         self._initial = int(initial)
         self.reset()
 
@@ -290,22 +298,30 @@ class PortionStateMachine:
                 break
         return self.portion
 
-    def run(self, masks: np.ndarray) -> np.ndarray:
+    def run(self, masks: np.ndarray, compiled: bool = True) -> np.ndarray:
         """Batch form over an array of event masks; equal to repeated :meth:`step`.
 
-        Jumps from transition to transition with precomputed "next frame where rule r holds"
-        arrays, so the Python work is proportional to the number of transitions.
+        ``compiled`` (and numba installed): :meth:`step`'s loop compiled
+        (:func:`~kneectl.recognition._fastpath.portion_kernel`, about 3 ns per frame on
+        GaCo01_01). Otherwise it jumps from transition to transition with precomputed "next
+        frame where rule r holds" arrays, so the Python work is proportional to the number of
+        transitions.
 
         Notes
         -----
-        A fast path, kept because it is measurably needed: on GaCo01_01 :meth:`step` in a Python
-        loop costs ~125 ns per frame, this ~50 ns, and the whole batch PRM ~450-570 ns per frame
-        (loaded 2-core machine), so the loop would make the batch face ~15 % slower.
-        ``tests/test_prm.py`` ties it to :meth:`step` (the portions of both PRM faces agree bit
-        for bit).
+        Fast paths, kept because they are measurably needed: on GaCo01_01 :meth:`step` in a
+        Python loop costs ~125 ns per frame, the jumps ~50 ns (``bench/bench_prm.py``), against
+        a budget of 200 ns per frame for the whole batch PRM (5 M frames/s, issue 22).
+        ``tests/test_prm.py`` ties both to :meth:`step` (the portions of both PRM faces agree
+        bit for bit).
         """
         n = masks.shape[0]
         m = np.asarray(masks, dtype=np.int64)
+        kernel = portion_kernel() if compiled else None
+        if kernel is not None:
+            out = np.empty(n, dtype=np.int8)
+            kernel(np.ascontiguousarray(m), *self._arrays, self._initial, out)
+            return out
         idx = np.arange(n, dtype=np.int64)
         nxt: list[np.ndarray] = []
         for r in self.rules:

@@ -119,6 +119,25 @@ def _load_cached(path: str) -> SensorStateTables:
     return load_model(SensorStateTables, Path(path))
 
 
+# rules list id -> (the list, kept alive so that its id is not reused; its JSON): the packaged
+# tables are loaded once (_load_cached), and their lists are frozen models' fields (a list
+# changed in place after a machine was built on it would keep its first key: build tables
+# as new lists, as the loaders do)
+_KEYS: dict[int, tuple[list[StateRule], str]] = {}
+
+
+def _rules_key(rules: list[StateRule]) -> str:
+    """The rules as JSON (the compiled table's cache key), computed once per rules list."""
+    hit = _KEYS.get(id(rules))
+    if hit is not None and hit[0] is rules:
+        return hit[1]
+    key = json.dumps([r.model_dump(by_alias=True) for r in rules])
+    if len(_KEYS) >= 64:
+        _KEYS.clear()
+    _KEYS[id(rules)] = (rules, key)
+    return key
+
+
 @lru_cache(maxsize=64)
 def _compile(rules_json: str) -> tuple[tuple[int, ...], bool]:
     """Transition table ``next[state * 32 + code]`` and whether it is state independent (the
@@ -157,7 +176,7 @@ class SensorStateMachine:
     __slots__ = ("table", "state", "_initial", "state_independent")
 
     def __init__(self, rules: list[StateRule], initial: int = 7) -> None:
-        key = json.dumps([r.model_dump(by_alias=True) for r in rules])
+        key = _rules_key(rules)
         self.table: tuple[int, ...]
         self.table, self.state_independent = _compile(key)
         self._initial = initial

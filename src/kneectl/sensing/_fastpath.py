@@ -6,8 +6,9 @@ the raw filter (Equation 4, :func:`~kneectl.sensing.filters.eq4_step`), then thr
 the same order (numba compiles without fast-math, so the bits are the streaming step's;
 ``tests/test_prm.py`` compares the two faces on real recordings, ``tests/test_filters.py`` this
 kernel with the SciPy path). One pass over the frames with the four sensors' chains
-interleaved, instead of four ``lfilter`` passes and three differences over whole arrays
-(``bench/bench_prm.py`` prints both). Without numba
+interleaved, the binary formatting's codes formed in the same pass, instead of four ``lfilter``
+passes, three differences and the comparisons over whole arrays (``bench/bench_prm.py`` prints
+both). Without numba
 :func:`~kneectl.sensing.preprocess.preprocess_batch` filters with ``lfilter`` (or the kernel's
 loop in NumPy).
 """
@@ -24,20 +25,28 @@ from kneectl._compiled import lazy_kernel
 
 @lazy_kernel
 def chain_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
-    """The compiled kernel, or None when numba is not installed."""
+    """The compiled kernel, or None when numba is not installed.
+
+    ``x`` (n, 4) normalized pressures in; ``f``, ``d1``, ``d2``, ``d3`` (n, 4) the filtered
+    pressures and their derivatives, ``codes`` (n, 4) the binary formatting's event codes
+    (block 110: the FR/FRFST/FRSEC/FRTRD bits by ``zv``, STA_BIN by the sums of the first and
+    second derivatives against ``zs1`` and ``zs2``, as
+    :func:`~kneectl.sensing.preprocess.preprocess_batch` forms them) and ``sta`` (n,) out.
+    """
 
     @jit
     def kernel(x: np.ndarray, b1: float, b2: float, a1: float, a2: float, db1: float,
-               db2: float, da1: float, da2: float, fs: float, f: np.ndarray, d1: np.ndarray,
-               d2: np.ndarray, d3: np.ndarray) -> None:  # pragma: no cover
-        m, n = x.shape
+               db2: float, da1: float, da2: float, fs: float, zv: np.ndarray, zs1: float,
+               zs2: float, bits: np.ndarray, f: np.ndarray, d1: np.ndarray, d2: np.ndarray,
+               d3: np.ndarray, codes: np.ndarray, sta: np.ndarray) -> None:  # pragma: no cover
+        n, m = x.shape
         s = np.zeros((11, m))
         for j in range(m):  # the raw filters in steady state at the first frame
-            s[0, j] = x[j, 0]
-            s[1, j] = x[j, 0] * b2 - x[j, 0] * a2
+            s[0, j] = x[0, j]
+            s[1, j] = x[0, j] * b2 - x[0, j] * a2
         for k in range(n):
             for j in range(m):
-                v = x[j, k]
+                v = x[k, j]
                 y = s[0, j] + 0.0 * v
                 s[0, j] = s[1, j] + v * b1 - y * a1
                 s[1, j] = v * b2 - y * a2
@@ -56,9 +65,36 @@ def chain_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
                 y3 = s[9, j] + 0.0 * u
                 s[9, j] = s[10, j] + u * db1 - y3 * da1
                 s[10, j] = u * db2 - y3 * da2
-                f[j, k] = y
-                d1[j, k] = y1
-                d2[j, k] = y2
-                d3[j, k] = y3
+                f[k, j] = y
+                d1[k, j] = y1
+                d2[k, j] = y2
+                d3[k, j] = y3
+                c = 0
+                if y >= zv[0]:
+                    c += bits[0]
+                if y1 >= zv[1]:
+                    c += bits[1]
+                if y2 >= zv[2]:
+                    c += bits[2]
+                if y3 >= zv[3]:
+                    c += bits[3]
+                codes[k, j] = c
+            # the sums of _sums, in its order of operations
+            still = True
+            for r in range(2):
+                q = d1 if r == 0 else d2
+                lim = zs1 if r == 0 else zs2
+                x0 = q[k, 0]
+                x1 = q[k, 1]
+                x2 = q[k, 2]
+                x3 = q[k, 3]
+                if (abs((x0 + x1) / 2.0) > lim or abs((x2 + x3) / 2.0) > lim
+                        or abs((x0 + x2) / 2.0) > lim or abs((x1 + x3) / 2.0) > lim
+                        or abs((x0 + x1 + x2 + x3) / 4.0) > lim):
+                    still = False
+            sta[k] = still
+            if still:
+                for j in range(m):
+                    codes[k, j] += bits[4]
 
     return kernel

@@ -225,23 +225,11 @@ def _diff(y: FloatArray, fs: float) -> FloatArray:
 
 
 def filter_chain(rc: FilterCoefficients, dc: FilterCoefficients, fs: float, xt: FloatArray,
-                 compiled: bool = True) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """:class:`Preprocessor`'s filters over rows of samples ``xt`` (m, n): the raw filter
-    ``rc`` (each row in steady state at its first sample), then three rounds of {backward
-    difference times ``fs``, derivative filter ``dc``}: ``(f, d1, d2, d3)``, each (m, n).
-
-    ``compiled``: the numba kernel (:mod:`kneectl.sensing._fastpath`) when numba is installed,
-    else (or False) :func:`~kneectl.sensing.filters.filter_batch` per round; the same bits.
-    """
-    if xt.shape[1] == 0:  # no samples: no features (and no first sample to start from)
-        return (np.empty_like(xt, dtype=np.float64), np.empty_like(xt, dtype=np.float64),
-                np.empty_like(xt, dtype=np.float64), np.empty_like(xt, dtype=np.float64))
-    kernel = chain_kernel() if compiled else None
-    if kernel is not None:
-        out = [np.empty_like(xt) for _ in range(4)]
-        kernel(xt, rc.b[1], rc.b[2], rc.a[1], rc.a[2], dc.b[1], dc.b[2], dc.a[1], dc.a[2],
-               float(fs), *out)
-        return out[0], out[1], out[2], out[3]
+                 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:class:`Preprocessor`'s filters over rows of samples ``xt`` (m, n), in NumPy/SciPy: the
+    raw filter ``rc`` (each row in steady state at its first sample), then three rounds of
+    {backward difference times ``fs``, derivative filter ``dc``}: ``(f, d1, d2, d3)``, each
+    (m, n). The compiled kernel (:mod:`kneectl.sensing._fastpath`) gives the same bits."""
     f = filter_batch(rc, xt, x0=xt[:, 0])  # each row starts in steady state at its first frame
     d1 = filter_batch(dc, _diff(f, fs))
     d2 = filter_batch(dc, _diff(d1, fs))
@@ -254,24 +242,43 @@ def preprocess_batch(config: PreprocessConfig, sampling_rate_hz: float,
     """The same algorithm as :class:`Preprocessor` over an (n, 4) array of normalized pressures.
 
     The raw filters start in steady state at the first frame, as the streaming form does.
-    ``compiled``: the filters by the compiled kernel when numba is installed
-    (:func:`filter_chain`; the same bits either way).
+    ``compiled``: the filters and the binary formatting by the compiled kernel when numba is
+    installed (:func:`~kneectl.sensing._fastpath.chain_kernel`, one pass over the frames),
+    else :func:`filter_chain` and array comparisons; the same bits either way.
     """
     fs = float(sampling_rate_hz)
     rc = filter_coefficients(config.raw_filter, fs, "preprocess.raw_filter.cutoff_hz")
     dc = filter_coefficients(config.derivative_filter, fs,
                              "preprocess.derivative_filter.cutoff_hz")
-    xt = np.ascontiguousarray(x.T, dtype=np.float64)
-    f, d1, d2, d3 = filter_chain(rc, dc, fs, xt, compiled)
     th = config.thresholds
-    s1 = _sums(d1[0], d1[1], d1[2], d1[3])
-    s2 = _sums(d2[0], d2[1], d2[2], d2[3])
-    sta = np.ones(xt.shape[1], dtype=bool)
+    n = x.shape[0]
+    if n == 0:  # no samples: no features (and no first sample to start from)
+        e = np.empty((0, 4))
+        return BatchFeatures(e, e.copy(), e.copy(), e.copy(), np.empty((0, 4), dtype=np.int64),
+                             np.empty(0, dtype=bool))
+    kernel = chain_kernel() if compiled else None
+    if kernel is not None:
+        xc = np.ascontiguousarray(x, dtype=np.float64)
+        f, d1, d2, d3 = (np.empty((n, 4)) for _ in range(4))
+        codes = np.empty((n, 4), dtype=np.int64)
+        sta = np.empty(n, dtype=bool)
+        kernel(xc, rc.b[1], rc.b[2], rc.a[1], rc.a[2], dc.b[1], dc.b[2], dc.a[1], dc.a[2], fs,
+               np.array([th.zv_fr, th.zv_fr_fst, th.zv_fr_sec, th.zv_fr_trd]),
+               float(th.zv_sum_fst), float(th.zv_sum_sec),
+               np.array([FR_BIN, FRFST_BIN, FRSEC_BIN, FRTRD_BIN, STA_BIN], dtype=np.int64),
+               f, d1, d2, d3, codes, sta)
+        return BatchFeatures(f, d1, d2, d3, codes, sta)
+    xt = np.ascontiguousarray(x.T, dtype=np.float64)
+    ft, d1t, d2t, d3t = filter_chain(rc, dc, fs, xt)
+    s1 = _sums(d1t[0], d1t[1], d1t[2], d1t[3])
+    s2 = _sums(d2t[0], d2t[1], d2t[2], d2t[3])
+    sta = np.ones(n, dtype=bool)
     for v in s1:
         sta &= ~(np.abs(v) > th.zv_sum_fst)
     for v in s2:
         sta &= ~(np.abs(v) > th.zv_sum_sec)
-    codes = ((f >= th.zv_fr) * FR_BIN + (d1 >= th.zv_fr_fst) * FRFST_BIN
-             + (d2 >= th.zv_fr_sec) * FRSEC_BIN + (d3 >= th.zv_fr_trd) * FRTRD_BIN
+    codes = ((ft >= th.zv_fr) * FR_BIN + (d1t >= th.zv_fr_fst) * FRFST_BIN
+             + (d2t >= th.zv_fr_sec) * FRSEC_BIN + (d3t >= th.zv_fr_trd) * FRTRD_BIN
              + sta[None, :] * STA_BIN).astype(np.int64)
-    return BatchFeatures(f.T.copy(), d1.T.copy(), d2.T.copy(), d3.T.copy(), codes.T.copy(), sta)
+    return BatchFeatures(ft.T.copy(), d1t.T.copy(), d2t.T.copy(), d3t.T.copy(), codes.T.copy(),
+                         sta)

@@ -10,12 +10,14 @@ The kernels shared with the streaming face are called on arrays here: normalizat
 Notes
 -----
 Separate batch implementations are kept where they are measurably needed: the pre-processor's
-filters run as one compiled pass (:func:`~kneectl.sensing.preprocess.filter_chain`, numba;
-``scipy.signal.lfilter`` per filter without it), the contact detectors as a numba loop
-(:func:`~kneectl.recognition.gait_events.detect_contacts`), and the state the events read
+filters and binary formatting run as one compiled pass
+(:func:`~kneectl.sensing.preprocess.preprocess_batch`, numba; ``scipy.signal.lfilter`` per filter
+without it), the contact detectors as a numba loop
+(:func:`~kneectl.recognition.gait_events.detect_contacts`), the portion machine as a numba loop
+(:meth:`~kneectl.recognition.portion.PortionStateMachine.run`), and the state the events read
 (frames since a strike, values held since one) is derived with running maxima instead of
 frame by frame. Frame by frame in Python the PRM costs about
-10 us per frame (``bench/bench_prm.py``: some 0.1 M frames/s), against about 2 M frames/s for
+10 us per frame (``bench/bench_prm.py``: some 0.1 M frames/s), against millions per second for
 this face, which ``kneectl validate`` and ``kneectl evaluate`` need over every recording of
 ``../shared/data``. ``tests/test_prm.py`` asserts that both faces give identical outputs and
 event masks, bit for bit, on real recordings.
@@ -28,6 +30,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from kneectl.recognition._fastpath import hold_kernel
 from kneectl.recognition.config import PRMConfig
 from kneectl.recognition.gait_events import CadenceEstimator, ContactEvents, detect_contacts
 from kneectl.recognition.phase import encode_phase_batch
@@ -94,10 +97,17 @@ def _latest(n: int, frames: np.ndarray) -> np.ndarray:
     return np.asarray(np.maximum.accumulate(mark) - 1, dtype=np.int64)
 
 
-def _held(n: int, frames: np.ndarray, values: np.ndarray, fill: Any) -> np.ndarray:
-    """Value decided at each of ``frames`` (sorted), held until the next one (``fill`` before)."""
+def _held(n: int, frames: np.ndarray, values: np.ndarray, fill: Any,
+          compiled: bool = True) -> np.ndarray:
+    """Value decided at each of ``frames`` (sorted, in [0, n)), held until the next one
+    (``fill`` before); ``compiled``: by :func:`~kneectl.recognition._fastpath.hold_kernel`
+    when numba is installed (the same values)."""
     out = np.full(n, fill, dtype=np.asarray(values).dtype if frames.size else None)
     if frames.size == 0:
+        return out
+    kernel = hold_kernel() if compiled else None
+    if kernel is not None:
+        kernel(np.ascontiguousarray(frames, dtype=np.int64), np.ascontiguousarray(values), out)
         return out
     pos = _latest(n, frames)
     ok = pos >= 0
