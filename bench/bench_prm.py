@@ -56,16 +56,22 @@ def main() -> int:
           f" us, max {us.max():.1f} us per frame (target p50 <= 10 us)")
 
     recognize_batch(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available)  # warm-up, imports
+    # wall and thread CPU time of each pass (the CPU time is not advanced while the machine
+    # runs something else: a loaded machine's preemptions are not the PRM's cost)
     times = []
-    for _ in range(7):
+    cpu = []
+    for _ in range(25):
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         recognize_batch(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available)
+        cpu.append(time.thread_time() - c0)
         times.append(time.perf_counter() - t0)
     best = min(times)
     med = statistics.median(times)
     print(f"  batch: {rec.n_frames / med / 1e6:.2f} M frames/s median "
           f"({rec.n_frames / best / 1e6:.2f} best; {1e3 * med:.1f} ms per recording; "
-          "target >= 5 M frames/s)")
+          "target >= 5 M frames/s); by thread CPU time "
+          f"{rec.n_frames / statistics.median(cpu) / 1e6:.2f} M frames/s median")
 
     # why the batch face keeps two fast paths: each against the kernel it is tied to
     x = cal.normalize(lp.raw)

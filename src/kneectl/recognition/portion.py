@@ -203,11 +203,39 @@ class AvailabilityReport:
     disabled_rules: list[str] = field(default_factory=list)
 
 
+# (id of the table, inputs, rate, flags) -> (the table, kept alive so that its id is not
+# reused; the rules; the report): a batch PRM compiles the same packaged table per recording
+_COMPILED: dict[tuple[int, frozenset[str], float, bool, bool],
+                tuple[PortionTable, list[CompiledRule], AvailabilityReport]] = {}
+
+
 def compile_rules(table: PortionTable, available_inputs: set[str], sampling_rate_hz: float,
                   enable_experimental: bool = False, enable_curve: bool = False,
                   ) -> tuple[list[CompiledRule], AvailabilityReport]:
     """Resolve each rule's events against the inputs a recording has (``experimental`` rules
-    only with ``enable_experimental``, ``curve`` rules only with ``enable_curve``)."""
+    only with ``enable_experimental``, ``curve`` rules only with ``enable_curve``).
+
+    Computed once per (table, inputs, rate, flags) and process (the table is a frozen model);
+    each call returns its own lists."""
+    key = (id(table), frozenset(available_inputs), float(sampling_rate_hz),
+           bool(enable_experimental), bool(enable_curve))
+    hit = _COMPILED.get(key)
+    if hit is None or hit[0] is not table:
+        rules, report = _compile_rules(table, available_inputs, sampling_rate_hz,
+                                       enable_experimental, enable_curve)
+        if len(_COMPILED) >= 64:
+            _COMPILED.clear()
+        hit = _COMPILED[key] = (table, rules, report)
+    _, rules, report = hit
+    return list(rules), AvailabilityReport(list(report.unavailable_events),
+                                           dict(report.surrogates_used),
+                                           list(report.skipped_corroborating),
+                                           list(report.disabled_rules))
+
+
+def _compile_rules(table: PortionTable, available_inputs: set[str], sampling_rate_hz: float,
+                   enable_experimental: bool, enable_curve: bool,
+                   ) -> tuple[list[CompiledRule], AvailabilityReport]:
     report = AvailabilityReport()
     unavailable = sorted(e for e, need in EVENT_INPUTS.items() if not need <= available_inputs)
     report.unavailable_events = [e for e in unavailable if e not in
