@@ -16,7 +16,8 @@ from kneectl.sensing.calibration import calibrate
 from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.sources import read_recording
 
-AUX_ARGS = ("gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle", "gyro_yaw_pelvis")
+AUX_ARGS = ("gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle", "gyro_yaw_pelvis",
+            "thigh_angle")
 
 
 def _prepare(path: Path, aux: dict[str, np.ndarray] | None = None):  # type: ignore[no-untyped-def]
@@ -71,8 +72,18 @@ def test_faces_agree_with_aux_channels() -> None:
     aux = {"gyro_shank_sound": 3.0 * np.sin(2 * np.pi * 0.8 * t),
            "gyro_thigh_prosthetic": 1.5 * np.sin(2 * np.pi * 0.8 * t + 1.0),
            "knee_angle": 0.6 + 0.6 * np.sin(2 * np.pi * 0.8 * t + 2.0),
-           "gyro_yaw_pelvis": 0.8 * np.sin(2 * np.pi * 0.05 * t)}
+           "gyro_yaw_pelvis": 0.8 * np.sin(2 * np.pi * 0.05 * t),
+           "thigh_angle": 0.5 + 0.4 * np.sin(2 * np.pi * 0.07 * t)}
     assert_faces_agree(sample_path(), aux, enable_experimental=True)
+    # the stairs-up event from the thigh at the strike is reached, and the rules it feeds
+    cfg, rec, lp, cal = _prepare(sample_path(), aux)
+    cfg = cfg.model_copy(update={"enable_experimental": True})
+    batch, _ = recognize_batch(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, lp.aux)
+    from kneectl.recognition.portion import EVENT_BIT
+
+    flexed = (batch.event_masks & EVENT_BIT["THIGH_FLEXED_STRIKE"]) != 0
+    assert 0.05 < flexed.mean() < 0.95
+    assert {Portion.BGU, Portion.CGU} <= set(batch.portion.tolist())
 
 
 @pytest.mark.parametrize("name", ["GaCo01_01", "GaPt07_01"])

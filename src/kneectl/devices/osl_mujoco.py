@@ -1290,7 +1290,8 @@ class OSLMuJoCo(Device):
 
     @property
     def aux_channels(self) -> frozenset[str]:
-        return frozenset({"gyro_shank_sound"})  # the sound shank's rate, from the model
+        # the sound shank's rate and the prosthetic thigh's angle (its IMU), from the model
+        return frozenset({"gyro_shank_sound", "thigh_angle"})
 
     @property
     def source(self) -> str:

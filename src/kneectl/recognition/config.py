@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
+from pydantic import Field
+
 from kneectl._config import StrictModel, load_model, package_data_path
 from kneectl.recognition.gait_events import ContactParams
 from kneectl.sensing.calibration import CalibrationConfig
@@ -28,6 +30,7 @@ class PortionParams(StrictModel):
     typical_swing_min_s: float
     typical_swing_max_s: float
     stair_knee_rad: float
+    stair_thigh_rad: float = Field(default=0.70, gt=0.0, lt=1.6)
     ramp_knee_rad: float
     extended_knee_rad: float
     fast_heel_loading_per_s: float

@@ -74,7 +74,8 @@ WALKING_PORTIONS = frozenset(
 )
 
 # Event name -> inputs it needs. Inputs: heel_leg, heel_prost, mp_leg, mp_prost (pressure
-# sensors), gyro_leg (sound shank), gyro_prost (prosthetic thigh), knee, yaw.
+# sensors), gyro_leg (sound shank), gyro_prost (prosthetic thigh's rate), knee, yaw, thigh
+# (the prosthetic thigh's angle). New events go at the end: the bits of the others stay.
 EVENT_INPUTS: dict[str, frozenset[str]] = {
     "SWING_leg": frozenset({"heel_leg"}),
     "SWING_prost": frozenset({"heel_prost"}),
@@ -114,6 +115,8 @@ EVENT_INPUTS: dict[str, frozenset[str]] = {
     "STILL_CONTACT_leg": frozenset({"heel_leg"}),
     "STILL_CONTACT_prost": frozenset({"heel_prost"}),
     "TYPICAL_SWING_leg": frozenset({"heel_leg"}),
+    # the prosthetic thigh flexed at the prosthetic strike (stairs up; kneectl's)
+    "THIGH_FLEXED_STRIKE": frozenset({"thigh", "heel_prost"}),
 }
 
 EVENTS: tuple[str, ...] = tuple(EVENT_INPUTS)

@@ -102,10 +102,11 @@ supervisor's checks of it and the load cell; the pieces of each later period, on
 period)."""
 
 
-PRM_AUX_CHANNELS = frozenset({"gyro_shank_sound"})
+PRM_AUX_CHANNELS = frozenset({"gyro_shank_sound", "thigh_angle"})
 """The auxiliary channels a device may declare that the controller feeds its PRM from the
-sensor frame (the knee angle, which every frame carries, is fed when prm.toml's
-``knee_angle_input`` says so)."""
+sensor frame: the sound shank's rate, the prosthetic thigh's angle (``thigh_angle_rad``, a thigh
+IMU's pitch; the stairs-up rules). The knee angle, which every frame carries, is fed when
+prm.toml's ``knee_angle_input`` says so."""
 
 
 class Controller:
@@ -183,6 +184,8 @@ class Controller:
         self.aux_channels = frozenset(aux_channels)
         self._use_shank = "gyro_shank_sound" in self.aux_channels
         self._shank = math.nan  # the present sample's sound-shank rate (rad/s), NaN if none
+        self._use_thigh_angle = "thigh_angle" in self.aux_channels
+        self._thigh_angle = math.nan  # ... and prosthetic thigh angle (rad), NaN if none
         # the knee encoder as the PRM's knee_angle (prm.toml knee_angle_input): the channels
         # the PRM is built with
         self._use_knee = prm_config.knee_angle_input
@@ -528,6 +531,8 @@ class Controller:
             self._shank = frame.gyro_shank_sound_rad_s
         if self._use_knee:
             self._knee = frame.knee_angle_rad
+        if self._use_thigh_angle:
+            self._thigh_angle = frame.thigh_angle_rad
         sup = self.supervisor
         mon = self.thigh
         self._pending_thigh = mon.step(t, frame.gyro_thigh_rad_s, frame.thigh_angle_rad)
@@ -600,7 +605,8 @@ class Controller:
         elif piece == _FINISH:
             prm = self._prm
             if self._begun and prm is not None:
-                self._pending = prm.finish(self._shank, math.nan, self._knee)
+                self._pending = prm.finish(self._shank, math.nan, self._knee, math.nan,
+                                           self._thigh_angle)
             self._begun = False
         elif piece == _TG:
             rec = self._pending

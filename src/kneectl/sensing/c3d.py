@@ -53,6 +53,13 @@ Where the trial has pelvis markers (ASIS/PSIS pairs, a sacrum marker or a pelvis
 naming), the channel ``gyro_yaw_pelvis`` (rad/s, positive counter-clockwise seen from above) is
 their heading's rate, as a pelvis IMU would give it (:mod:`kneectl.sensing.pelvis`).
 
+Thigh angle
+-----------
+Where the trial has Plug-in-Gait's femur segments, ``L_thigh_angle``/``R_thigh_angle`` (rad)
+are each thigh's sagittal angle from vertical (:func:`thigh_angle_channels`), as a thigh IMU's
+pitch would give it; ``kneectl recognize`` feeds the prosthetic side's
+to the PRM as ``thigh_angle`` (the stairs-up rules).
+
 Body mass
 ---------
 ``PROCESSING:Bodymass`` (Vicon), else ``SUBJECTS:WEIGHT``/``SUBJECT:WEIGHT``/``PROCESSING:MASS``
@@ -587,6 +594,53 @@ def pelvis_yaw_channel(d: C3DData) -> tuple[FloatArray, str] | None:
     return rate, note
 
 
+def _point(d: C3DData, name: str) -> FloatArray | None:
+    """A point's (3, n) coordinates, found by name as :meth:`C3DData.point_series`."""
+    cols = [d.point_series(name, c) for c in range(3)]
+    if any(c is None for c in cols):
+        return None
+    return np.vstack(cols)  # type: ignore[arg-type]
+
+
+def thigh_angle_channels(d: C3DData) -> tuple[dict[str, FloatArray], str] | None:
+    """``L_thigh_angle``/``R_thigh_angle`` (rad, the thigh's sagittal angle from vertical,
+    + = flexed forward: what a thigh IMU's pitch gives) from the Plug-in-Gait femur segment
+    (``{L,R}FEO`` its origin at the knee, ``FEP`` on its long axis toward the hip, ``FEA`` on
+    its anterior axis), and a note; ``None`` when the trial has none.
+
+    With ``u`` the long axis (knee to hip) and ``f`` the anterior axis's horizontal direction,
+    the angle is ``atan2(-u.f, u.z)``: it does not depend on the walking direction (the model's
+    hip and pelvis angles do: after a 90 deg turn the pelvis's tilt and obliquity are mixed, and
+    hip flexion less pelvic tilt read 40-52 deg at level strikes of the biomechZoo turns). The
+    vertical is the laboratory axis the long axis is mostly along. A frame the model left out
+    (NaN) takes the last computed one (the first at the start)."""
+    out: dict[str, FloatArray] = {}
+    held = 0
+    for pre in ("L", "R"):
+        o, p, a = (_point(d, f"{pre}{k}") for k in ("FEO", "FEP", "FEA"))
+        if o is None or p is None or a is None:
+            continue
+        u = p - o
+        u = u / np.linalg.norm(u, axis=0)
+        fa = a - o
+        up = int(np.nanargmax(np.nanmean(np.abs(u), axis=1))) if np.isfinite(u).any() else 2
+        sign = 1.0 if np.nanmean(u[up]) > 0 else -1.0  # the hip above the knee: up
+        horiz = [i for i in range(3) if i != up]
+        f = fa[horiz] / np.linalg.norm(fa[horiz], axis=0)
+        ang = np.arctan2(-(u[horiz[0]] * f[0] + u[horiz[1]] * f[1]), sign * u[up])
+        ok = np.isfinite(ang)
+        if not ok.any():
+            continue
+        idx = np.maximum.accumulate(np.where(ok, np.arange(ang.size), -1))
+        idx[idx < 0] = int(np.flatnonzero(ok)[0])
+        held += int((~ok).sum())
+        out[f"{pre}_thigh_angle"] = np.asarray(ang[idx], dtype=np.float64)
+    if not out:
+        return None
+    return out, ("Plug-in-Gait femur segment's long axis from vertical"
+                 + (f"; {held} frame(s) held" if held else ""))
+
+
 def c3d_channels(d: C3DData) -> tuple[dict[str, FloatArray], dict[str, str]]:
     """The channels of a C3D trial on its point clock and notes for the recording's meta.
 
@@ -597,7 +651,9 @@ def c3d_channels(d: C3DData) -> tuple[dict[str, FloatArray], dict[str, str]]:
     ``L_contact``/``R_contact`` (0/1): from the EVENT group. ``L_footswitch``/``R_footswitch``
     (the channel's unit): footswitch analog channels, averaged over each frame.
     ``gyro_yaw_pelvis`` (rad/s): the pelvis's turning rate from its markers, where it has them
-    (:func:`pelvis_yaw_channel`).
+    (:func:`pelvis_yaw_channel`). ``L_thigh_angle``/``R_thigh_angle`` (rad): each thigh's
+    angle from vertical, where the model's femur segments are in the file
+    (:func:`thigh_angle_channels`; the PRM takes the prosthetic side's as ``thigh_angle``).
     """
     n = d.n_frames
     ch: dict[str, FloatArray] = {}
@@ -663,6 +719,10 @@ def c3d_channels(d: C3DData) -> tuple[dict[str, FloatArray], dict[str, str]]:
     yaw = pelvis_yaw_channel(d)
     if yaw is not None:
         ch["gyro_yaw_pelvis"], meta["gyro_yaw_pelvis"] = yaw
+    thighs = thigh_angle_channels(d)
+    if thighs is not None:
+        ch.update(thighs[0])
+        meta["thigh_angle"] = thighs[1]
     fsw = footswitch_channels(d)
     good_fsw = False
     if set(fsw) == set(SIDES):

@@ -17,7 +17,9 @@ column                     unit and meaning
 ``gyro_thigh_prosthetic``  rad/s, sagittal angular speed of the prosthetic thigh, + = forward
 ``knee_angle``             rad, flexion positive
 ``knee_moment``            N·m (absolute, not per kg)
-``gyro_yaw_pelvis``        rad/s, turning rate (only the experimental curve-walking rule)
+``gyro_yaw_pelvis``        rad/s, turning rate (only the curve-walking rules)
+``thigh_angle``            rad, the prosthetic thigh's sagittal angle from vertical, + = flexed
+                           forward (a thigh IMU's pitch; the stairs-up rules)
 =========================  ================================================================
 
 Other pressure channels may be named freely and mapped by a layout. A time column that looks like
@@ -41,7 +43,7 @@ FloatArray = NDArray[np.float64]
 FRAME_SCHEMA_UNITS: dict[str, str] = {
     "t": "s", "fr1": "sensor units", "fr2": "sensor units", "fr3": "sensor units",
     "fr4": "sensor units", "gyro_shank_sound": "rad/s", "gyro_thigh_prosthetic": "rad/s",
-    "knee_angle": "rad", "knee_moment": "N·m", "gyro_yaw_pelvis": "rad/s",
+    "knee_angle": "rad", "knee_moment": "N·m", "gyro_yaw_pelvis": "rad/s", "thigh_angle": "rad",
 }
 TIME_UNITS: dict[str, float] = {"s": 1.0, "ms": 1e-3}
 """Accepted units of a frame table's time column and their factor to seconds."""
@@ -49,15 +51,16 @@ SLOWEST_RATE_HZ = 2.0
 """A time column whose median step means fewer frames per second is not in seconds."""
 
 AUX_CHANNELS = ("gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle", "knee_moment",
-                "gyro_yaw_pelvis")
+                "gyro_yaw_pelvis", "thigh_angle")
 AUX_RANGES: dict[str, tuple[float, float]] = {
     "gyro_shank_sound": (-40.0, 40.0), "gyro_thigh_prosthetic": (-40.0, 40.0),
     "knee_angle": (-0.7, 2.7), "knee_moment": (-2000.0, 2000.0),
-    "gyro_yaw_pelvis": (-40.0, 40.0),
+    "gyro_yaw_pelvis": (-40.0, 40.0), "thigh_angle": (-1.6, 2.4),
 }
 """The values an auxiliary channel can take (its unit in :data:`FRAME_SCHEMA_UNITS`): a knee
 from 40 deg of hyperextension to 155 deg of flexion, a body-worn gyro's +/- 2000 deg/s
-(35 rad/s) and a margin, a knee moment of 2.5 body weights at a 0.8 m lever. A recording with
+(35 rad/s) and a margin, a knee moment of 2.5 body weights at a 0.8 m lever, a thigh from 90
+deg extended to 135 deg flexed. A recording with
 a value beyond is refused (a unit mistake, a sentinel, a corrupt file), not used or dropped
 without a word."""
 

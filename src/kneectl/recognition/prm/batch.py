@@ -254,6 +254,7 @@ def _event_masks_batch(plan: Plan, feats: BatchFeatures, x: FloatArray, hs: np.n
     if plan.has_aux or plan.has_mp:
         strikes = np.flatnonzero(hs[:, plan.prost])
         kn = aux.get("knee_angle")
+        th = aux.get("thigh_angle")
         ff = []
         for side in (LEFT, RIGHT):
             fr = foot_rises[side]
@@ -261,7 +262,8 @@ def _event_masks_batch(plan: Plan, feats: BatchFeatures, x: FloatArray, hs: np.n
             ff.append(_held(n, fr, x[fr, 2 * side + 1] > x[fr, 2 * side], False))
         latched = LatchedInputs(
             None if kn is None else _held(n, strikes, kn[strikes], np.nan),
-            _held(n, strikes, feats.d1[strikes, 2 * plan.prost], np.nan), (ff[0], ff[1]))
+            _held(n, strikes, feats.d1[strikes, 2 * plan.prost], np.nan), (ff[0], ff[1]),
+            None if th is None else _held(n, strikes, th[strikes], np.nan))
     codes = feats.codes
     mask = event_mask(plan, [codes[:, j] for j in range(4)], feats.sta_bin,
                       [x[:, j] for j in range(4)], since, [contact[:, 0], contact[:, 1]],

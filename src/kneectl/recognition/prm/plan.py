@@ -51,7 +51,7 @@ class Plan:
             if available[self.idx[(side, MP)]]:
                 inputs.add(f"mp_{name}")
         gyro_map = {"gyro_shank_sound": "gyro_leg", "gyro_thigh_prosthetic": "gyro_prost",
-                    "knee_angle": "knee", "gyro_yaw_pelvis": "yaw"}
+                    "knee_angle": "knee", "gyro_yaw_pelvis": "yaw", "thigh_angle": "thigh"}
         inputs |= {v for k, v in gyro_map.items() if k in aux}
         self.inputs = inputs
         table = portions or load_portion_table()
@@ -82,7 +82,7 @@ class Plan:
         self.b_sta = b["STA_BIN"]
         self.b_typical = b["TYPICAL_SWING_leg"]
         self.has_aux = bool(aux & {"gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle",
-                                   "gyro_yaw_pelvis"})
+                                   "gyro_yaw_pelvis", "thigh_angle"})
         self.has_mp = available[1] or available[3]
         self.bits = EVENT_BIT
         # read by the event kernel on every frame (a tuple unpacking each)
@@ -94,6 +94,6 @@ class Plan:
         fb = dict(self.forefoot_bits)
         self.latched_bits = (b["KNEE_FLEXED_STRIKE"], b["KNEE_MID_STRIKE"],
                              b["KNEE_EXTENDED_STRIKE"], b["HEEL_FAST_LOADING_prost"],
-                             fb[LEFT], fb[RIGHT])
+                             fb[LEFT], fb[RIGHT], b["THIGH_FLEXED_STRIKE"])
         self.latched_consts = (p.stair_knee_rad, p.ramp_knee_rad, p.extended_knee_rad,
-                               p.fast_heel_loading_per_s)
+                               p.fast_heel_loading_per_s, p.stair_thigh_rad)

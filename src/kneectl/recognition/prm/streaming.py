@@ -133,20 +133,23 @@ class PhaseRecognizer:
         # values held from the last prosthetic strike / contact onsets (latched events)
         plan = self._plan
         self._latched_in: LatchedInputs | None = (
-            LatchedInputs(math.nan, math.nan, (False, False)) if plan.has_aux or plan.has_mp
-            else None)
+            LatchedInputs(math.nan, math.nan, (False, False),
+                          math.nan if "thigh_angle" in plan.aux else None)
+            if plan.has_aux or plan.has_mp else None)
         self.last_event_mask = 0  # the Table 16 event mask of the last frame
 
     def step(self, raw: tuple[float, float, float, float],
              gyro_shank_sound: float = math.nan, gyro_thigh_prosthetic: float = math.nan,
-             knee_angle: float = math.nan, gyro_yaw_pelvis: float = math.nan) -> Recognition:
+             knee_angle: float = math.nan, gyro_yaw_pelvis: float = math.nan,
+             thigh_angle: float = math.nan) -> Recognition:
         """Push one frame of raw localized pressures (sensor units) and aux channels.
 
         Auxiliary values are NaN when the channel is absent (``aux_channels`` fixes which are
         present for the whole run). The same as :meth:`begin` then :meth:`finish`.
         """
         self.begin(raw)
-        return self.finish(gyro_shank_sound, gyro_thigh_prosthetic, knee_angle, gyro_yaw_pelvis)
+        return self.finish(gyro_shank_sound, gyro_thigh_prosthetic, knee_angle, gyro_yaw_pelvis,
+                           thigh_angle)
 
     def begin(self, raw: tuple[float, float, float, float]) -> None:
         """The first half of :meth:`step` (a real-time controller's first slice of a sample's
@@ -175,7 +178,8 @@ class PhaseRecognizer:
         self._begun = (x, pre.step(x), fault)
 
     def finish(self, gyro_shank_sound: float = math.nan, gyro_thigh_prosthetic: float = math.nan,
-               knee_angle: float = math.nan, gyro_yaw_pelvis: float = math.nan) -> Recognition:
+               knee_angle: float = math.nan, gyro_yaw_pelvis: float = math.nan,
+               thigh_angle: float = math.nan) -> Recognition:
         """The second half of :meth:`step` for the frame given to :meth:`begin` (with its
         auxiliary channels): the heel/MP state machines, the phase word, the gait events,
         the Table 16 events, the portion and the cadence."""
@@ -269,7 +273,8 @@ class PhaseRecognizer:
         # foot detector; the first frame, which has none, starts no contact)
         if latched is not None and (hs[plan.prost] or (fev_l == 1 and foot[0] is not None)
                                     or (fev == 1 and foot[1] is not None)):
-            latched = self._latch(latched, feat, x, hs, (fev_l == 1, fev == 1), knee_angle)
+            latched = self._latch(latched, feat, x, hs, (fev_l == 1, fev == 1), knee_angle,
+                                  thigh_angle)
         seg = self._seg_det
         mask = event_mask(plan, codes, feat.sta_bin, x, (k - last_hs[0], k - last_hs[1]), contact,
                           (seg[0].frames_in_segment, seg[1].frames_in_segment),
@@ -302,18 +307,20 @@ class PhaseRecognizer:
 
     def _latch(self, prev: LatchedInputs, feat: Features, x: tuple[float, ...],
                hs: tuple[bool, bool], foot_rise: tuple[bool, bool],
-               knee: float) -> LatchedInputs:
+               knee: float, thigh: float) -> LatchedInputs:
         """Hold the values decided at a prosthetic strike or a foot-contact onset."""
         plan = self._plan
-        ks, d1s, ff = prev
+        ks, d1s, ff, ts = prev
         prost = plan.prost
         if hs[prost]:
             ks = knee if plan.has_aux else math.nan  # the knee is an auxiliary channel
             d1s = feat.d1[2 * prost]
+            if ts is not None:  # None: no thigh_angle channel
+                ts = thigh
         ff_l, ff_r = ff
         if foot_rise[0] and self._foot[0] is not None:
             ff_l = x[1] > x[0]
         if foot_rise[1] and self._foot[1] is not None:
             ff_r = x[3] > x[2]
-        self._latched_in = lat = LatchedInputs(ks, d1s, (ff_l, ff_r))
+        self._latched_in = lat = LatchedInputs(ks, d1s, (ff_l, ff_r), ts)
         return lat
