@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_WORKERS ?= 2
 
-.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc fault-sweep stress compat-numpy1 compat-typer bench-evaluate bench-memory osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc normative-band clean
+.PHONY: setup run test lint typecheck bench validate popovic study table safety-doc fault-sweep stress compat-numpy1 compat-typer bench-evaluate bench-memory osl-test install-test bench-dashboard mujoco-doc standing-doc turns-doc stairs-doc normative-band clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -80,6 +80,10 @@ mujoco-doc: $(STAMP)
 ## docs/standing.md: the PRM on the 12 BMClab PDS quiet-standing trials (issue 20, item 1)
 standing-doc: $(STAMP)
 	$(BIN)/python -m kneectl.reports.standing ../shared/data
+
+## docs/stairs.md: stairs up from the thigh at the prosthetic strike (issue 20; reads docs/mujoco.json)
+stairs-doc: $(STAMP)
+	$(BIN)/python -m kneectl.reports.stairs ../shared/data
 
 ## docs/turns.md: the curve portion on the biomechZoo turning trials (issue 20, item 2)
 turns-doc: $(STAMP)

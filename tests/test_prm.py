@@ -81,7 +81,7 @@ def test_faces_agree_with_aux_channels() -> None:
     batch, _ = recognize_batch(cfg, cal, rec.sampling_rate_hz, lp.raw, lp.available, lp.aux)
     from kneectl.recognition.portion import EVENT_BIT
 
-    flexed = (batch.event_masks & EVENT_BIT["THIGH_FLEXED_STRIKE"]) != 0
+    flexed = (batch.event_masks & EVENT_BIT["THIGH_FLEXED_CONTACT"]) != 0
     assert 0.05 < flexed.mean() < 0.95
     assert {Portion.BGU, Portion.CGU} <= set(batch.portion.tolist())
 

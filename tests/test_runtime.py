@@ -325,6 +325,14 @@ def test_replay_reproduces_every_decision_of_a_simulated_run(tmp_path: Path) -> 
     pq.write_table(tab.set_column(i, "torque_nm", pa.array(tq)), run_dir / "loop.parquet")
     r = _cli("replay", str(run_dir), "--out", str(tmp_path / "again2"))
     assert r.returncode == 1 and "torque_nm" in r.stdout
+    assert rep["prm_tables_changed"] == []
+    # a run made with other PRM rule tables: the replay says which changed
+    m = json.loads((run_dir / "run.json").read_text())
+    assert set(m["prm_tables_sha256"]) == {"portions.toml", "sensor_states.toml", "phases.toml"}
+    m["prm_tables_sha256"]["portions.toml"] = "0" * 64
+    (run_dir / "run.json").write_text(json.dumps(m))
+    r = _cli("replay", str(run_dir), "--out", str(tmp_path / "again3"))
+    assert r.returncode == 1 and "the PRM's portions.toml changed since the run" in r.stdout
 
 
 def test_replay_reproduces_a_replayed_recording(gaitndd_fixture: Path, tmp_path: Path) -> None:

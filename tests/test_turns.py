@@ -22,7 +22,8 @@ from kneectl.sensing.layouts import LocalizedPressures, resolve_layout
 from kneectl.sensing.sources import read_recording
 from tests.conftest import REPO
 
-AUX_ARGS = ("gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle", "gyro_yaw_pelvis")
+AUX_ARGS = ("gyro_shank_sound", "gyro_thigh_prosthetic", "knee_angle", "gyro_yaw_pelvis",
+            "thigh_angle")
 TURN = "biomechzoo-turning-gait/Turn_HC033A22.c3d"
 
 

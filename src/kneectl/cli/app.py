@@ -606,7 +606,11 @@ def replay(
     typer.echo(f"{run_dir}: {rep['frames']} control periods replayed into {out}: "
                + ("every decision identical" if rep["identical"] else
                   f"{rep['mismatched_frames']} periods differ (first at t = "
-                  f"{rep['first_mismatch_t']} s in {', '.join(rep['mismatched_columns'])})"))
+                  f"{rep['first_mismatch_t']} s in {', '.join(rep['mismatched_columns'])})"
+                  + (f"; the PRM's {', '.join(rep['prm_tables_changed'])} changed since the "
+                     "run (kneectl/data)" if rep.get("prm_tables_changed") else
+                     "; the run predates the PRM tables' hashes in run.json: they may have "
+                     "changed" if rep.get("prm_tables_changed") is None else "")))
     if not rep["identical"]:
         raise typer.Exit(1)
 

@@ -175,3 +175,17 @@ def load_schwartz(path: str | Path, leg_length_m: float = SCHWARTZ_LEG_LENGTH_M,
                                   cadence_hat[speed] * scale, cycle, ang, ang_sd, m, m_sd, fz,
                                   off, strike))
     return out
+
+
+def bovi_thigh_at_strike(path: str | Path) -> list[tuple[str, str, float, float]]:
+    """Bovi et al. 2011's thigh segment angle (``Thigh Flex/Extension``: from the laboratory's
+    vertical, flexion positive, deg) at 0 % of the cycle, the foot strike: ``(group, task, mean,
+    SD)`` for every task (:data:`BOVI_TASKS`) of both age groups."""
+    (rot,) = _sheets(Path(path), "Joint Rotations")
+    row = _block(rot, "Thigh Flex/Extension")
+    out = []
+    for g, group in enumerate(BOVI_GROUPS):
+        for t, task in enumerate(BOVI_TASKS):
+            mean, sd = _curve(rot, row, g, t)
+            out.append((group, task, float(mean[0]), float(sd[0])))
+    return out

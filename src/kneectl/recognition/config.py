@@ -31,6 +31,7 @@ class PortionParams(StrictModel):
     typical_swing_max_s: float
     stair_knee_rad: float
     stair_thigh_rad: float = Field(default=0.70, gt=0.0, lt=1.6)
+    stair_thigh_window_s: float = Field(default=0.25, ge=0.0, le=1.0)
     ramp_knee_rad: float
     extended_knee_rad: float
     fast_heel_loading_per_s: float

@@ -115,8 +115,10 @@ EVENT_INPUTS: dict[str, frozenset[str]] = {
     "STILL_CONTACT_leg": frozenset({"heel_leg"}),
     "STILL_CONTACT_prost": frozenset({"heel_prost"}),
     "TYPICAL_SWING_leg": frozenset({"heel_leg"}),
-    # the prosthetic thigh flexed at the prosthetic strike (stairs up; kneectl's)
-    "THIGH_FLEXED_STRIKE": frozenset({"thigh", "heel_prost"}),
+    # the prosthetic thigh flexed at the prosthetic foot's landing, its largest angle over a
+    # window after the strike; LOW: that window over without it (stairs up; kneectl's)
+    "THIGH_FLEXED_CONTACT": frozenset({"thigh", "heel_prost"}),
+    "THIGH_LOW_CONTACT": frozenset({"thigh", "heel_prost"}),
 }
 
 EVENTS: tuple[str, ...] = tuple(EVENT_INPUTS)

@@ -371,9 +371,10 @@ def _terrain_section(res: dict[str, Any]) -> list[str]:
             "",
             "The same terrains with the PRM's experimental stairs and ramps rules on "
             "(`prm.toml` `enable_experimental = true`, and `knee_angle_input = true`: the knee "
-            "encoder fed to the PRM, which their knee-at-strike events need; both off as "
-            "shipped) and the same level-walking TG: what those rules, designed without data "
-            "(docs/prm.md), make of the terrain.",
+            "encoder fed to the PRM, which the ramps' knee-at-strike events need; both off as "
+            "shipped; stairs up reads the thigh's angle, which the leg's thigh IMU gives the "
+            "PRM in every run, docs/stairs.md) and the same level-walking TG: what those "
+            "rules, designed without data on terrain (docs/prm.md), make of it.",
             "",
             "| terrain | fell | buckled | agreement | on the terrain | delay (strides) | "
             "false transitions |",

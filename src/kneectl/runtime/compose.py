@@ -21,7 +21,7 @@ from typing import Any, Literal
 import numpy as np
 
 from kneectl import __version__
-from kneectl._config import StrictModel, load_model
+from kneectl._config import StrictModel, load_model, package_data_path
 from kneectl._io import atomic_write_bytes
 from kneectl.devices.device import NAN, Device, DeviceWrapper, SensorFrame, nan_pressure_at
 from kneectl.devices.sim import RecordingReplay, SimulatedLeg
@@ -259,6 +259,16 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+PRM_TABLES = ("portions.toml", "sensor_states.toml", "phases.toml")
+"""The PRM's packaged rule tables: not in a run's manifest as values, so their hashes are (a
+replay with other tables differs, and says why)."""
+
+
+def prm_tables_sha256() -> dict[str, str]:
+    """The sha256 of each packaged PRM rule table (:data:`PRM_TABLES`)."""
+    return {name: _sha256(package_data_path(name)) for name in PRM_TABLES}
+
+
 def build_controller(device: Device, rate_hz: float, regulator: str = "pid",
                      tg_mode: str = "time", mass_kg: float = DEFAULT_MASS_KG,
                      feedforward: bool = True, calibration: Calibration | None = None,
@@ -296,6 +306,7 @@ def build_controller(device: Device, rate_hz: float, regulator: str = "pid",
             "zero": list(calibration.zero), "weight": calibration.weight,
             "method": calibration.method, "span_s": list(calibration.span_s)},
         "table": str(table_path), "table_sha256": _sha256(table_path),
+        "prm_tables_sha256": prm_tables_sha256(),
         "prm": prm.model_dump(mode="json"), "regulator_config": reg.model_dump(mode="json"),
         "safety": safety.model_dump(mode="json"), "tg": tg.model_dump(mode="json"),
         "startup": rt.startup.model_dump(mode="json"),

@@ -100,8 +100,9 @@ def run_recognition(path: str | Path, fmt: str | None = None, layout: str | None
     name, lay = resolve_layout(rec, layout)
     lp = LocalizedPressures(rec, lay)
     side_thigh = f"{config.prosthetic_side[0].upper()}_thigh_angle"
-    if "thigh_angle" not in lp.aux and side_thigh in rec.channels:
-        # a gait-lab trial's thigh angles per side (sensing.c3d): the prosthetic side's
+    if "thigh_angle" not in lp.aux and side_thigh in rec.channels and "thigh_angle" in rec.meta:
+        # a C3D trial's thigh angles per side (sensing.c3d, which notes them in the meta):
+        # the prosthetic side's (another format's column of that name is not the PRM's)
         lp.aux["thigh_angle"] = rec.channels[side_thigh]
     lp.raw, held, first, chan = hold_implausible(lp.raw, lp.available)
     where = (f"fr{chan + 1} frame {first} (t = {rec.t[first]:.4f} s)" if held else "")

@@ -21,7 +21,7 @@ import numpy as np
 from kneectl._io import atomic_write_bytes
 from kneectl.devices.device import Command, Device, SensorFrame
 from kneectl.errors import InputError
-from kneectl.runtime.compose import controller_from_manifest
+from kneectl.runtime.compose import controller_from_manifest, prm_tables_sha256
 from kneectl.runtime.config import LoopConfig
 from kneectl.runtime.log import DECISION_COLUMNS, INPUT_COLUMNS, read_log
 from kneectl.runtime.session import run_session
@@ -129,7 +129,13 @@ def replay_run(run_dir: Path, out: Path) -> dict[str, Any]:
             bad_cols.append(name)
             bad |= d
     first = int(np.argmax(bad)) if bad.any() else None
+    # the PRM's rule tables are packaged files, not manifest values: a run made with others
+    logged = manifest.get("prm_tables_sha256")
+    now = prm_tables_sha256()
+    changed = (sorted(k for k in now if logged.get(k) != now[k]) if isinstance(logged, dict)
+               else None)
     rep = {"run": str(run_dir), "frames": n_new, "frames_logged": n_old,
+           "prm_tables_changed": changed,
            "identical": not bad_cols and n_old == n_new,
            "mismatched_frames": int(bad.sum()) + abs(n_old - n_new),
            "mismatched_columns": bad_cols,

@@ -602,32 +602,57 @@ def _point(d: C3DData, name: str) -> FloatArray | None:
     return np.vstack(cols)  # type: ignore[arg-type]
 
 
+def femur_pitch_rad(origin: FloatArray, proximal: FloatArray, anterior: FloatArray,
+                    up_axis: int | None = None, up_sign: float = 1.0) -> FloatArray:
+    """The femur's sagittal angle from vertical (rad, + = flexed: the knee ahead of the hip)
+    per frame, from its segment's origin at the knee, a point on its long axis toward the hip
+    and one on its anterior axis (each (3, n), any unit): ``atan2(-u.f, u.z)`` with ``u`` the
+    long axis (knee to hip), ``f`` the anterior axis's horizontal direction and ``z`` the
+    vertical: laboratory axis ``up_axis`` with ``up_sign`` (from the pelvis, see
+    :func:`thigh_angle_channels`), else the axis the long axis is mostly along (its sign: the
+    hip above the knee; wrong for a thigh flexed beyond 45 deg most of the time, as seated).
+    Independent of the heading and of the side."""
+    u = proximal - origin
+    u = u / np.linalg.norm(u, axis=0)
+    fa = anterior - origin
+    if up_axis is None:
+        up = int(np.nanargmax(np.nanmean(np.abs(u), axis=1))) if np.isfinite(u).any() else 2
+        sign = 1.0 if np.nanmean(u[up]) > 0 else -1.0
+    else:
+        up, sign = up_axis, up_sign
+    horiz = [i for i in range(3) if i != up]
+    f = fa[horiz] / np.linalg.norm(fa[horiz], axis=0)
+    return np.asarray(np.arctan2(-(u[horiz[0]] * f[0] + u[horiz[1]] * f[1]), sign * u[up]),
+                      dtype=np.float64)
+
+
 def thigh_angle_channels(d: C3DData) -> tuple[dict[str, FloatArray], str] | None:
     """``L_thigh_angle``/``R_thigh_angle`` (rad, the thigh's sagittal angle from vertical,
     + = flexed forward: what a thigh IMU's pitch gives) from the Plug-in-Gait femur segment
     (``{L,R}FEO`` its origin at the knee, ``FEP`` on its long axis toward the hip, ``FEA`` on
     its anterior axis), and a note; ``None`` when the trial has none.
 
-    With ``u`` the long axis (knee to hip) and ``f`` the anterior axis's horizontal direction,
-    the angle is ``atan2(-u.f, u.z)``: it does not depend on the walking direction (the model's
-    hip and pelvis angles do: after a 90 deg turn the pelvis's tilt and obliquity are mixed, and
-    hip flexion less pelvic tilt read 40-52 deg at level strikes of the biomechZoo turns). The
-    vertical is the laboratory axis the long axis is mostly along. A frame the model left out
-    (NaN) takes the last computed one (the first at the start)."""
+    The angle is :func:`femur_pitch_rad`'s: it does not depend on the walking direction (the
+    model's hip and pelvis angles do: after a 90 deg turn the pelvis's tilt and obliquity are
+    mixed, and hip flexion less pelvic tilt read 40-52 deg at level strikes of the biomechZoo
+    turns). A frame the model left out (NaN) takes the last computed one (the first at the
+    start)."""
     out: dict[str, FloatArray] = {}
     held = 0
+    # the laboratory's vertical from the pelvis segment's proximal axis (PELP - PELO: the pelvis
+    # stays within some 30 deg of upright walking, on stairs and seated), where it is
+    up_axis: int | None = None
+    up_sign = 1.0
+    po, pp = _point(d, "PELO"), _point(d, "PELP")
+    if po is not None and pp is not None and np.isfinite(pp - po).any():
+        v = np.nanmean(pp - po, axis=1)
+        up_axis = int(np.argmax(np.abs(v)))
+        up_sign = 1.0 if v[up_axis] > 0 else -1.0
     for pre in ("L", "R"):
         o, p, a = (_point(d, f"{pre}{k}") for k in ("FEO", "FEP", "FEA"))
         if o is None or p is None or a is None:
             continue
-        u = p - o
-        u = u / np.linalg.norm(u, axis=0)
-        fa = a - o
-        up = int(np.nanargmax(np.nanmean(np.abs(u), axis=1))) if np.isfinite(u).any() else 2
-        sign = 1.0 if np.nanmean(u[up]) > 0 else -1.0  # the hip above the knee: up
-        horiz = [i for i in range(3) if i != up]
-        f = fa[horiz] / np.linalg.norm(fa[horiz], axis=0)
-        ang = np.arctan2(-(u[horiz[0]] * f[0] + u[horiz[1]] * f[1]), sign * u[up])
+        ang = femur_pitch_rad(o, p, a, up_axis, up_sign)
         ok = np.isfinite(ang)
         if not ok.any():
             continue

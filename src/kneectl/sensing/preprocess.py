@@ -251,6 +251,8 @@ def preprocess_batch(config: PreprocessConfig, sampling_rate_hz: float,
     dc = filter_coefficients(config.derivative_filter, fs,
                              "preprocess.derivative_filter.cutoff_hz")
     th = config.thresholds
+    if x.ndim != 2 or x.shape[1] != 4:  # the compiled kernel writes four columns
+        raise ValueError(f"preprocess_batch: need an (n, 4) array, got shape {x.shape}")
     n = x.shape[0]
     if n == 0:  # no samples: no features (and no first sample to start from)
         e = np.empty((0, 4))

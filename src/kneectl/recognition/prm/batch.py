@@ -115,6 +115,21 @@ def _held(n: int, frames: np.ndarray, values: np.ndarray, fill: Any,
     return out
 
 
+def _thigh_max_since_strike(thigh: FloatArray, strikes: np.ndarray, window: int) -> FloatArray:
+    """Per frame, the prosthetic thigh's largest angle from the last prosthetic strike over the
+    ``window`` frames after it (``np.fmax``: NaN samples skipped), held until the next strike;
+    NaN before the first (the streaming face's running value)."""
+    n = thigh.shape[0]
+    out = np.full(n, np.nan)
+    for i, s in enumerate(strikes.tolist()):
+        stop = int(strikes[i + 1]) if i + 1 < strikes.size else n
+        w = min(s + window + 1, stop)
+        seg = np.fmax.accumulate(thigh[s:w])
+        out[s:w] = seg
+        out[w:stop] = seg[-1]
+    return out
+
+
 def _frames_in_segment(n: int, rises: np.ndarray, falls: np.ndarray) -> np.ndarray:
     """ContactDetector.frames_in_segment after each frame."""
     ev = np.concatenate((rises, falls)).astype(np.int64)
@@ -263,7 +278,7 @@ def _event_masks_batch(plan: Plan, feats: BatchFeatures, x: FloatArray, hs: np.n
         latched = LatchedInputs(
             None if kn is None else _held(n, strikes, kn[strikes], np.nan),
             _held(n, strikes, feats.d1[strikes, 2 * plan.prost], np.nan), (ff[0], ff[1]),
-            None if th is None else _held(n, strikes, th[strikes], np.nan))
+            None if th is None else _thigh_max_since_strike(th, strikes, plan.thigh_window))
     codes = feats.codes
     mask = event_mask(plan, [codes[:, j] for j in range(4)], feats.sta_bin,
                       [x[:, j] for j in range(4)], since, [contact[:, 0], contact[:, 1]],

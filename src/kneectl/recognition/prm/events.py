@@ -64,9 +64,12 @@ class LatchedInputs(NamedTuple):
     knee_at_strike: Value
     d1_heel_at_strike: Value
     forefoot_first: tuple[Value, Value]
-    thigh_at_strike: Value = None
-    """The prosthetic thigh's angle (rad, flexion from vertical) at the last prosthetic strike;
-    None without the ``thigh_angle`` channel (batch), NaN before the first strike."""
+    thigh_max_since_strike: Value = None
+    """The prosthetic thigh's largest angle (rad, flexion from vertical) from the last
+    prosthetic strike over the thigh window after it (``stair_thigh_window_s``), then held: the
+    thigh at the foot strike of the normative data, robust to a strike detected before the
+    foot's landing (on a stair, its heel meeting the riser); None without the ``thigh_angle``
+    channel (batch), NaN before the first strike."""
 
 
 def event_mask(plan: Plan, codes: Sequence[Value], sta_bin: Value, f: Sequence[Value],
@@ -115,11 +118,13 @@ def event_mask(plan: Plan, codes: Sequence[Value], sta_bin: Value, f: Sequence[V
         m = m | _aux_events(plan, aux)
     if latched is not None:
         ks, d1s, (ff_left, ff_right), ts = latched
-        b_flexed, b_mid, b_extended, b_fast, b_ff_left, b_ff_right, b_thigh = plan.latched_bits
+        (b_flexed, b_mid, b_extended, b_fast, b_ff_left, b_ff_right, b_thigh,
+         b_thigh_low) = plan.latched_bits
         stair, ramp, extended, fast, stair_thigh = plan.latched_consts
         m = (m | b_fast * (d1s >= fast) | b_ff_left * ff_left | b_ff_right * ff_right)
         if ts is not None:
-            m = m | b_thigh * (ts >= stair_thigh)
+            done = frames_since_strike[plan.prost] > plan.thigh_window
+            m = m | b_thigh * (ts >= stair_thigh) | b_thigh_low * (done & (ts < stair_thigh))
         if ks is not None:
             m = (m | b_flexed * (ks >= stair) | b_mid * ((ks < stair) & (ks >= ramp))
                  | b_extended * (ks <= extended))

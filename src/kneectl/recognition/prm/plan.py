@@ -94,6 +94,8 @@ class Plan:
         fb = dict(self.forefoot_bits)
         self.latched_bits = (b["KNEE_FLEXED_STRIKE"], b["KNEE_MID_STRIKE"],
                              b["KNEE_EXTENDED_STRIKE"], b["HEEL_FAST_LOADING_prost"],
-                             fb[LEFT], fb[RIGHT], b["THIGH_FLEXED_STRIKE"])
+                             fb[LEFT], fb[RIGHT], b["THIGH_FLEXED_CONTACT"],
+                             b["THIGH_LOW_CONTACT"])
+        self.thigh_window = int(round(p.stair_thigh_window_s * self.fs))
         self.latched_consts = (p.stair_knee_rad, p.ramp_knee_rad, p.extended_knee_rad,
                                p.fast_heel_loading_per_s, p.stair_thigh_rad)

@@ -273,8 +273,17 @@ class PhaseRecognizer:
         # foot detector; the first frame, which has none, starts no contact)
         if latched is not None and (hs[plan.prost] or (fev_l == 1 and foot[0] is not None)
                                     or (fev == 1 and foot[1] is not None)):
-            latched = self._latch(latched, feat, x, hs, (fev_l == 1, fev == 1), knee_angle,
-                                  thigh_angle)
+            latched = self._latch(latched, feat, x, hs, (fev_l == 1, fev == 1), knee_angle)
+        if latched is not None and latched[3] is not None:
+            # the prosthetic thigh's largest angle from its strike on, over the thigh window
+            # (np.fmax: a NaN sample leaves it as it is)
+            since = k - last_hs[plan.prost]
+            m = latched[3]
+            if since == 0 or (since <= plan.thigh_window and thigh_angle == thigh_angle
+                               and not thigh_angle <= m):
+                m = thigh_angle
+            if m is not latched[3]:
+                self._latched_in = latched = latched._replace(thigh_max_since_strike=m)
         seg = self._seg_det
         mask = event_mask(plan, codes, feat.sta_bin, x, (k - last_hs[0], k - last_hs[1]), contact,
                           (seg[0].frames_in_segment, seg[1].frames_in_segment),
@@ -307,7 +316,7 @@ class PhaseRecognizer:
 
     def _latch(self, prev: LatchedInputs, feat: Features, x: tuple[float, ...],
                hs: tuple[bool, bool], foot_rise: tuple[bool, bool],
-               knee: float, thigh: float) -> LatchedInputs:
+               knee: float) -> LatchedInputs:
         """Hold the values decided at a prosthetic strike or a foot-contact onset."""
         plan = self._plan
         ks, d1s, ff, ts = prev
@@ -315,8 +324,6 @@ class PhaseRecognizer:
         if hs[prost]:
             ks = knee if plan.has_aux else math.nan  # the knee is an auxiliary channel
             d1s = feat.d1[2 * prost]
-            if ts is not None:  # None: no thigh_angle channel
-                ts = thigh
         ff_l, ff_r = ff
         if foot_rise[0] and self._foot[0] is not None:
             ff_l = x[1] > x[0]
