@@ -86,9 +86,6 @@ def _cases(tmp: Path) -> Iterator[tuple[str, list[str], str]]:
             ann = hints[pname]
             flag, positional = _option(ann, pname)
             base = _base_type(ann)
-            help_text = " ".join(str(getattr(m, "help", "") or "") for m in
-                                 (typing.get_args(ann)[1:] if typing.get_origin(ann)
-                                  is typing.Annotated else ()))
             bad: list[str] = []
             if base is bool:
                 continue
@@ -99,11 +96,18 @@ def _cases(tmp: Path) -> Iterator[tuple[str, list[str], str]]:
             elif isinstance(base, type) and issubclass(base, enum.Enum):
                 bad = ["bogus"]
             elif base is Path:
-                if _guard._is_output(pname, help_text):
-                    as_dir = "directory" in help_text.lower() or "folder" in help_text.lower()
+                # the role the option declares (typer's writable / file_okay / dir_okay)
+                meta = (typing.get_args(ann)[1:] if typing.get_origin(ann) is typing.Annotated
+                        else ())
+                writable = any(getattr(m, "writable", False) for m in meta)
+                as_dir = any(getattr(m, "file_okay", True) is False for m in meta)
+                # every output and data folder says what it is (the guard reads nothing else)
+                assert writable == (pname in ("out", "doc")), (cmd, pname)
+                assert as_dir or pname != "data", (cmd, pname)
+                if writable:
                     bad = ([str(a_file), str(a_file / "sub"), "/sys/kneectl-test"] if as_dir
                            else [str(a_dir), str(a_file / "x.json")])
-                elif pname == "data":
+                elif as_dir:
                     bad = [str(a_file), str(tmp / "missing-dir")]
                 else:
                     bad = [str(tmp / "missing.file")]

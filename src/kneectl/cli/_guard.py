@@ -24,14 +24,13 @@ value and by the parameter's name, so a new command or option gets the checks wi
 
 * every ``float`` must be finite (``--mass nan``, ``--inject-nan-at inf`` are refused), every
   string non-empty;
-* a ``Path`` parameter named ``out``/``doc``, ending in ``_out`` or whose help says "output" or
-  "to write" is an output: a folder when
-  the option's help says "directory" or "folder" (then it must not be an existing file), else a
-  file (then it must not be an existing folder); either way its nearest existing parent must be
-  a writable folder;
-* a ``Path`` parameter named ``data`` is an existing folder;
+* a ``Path`` parameter declared ``writable=True`` (typer's option) is an output: a folder
+  when declared ``file_okay=False`` (then it must not be an existing file), else a file
+  (then, with ``dir_okay=False``, click refuses an existing folder); either way its
+  nearest existing parent must be a writable folder (tests/test_cli_errors.py checks that
+  every ``--out``/``--doc`` is declared so);
 * every other ``Path`` (inputs, ``--table``, ``--config``) must exist and, if a file, be
-  readable (opened once to be sure);
+  readable (opened once to be sure); a folder when declared ``file_okay=False`` (``--data``);
 * no output may overwrite an input (:func:`check_overwrite`): an output that is an input, or
   an input file in the output folder under a name kneectl writes (:data:`WRITTEN_NAMES`).
 
@@ -68,9 +67,6 @@ from kneectl._io import WRITTEN_NAMES  # every file name a kneectl command write
 from kneectl.errors import KneectlError, Terminated
 
 DEBUG_ENV = "KNEECTL_DEBUG"
-OUTPUT_NAMES = ("out", "doc")
-
-
 def _click_base(name: str) -> type[BaseException]:
     for cls in typer.BadParameter.__mro__:
         if cls.__name__ == name:
@@ -98,18 +94,25 @@ def _bad(param: Any, msg: str) -> BaseException:
     return BadParameter(msg, param_hint=f"'{_hint(param)}'")
 
 
-OUTPUT_WORDS = ("to write", "output", "write to", "save to", "written")
+def _path_role(param: Any) -> tuple[bool, bool]:
+    """``(writable, file_okay)`` as the command's option declares them (typer's ``writable``
+    and ``file_okay`` options): on click's ``Path`` type (typer <= 0.2x with click) or on the
+    parameter's typer info (later typer); ``(False, True)`` for another parameter."""
+    for holder in (getattr(param, "type", None),
+                   getattr(getattr(param, "type_descriptor", None), "parameter_info", None)):
+        if holder is not None and hasattr(holder, "writable") and hasattr(holder, "file_okay"):
+            return bool(holder.writable), bool(holder.file_okay)
+    return False, True
 
 
-def _is_output(name: str, help_text: str = "") -> bool:
-    h = help_text.lower()
-    return (name in OUTPUT_NAMES or name.endswith("_out")
-            or any(w in h for w in OUTPUT_WORDS))
+def _is_output(param: Any) -> bool:
+    """An output path: declared ``writable=True`` in the command's option."""
+    return _path_role(param)[0]
 
 
 def _wants_dir(param: Any) -> bool:
-    text = str(getattr(param, "help", "") or "").lower()
-    return "directory" in text or "folder" in text
+    """A folder: declared ``file_okay=False`` in the command's option."""
+    return not _path_role(param)[1]
 
 
 def _nearest_existing(p: Path) -> Path:
@@ -173,7 +176,6 @@ def check_input(param: Any, p: Path, as_dir: bool = False) -> None:
 
 def check_value(param: Any, value: Any) -> None:
     """The guard's checks of one converted parameter value (see the module docstring)."""
-    name = str(getattr(param, "name", "") or "")
     values = value if isinstance(value, list | tuple) else [value]
     for v in values:
         if isinstance(v, float) and not math.isfinite(v):
@@ -181,10 +183,10 @@ def check_value(param: Any, value: Any) -> None:
         if isinstance(v, str) and not isinstance(v, Enum) and not v.strip():
             raise _bad(param, "empty value")
         if isinstance(v, Path):
-            if _is_output(name, str(getattr(param, "help", "") or "")):
+            if _is_output(param):
                 check_output(param, v, _wants_dir(param))
             else:
-                check_input(param, v, as_dir=(name == "data"))
+                check_input(param, v, as_dir=_wants_dir(param))
 
 
 
@@ -207,7 +209,7 @@ def check_overwrite(params: dict[str, Any], kwargs: dict[str, Any]) -> None:
         for item in v if isinstance(v, list | tuple) else [v]:
             if not isinstance(item, Path) or any(ch in str(item) for ch in "*?["):
                 continue
-            if _is_output(name, str(getattr(param, "help", "") or "")):
+            if _is_output(param):
                 outs.append((name, item, _wants_dir(param)))
             elif item.exists():
                 ins.append((name, item))
@@ -236,7 +238,8 @@ def _owner(params: dict[str, Any], kwargs: dict[str, Any], filename: str) -> Any
         for item in v if isinstance(v, list | tuple) else [v]:
             if isinstance(item, Path):
                 a = item.absolute()
-                if f == a or a in f.parents or (f in a.parents and _is_output(name)):
+                if f == a or a in f.parents or (f in a.parents
+                                                and _is_output(params.get(name))):
                     return params.get(name)
     return None
 

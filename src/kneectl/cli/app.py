@@ -171,7 +171,8 @@ def run(
     input: Annotated[Path | None, typer.Argument(
         help="Recording (sim, replay); omitted: the bundled 40 s gaitpdb sample.",
         show_default=False)] = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path("out/run"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
+                                      writable=True, file_okay=False)] = Path("out/run"),
     device: Annotated[DeviceKind, typer.Option(
         help="sim: the simulated leg driven by the recording's insoles; replay: the recording "
              "open loop (ideal position-controlled knee); osl: the Open-Source Leg "
@@ -200,7 +201,8 @@ def run(
         show_default=False)] = None,
     calibration: Annotated[Path | None, typer.Option(
         help="Calibration file from `kneectl calibrate`; default: calibrate online during "
-             "the first seconds (data/runtime.toml [startup]).", show_default=False)] = None,
+             "the first seconds (data/runtime.toml [startup]).", show_default=False,
+        dir_okay=False)] = None,
     mass: Annotated[float | None, typer.Option(
         help="Body mass (kg); default: 83 for the bundled sample (its subject's), else 70.",
         show_default=False)] = None,
@@ -243,13 +245,14 @@ def run(
     ] = None,
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
     layout: Annotated[str | None, typer.Option(help="Sensor layout.")] = None,
-    table: Annotated[Path | None, typer.Option(help="TG table (default: packaged).")] = None,
+    table: Annotated[Path | None, typer.Option(help="TG table (default: packaged).",
+                                               dir_okay=False)] = None,
     side: Annotated[Side | None, typer.Option(
         help="Prosthetic side; default: the PRM configuration's (prm.toml: right).",
         show_default=False)] = None,
     config: Annotated[Path | None, typer.Option(
-        help="PRM configuration TOML (default: the packaged prm.toml).", show_default=False)
-    ] = None,
+        help="PRM configuration TOML (default: the packaged prm.toml).", show_default=False,
+        dir_okay=False)] = None,
     window: Annotated[str | None, typer.Option(
         "--window", help="Zoom window of report.html, START:END in s on the recording's clock "
                          "(default: the first 8 s of walking; clipped to the run).",
@@ -263,7 +266,7 @@ def run(
     normative: Annotated[Path | None, typer.Option(
         "--normative", help="Normative knee-flexion band of report.html's gait-cycle figure: "
         "a CSV (columns percent, mean, sd; deg) or JSON (lists percent, mean, sd); default: "
-        "the packaged BMClab + biomechZoo band.", show_default=False)] = None,
+        "the packaged BMClab + biomechZoo band.", show_default=False, dir_okay=False)] = None,
 ) -> None:
     """The main job: the controller (PRM -> TG -> REG -> safety supervisor) on a device.
 
@@ -577,8 +580,8 @@ def calibrate(
         help="Recording with walking (each foot must unload for the zero values; a "
              "standing span gives the weight value); omitted: the bundled sample.",
         show_default=False)] = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Calibration file (TOML).")] = Path(
-        "out/calib.toml"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Calibration file (TOML).",
+                                      writable=True, dir_okay=False)] = Path("out/calib.toml"),
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
     layout: Annotated[str | None, typer.Option(help="Sensor layout.")] = None,
 ) -> None:
@@ -594,9 +597,10 @@ def calibrate(
 
 @app.command()
 def replay(
-    run_dir: Annotated[Path, typer.Argument(help="A run's output directory (run.json + log).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory of the replay.")
-                   ] = Path("out/replay"),
+    run_dir: Annotated[Path, typer.Argument(help="A run's output directory (run.json + log).",
+                                            file_okay=False)],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory of the replay.",
+                                      writable=True, file_okay=False)] = Path("out/replay"),
 ) -> None:
     """Re-run the controller of a run on its logged inputs; check that every decision
     (portion, phase, set point, command, safe state) is reproduced bit for bit."""
@@ -620,8 +624,8 @@ def recognize(
     input: Annotated[Path | None, typer.Argument(
         help="Recording to read. Omitted: the bundled 40 s gaitpdb sample (GaCo01_01).",
         show_default=False)] = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
-        "out/recognize"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
+                                      writable=True, file_okay=False)] = Path("out/recognize"),
     format: Annotated[Format | None, typer.Option(
         "--format", "-f", help="Input format; default: detected from the file.")] = None,
     layout: Annotated[str | None, typer.Option(
@@ -630,7 +634,7 @@ def recognize(
              "file has)."
     )] = None,
     config: Annotated[Path | None, typer.Option(
-        help="PRM configuration TOML (default: the packaged prm.toml).")] = None,
+        help="PRM configuration TOML (default: the packaged prm.toml).", dir_okay=False)] = None,
     nan: Annotated[NanPolicy, typer.Option(
         "--nan", help="Non-finite samples: 'hold' (default) repeats the previous value, "
         "flags it on stderr and in summary.json; 'error' stops (strict).")
@@ -647,7 +651,7 @@ def recognize(
     normative: Annotated[Path | None, typer.Option(
         "--normative", help="Normative knee-flexion band of report.html's gait-cycle figure: "
         "a CSV (columns percent, mean, sd; deg) or JSON (lists percent, mean, sd); default: "
-        "the packaged BMClab + biomechZoo band.", show_default=False)] = None,
+        "the packaged BMClab + biomechZoo band.", show_default=False, dir_okay=False)] = None,
 ) -> None:
     """Run the Phase Recognition Module on one recording.
 
@@ -698,9 +702,10 @@ def recognize(
 
 @app.command()
 def validate(
-    data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
-    out: Annotated[Path, typer.Option(help="Markdown report to write.")] = Path(
-        "docs/validation.md"),
+    data: Annotated[Path, typer.Option(help="The shared data folder.", file_okay=False)
+                    ] = Path("../shared/data"),
+    out: Annotated[Path, typer.Option(help="Markdown report to write.", writable=True,
+                                      dir_okay=False)] = Path("docs/validation.md"),
 ) -> None:
     """Validate the PRM on every fitting record of the shared data; rewrite the report."""
     from kneectl.cli.progress import progress
@@ -736,8 +741,8 @@ class PlantBody(StrEnum):
 
 @study_app.command("torque-limits")
 def torque_limits(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
-        "out/torque-limits"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
+                                      writable=True, file_okay=False)] = Path("out/torque-limits"),
     limits: Annotated[str, typer.Option(
         help="Comma-separated torque limits (N·m), the same for knee and hip.")] = (
         "35,40,45,50,55,60,65,70,75,80"),
@@ -754,9 +759,11 @@ def torque_limits(
     body: Annotated[PlantBody, typer.Option(
         help="Body of the plant: deleva = Table 1 rescaled to de Leva's segment parameters; "
              "table1 = the tracker's own.")] = PlantBody.deleva,
-    data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
+    data: Annotated[Path, typer.Option(help="The shared data folder.", file_okay=False)
+                    ] = Path("../shared/data"),
     doc: Annotated[Path | None, typer.Option(
-        help="Also rewrite this Markdown report (docs/popovic1991.md).")] = None,
+        help="Also rewrite this Markdown report (docs/popovic1991.md).", writable=True,
+        dir_okay=False)] = None,
 ) -> None:
     """Popović et al. 1991's torque-limit study: tracking, saturation and joint energy
     (Eq. 17) per limit. Writes DIR/table.csv and Fig. 3-5 analogues (PNG)."""
@@ -799,13 +806,15 @@ app.add_typer(table_app, name="table")
 
 @table_app.command("build")
 def table_build(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Table file to write (JSON).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Table file to write (JSON).",
+                                      writable=True, dir_okay=False)],
     sources: Annotated[list[str] | None, typer.Argument(
         help="Training data: bmclab (CC BY 4.0; the shipped default), bovi and schwartz "
              "(normative curves) and c3d (gait-pig.c3d); all but bmclab state no licence: "
              "local use only.",
         show_default=False)] = None,
-    data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
+    data: Annotated[Path, typer.Option(help="The shared data folder.", file_okay=False)
+                    ] = Path("../shared/data"),
     phases: Annotated[int, typer.Option(min=1, max=100, help="Phases per gait cycle.")] = 25,
     order: Annotated[int, typer.Option(min=0, max=9,
                                        help="Polynomial order of the time equations.")] = 3,
@@ -834,8 +843,10 @@ def table_build(
 
 @table_app.command("thigh")
 def table_thigh(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Template file to write (JSON).")],
-    data: Annotated[Path, typer.Option(help="The shared data folder.")] = Path("../shared/data"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Template file to write (JSON).",
+                                      writable=True, dir_okay=False)],
+    data: Annotated[Path, typer.Option(help="The shared data folder.", file_okay=False)
+                    ] = Path("../shared/data"),
     harmonics: Annotated[int, typer.Option(min=1, max=20,
                                            help="Fourier harmonics of the fit.")] = 6,
 ) -> None:
@@ -854,7 +865,8 @@ def table_thigh(
 @table_app.command("show")
 def table_show(
     table: Annotated[Path | None, typer.Argument(
-        help="Table file; default: the packaged table.", show_default=False)] = None,
+        help="Table file; default: the packaged table.", show_default=False,
+        dir_okay=False)] = None,
     portion: Annotated[str | None, typer.Option(help="Portion of the entry to print.")] = None,
     phase: Annotated[int, typer.Option(help="Phase of the entry to print.")] = 0,
 ) -> None:
@@ -875,9 +887,10 @@ class TGMode(StrEnum):
 @app.command()
 def trajectory(
     input: Annotated[Path, typer.Argument(help="Recording (any PRM format) or C3D trial.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
-        "out/trajectory"),
-    table: Annotated[Path | None, typer.Option(help="Table (default: the packaged one).")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
+                                      writable=True, file_okay=False)] = Path("out/trajectory"),
+    table: Annotated[Path | None, typer.Option(help="Table (default: the packaged one).",
+                                               dir_okay=False)] = None,
     side: Annotated[Side, typer.Option(help="Prosthetic side.")] = Side.right,
     mass: Annotated[float | None, typer.Option(
         help="Body mass (kg) for moments in N·m; default: the C3D file's (PROCESSING:Bodymass) "
@@ -939,8 +952,8 @@ def evaluate(
     paths: Annotated[list[Path], typer.Argument(
         help="Recordings, folders (searched recursively) or quoted globs ('data/**/*.c3d').",
         show_default=False)],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
-        "out/evaluate"),
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
+                                      writable=True, file_okay=False)] = Path("out/evaluate"),
     mode: Annotated[EvalMode, typer.Option(
         help="recognize: the PRM; trajectory: + the TG; loop: + the closed loop.")] = (
         EvalMode.recognize),

@@ -268,19 +268,19 @@ def render(res: dict[str, Any]) -> str:
                        f"{'yes' if r['buckled'] else 'no'} |")
         bad = [r["terrain"] for r in sim["others"] if r["stairs_up_frames"]]
         out += ["", f"Bar {'met' if res['bars']['simulated'] else 'not met'}"
-                + (f": stairs up named on {', '.join(bad)}" if bad else "") + ". The "
-                "simulated human lifts its thigh high in swing (more than real walkers) and, "
-                "with the level-walking knee, the prosthetic foot lands early on a slope or a "
-                "riser; the thigh's largest angle in the window after such a strike is late "
-                "swing's, not the landing's. The rule took the thigh at the heel strike "
-                "alone first: on the packaged stairs its strikes came before the foot's "
+                + (f": stairs up named on {', '.join(bad)}" if bad else "") + ". Likely "
+                "why: the simulated human lifts its thigh higher in swing than the normative "
+                "walkers, and with the level-walking knee the prosthetic foot meets a slope "
+                "or a riser early; the thigh's largest angle in the window after such a strike "
+                "is then late swing's, not the landing's. The rule took the thigh at the heel "
+                "strike alone first: on the packaged stairs its strikes came before the foot's "
                 "landing (the heel meeting the riser) with the thigh still rising, and it "
                 "named the stairs late; the window replaced it (docs/prm.md)."]
     ok = all(res["bars"].values())
     out += ["", "## Reading it", "",
             ("All three bars are met." if ok else
              "Not all bars are met: the stairs-up rules stay experimental (off as shipped, "
-             "`enable_experimental`)") + " The TG has no stairs-up table yet (CGU plays the "
+             "`enable_experimental`).") + " The TG has no stairs-up table yet (CGU plays the "
             "level-walking entries) and the safety supervisor's stance envelope is level "
             "walking's, so even a recognized stair is walked with a level-walking knee "
             "(issue 20).", ""]
