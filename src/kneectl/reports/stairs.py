@@ -113,10 +113,9 @@ SIM_OTHERS = ("level", "ramp-up", "ramp-down", "stairs-down")
 def _sim_run(kind: str, rise_m: float, tread_m: float, out: Path) -> dict[str, Any]:
     """One 30 s MuJoCo run with the experimental rules (as docs/mujoco.md's table of them) on
     ``kind`` with stairs of ``rise_m``/``tread_m``: the stairs-up family's frames and delay."""
-    import pandas as pd
-
     from kneectl.devices import osl_mujoco
     from kneectl.evaluation.closed_loop import run_closed_loop
+    from kneectl.runtime.log import read_log
 
     packaged = osl_mujoco.mujoco_config_for
 
@@ -133,8 +132,8 @@ def _sim_run(kind: str, rise_m: float, tread_m: float, out: Path) -> dict[str, A
                                       out=out, terrain=kind, prm=prm)
     finally:
         osl_mujoco.mujoco_config_for = packaged
-    loop = pd.read_parquet(out / "loop.parquet", columns=["t", "portion"])
-    fam = loop["portion"].isin([p.name for p in STAIRS_UP]).to_numpy()
+    portion = np.asarray(read_log(out).column("portion").to_pylist())
+    fam = np.isin(portion, [p.name for p in STAIRS_UP])
     tp = summary["terrain_portions"]
     tr = [t for t in tp["transitions"] if t["to"] == "stairs_up"]
     return {"terrain": kind, "rise_m": rise_m, "tread_m": tread_m,
