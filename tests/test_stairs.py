@@ -113,9 +113,8 @@ def test_a_thigh_column_of_another_format_is_not_the_prms(tmp_path: Path) -> Non
     cols = {"t": rec.t, "fr1": ch("L1"), "fr2": ch("L6") + ch("L7"), "fr3": ch("R1"),
             "fr4": ch("R6") + ch("R7")}
     cols["R_thigh_angle"] = np.full(rec.t.size, 57.0)  # degrees by mistake
-    import pandas as pd
-
-    pd.DataFrame(cols).to_csv(path, index=False)
+    np.savetxt(path, np.column_stack(list(cols.values())), delimiter=",",
+               header=",".join(cols), comments="")
     run = run_recognition(path)
     assert "thigh_angle" not in run.pressures.aux
 
