@@ -222,6 +222,54 @@ def test_trajectory_cli_on_c3d(tmp_path: Path, shared_data: Path) -> None:
     assert float(shift.max() - shift.min()) < 1e-9 and abs(shift.iloc[0]) < 15
 
 
+def test_a_standing_knee_moves_the_tgs_zero() -> None:
+    """``standing_knee_deg`` (a standing calibration): the TG's knee angle is the same curve
+    moved by the knee in quiet standing less the table's standing reference, exactly through
+    stance (in swing the toe-clearance floor, tg.toml swing_peak_min_deg, scales less a curve
+    already higher)."""
+    from kneectl.apps.trajectory import run_trajectory
+    from kneectl.resources import sample_path
+    from kneectl.trajectory.knee_zero import table_standing_reference_deg
+
+    ref = table_standing_reference_deg(load_table(default_table_path()))
+    a = run_trajectory(sample_path(), None, "right", None, None)
+    b = run_trajectory(sample_path(), None, "right", None, None, standing_knee_deg=ref + 4.5)
+    d = b.out["knee_angle_deg"] - a.out["knee_angle_deg"]
+    stance = a.out["phase"] < 13  # the first half of the cycle's 25 phases
+    assert stance.mean() > 0.4 and np.allclose(d[stance], 4.5, atol=1e-9)
+    assert np.all(d > 0.0) and np.all(d <= 4.5 + 1e-9)
+    assert "knee offset +4.50 deg from the standing trial" in b.note
+    assert "standing" not in a.note
+
+
+def test_trajectory_cli_with_a_static_trial(tmp_path: Path, shared_data: Path) -> None:
+    """``kneectl trajectory --standing STATIC.c3d``: the subject's Plug-in-Gait static trial
+    gives the knee offset; a walking trial, or a file without the knee angles, is refused in
+    one line."""
+    import pyarrow.parquet as pq
+
+    from kneectl.datasets.tg_cycles import c3d_standing_knee_deg
+    from kneectl.trajectory.knee_zero import table_standing_reference_deg
+
+    zoo = shared_data / "biomechzoo-turning-gait"
+    walk, static = zoo / "Straight_HC033A10.c3d", zoo / "Static_HC033A01.c3d"
+    r0 = kneectl("trajectory", str(walk), "--out", str(tmp_path / "a"))
+    r1 = kneectl("trajectory", str(walk), "--out", str(tmp_path / "b"), "--standing", str(static))
+    assert r0.returncode == 0 and r1.returncode == 0, r1.stderr
+    a = pq.read_table(tmp_path / "a" / "trajectory.parquet").to_pandas()
+    b = pq.read_table(tmp_path / "b" / "trajectory.parquet").to_pandas()
+    want = (c3d_standing_knee_deg(static, "right")
+            - table_standing_reference_deg(load_table(default_table_path())))
+    d = (b.knee_angle_deg - a.knee_angle_deg).to_numpy()
+    stance = a.phase.to_numpy() < 13
+    assert stance.mean() > 0.4 and np.allclose(d[stance], want, atol=1e-9)
+    assert f"knee offset {want:+.2f} deg from the standing trial" in r1.stdout
+    bad = kneectl("trajectory", str(walk), "--out", str(tmp_path / "c"), "--standing",
+                  str(shared_data / "c3d-org-gait-samples" / "gait-raw.c3d"))
+    assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
+    assert "KneeAngles" in bad.stderr
+
+
 def test_table_build_cli(tmp_path: Path, shared_data: Path) -> None:
     out = tmp_path / "t.json"
     r = kneectl("table", "build", "--out", str(out), "bmclab", "--data", str(shared_data))

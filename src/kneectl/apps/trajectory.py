@@ -272,9 +272,25 @@ class TrajectoryRun:
 
 
 def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | None,
-                   layout: str | None, mode: str = "time", time_unit: str = "s"
-                   ) -> TrajectoryRun:
-    table = CompiledTable(load_table(table_path or default_table_path()))
+                   layout: str | None, mode: str = "time", time_unit: str = "s",
+                   standing_knee_deg: float | None = None) -> TrajectoryRun:
+    """The TG over a recording (the PRM's events) or a C3D trial (the file's events);
+    ``standing_knee_deg``: the user's knee angle in quiet standing (deg, the measured knee's
+    zero), whose offset from the table's standing reference
+    (:func:`~kneectl.trajectory.knee_zero.offset_from_standing`) moves the table's zero to
+    the user's."""
+    tab_file = load_table(table_path or default_table_path())
+    offset_note = ""
+    if standing_knee_deg is None:
+        table = CompiledTable(tab_file)
+    else:
+        from kneectl.trajectory.knee_zero import offset_from_standing, table_standing_reference_deg
+
+        off = offset_from_standing(standing_knee_deg, tab_file)
+        table = CompiledTable(tab_file, knee_offset_deg=off)
+        offset_note = (f"; knee offset {off:+.2f} deg from the standing trial (its knee "
+                       f"{standing_knee_deg:.2f} deg, the table's standing reference "
+                       f"{table_standing_reference_deg(tab_file):.2f})")
     if path.suffix.lower() == ".c3d" or fmt == "c3d":
         from kneectl.datasets.c3d import read_c3d_trial, trial_events
 
@@ -293,7 +309,7 @@ def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | No
             measured_m = np.where(tr.moment_reference_valid(), measured_m, np.nan)
         note = ("no plantar pressures: time-dependent equations, gait events (strikes and "
                 f"toe-offs) from the {tr.strike_source}, portion CTW; measured moment only over "
-                "cycles on a force plate")
+                "cycles on a force plate" + offset_note)
         user = None
         if tr.knee_angle_deg is not None:
             user, msg = _first_stride_offset(out["knee_angle_deg"], tr.knee_angle_deg, hs)
@@ -316,8 +332,9 @@ def run_trajectory(path: Path, table_path: Path | None, side: str, fmt: str | No
     return TrajectoryRun(str(path), run.recording.t, res.portion.astype(np.int64),
                          res.cadence_steps_per_min, out, None, None,
                          f"PRM on {run.recording.source_format}; {mode} equations, phase "
-                         "gated by the foot's contact", None, {"left": hl, "right": hr},
-                         {"left": tl, "right": tr_}, "the PRM", input_warnings(run.recording))
+                         "gated by the foot's contact" + offset_note, None,
+                         {"left": hl, "right": hr}, {"left": tl, "right": tr_}, "the PRM",
+                         input_warnings(run.recording))
 
 
 def _first_stride_offset(tg_deg: np.ndarray, measured_deg: np.ndarray, strikes: np.ndarray,

@@ -905,6 +905,11 @@ def trajectory(
         "--window", help="Zoom window of report.html, START:END in s (default: the first "
                          "8 s; clipped to the recording).", show_default=False)] = None,
     time_unit: TimeUnitOption = TimeUnit.s,
+    standing: Annotated[Path | None, typer.Option(
+        "--standing", help="The user's quiet-standing trial (a static C3D trial with "
+                           "Plug-in-Gait knee angles, of the --side knee): the knee offset "
+                           "from it moves the table's zero to the user's.",
+        show_default=False, dir_okay=False)] = None,
 ) -> None:
     """Knee angle and moment from the Trajectory Generator, per frame.
 
@@ -923,7 +928,15 @@ def trajectory(
     if mode != TGMode.time and (input.suffix.lower() == ".c3d" or format == "c3d"):
         raise InputError(f"--mode {mode.value}: needs plantar pressures; a C3D trial is run on "
                          "the time-dependent equations (--mode time) from its gait events")
-    tr = run_trajectory(input, table, side.value, format, layout, mode.value, time_unit.value)
+    standing_deg = None
+    if standing is not None:
+        from kneectl.datasets.tg_cycles import c3d_standing_knee_deg
+
+        standing_deg = c3d_standing_knee_deg(standing, side.value)
+        if not math.isfinite(standing_deg):
+            raise InputError(f"{standing}: the {side.value} knee angle has no finite sample")
+    tr = run_trajectory(input, table, side.value, format, layout, mode.value, time_unit.value,
+                        standing_deg)
     if win is not None:
         win = check_window(win, tr.t)
     mass_note = f"body mass {mass:g} kg (--mass)" if mass is not None else "no body mass"
