@@ -166,7 +166,8 @@ class Device(ABC):
     def aux_channels(self) -> frozenset[str]:
         """The PRM's auxiliary channels the frames carry for the whole run
         (``gyro_shank_sound``: the sound shank's sagittal rate, rad/s, for the BTW_SWING event
-        of STA -> BTW); none by default."""
+        of STA -> BTW; ``thigh_angle``: the frame's ``thigh_angle_rad``, for the stairs-up
+        events); none by default."""
         return frozenset()
 
     @property
