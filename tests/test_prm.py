@@ -334,3 +334,26 @@ def test_held_values_compiled_and_numpy_agree() -> None:
             a = _held(n, frames, values, fill, compiled=True)
             b = _held(n, frames, values, fill, compiled=False)
             assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (frames, values)
+
+
+def test_faces_agree_on_non_finite_raw_samples() -> None:
+    """Non-finite raw pressures given to the PRM itself (not through a reader's hold): both
+    faces hold each sensor's last finite sample (its calibrated zero before any), so +-inf and
+    NaN anywhere, frame 0 included, give the same outputs (the batch face made inf a huge
+    finite value and NaN zero)."""
+    cfg, rec, lp, cal = _prepare(sample_path())
+    raw = lp.raw.copy()
+    raw[0, 2] = np.inf
+    raw[100, 0] = -np.inf
+    raw[200, 1] = np.nan
+    raw[500:550, 3] = np.nan
+    raw[900, :] = np.inf
+    batch, _ = recognize_batch(cfg, cal, rec.sampling_rate_hz, raw, lp.available)
+    pr = PhaseRecognizer(cfg, cal, rec.sampling_rate_hz, lp.available, frozenset())
+    out = [pr.step(tuple(r)) for r in raw.tolist()]
+    assert np.array_equal(np.array([o.f for o in out]), batch.f)
+    assert np.array_equal(np.array([o.portion for o in out]), batch.portion)
+    assert np.array_equal(np.array([o.heel_strike for o in out]), batch.heel_strike)
+    assert np.array_equal(np.array([o.cadence_steps_per_min for o in out]),
+                          batch.cadence_steps_per_min, equal_nan=True)
+    assert np.isfinite(batch.f).all()

@@ -140,6 +140,24 @@ def _frames_in_segment(n: int, rises: np.ndarray, falls: np.ndarray) -> np.ndarr
     return np.arange(n) - np.maximum.accumulate(mark)
 
 
+def _held_finite(raw: FloatArray, zero: Sequence[float]) -> FloatArray:
+    """Each non-finite raw sample (NaN, +-inf) replaced by its sensor's last finite one, its
+    calibrated zero before any: the streaming face's hold (``PhaseRecognizer.begin``), which
+    keeps a non-finite sample from poisoning the recursive filters."""
+    ok = np.isfinite(raw)
+    if ok.all():
+        return raw
+    out = raw.copy()
+    idx = np.arange(raw.shape[0])
+    for j in range(raw.shape[1]):
+        if ok[:, j].all():
+            continue
+        last = np.maximum.accumulate(np.where(ok[:, j], idx, -1))
+        col = raw[:, j]
+        out[:, j] = np.where(last >= 0, col[np.maximum(last, 0)], float(zero[j]))
+    return out
+
+
 def _aux_derivative(plan: Plan, v: FloatArray) -> FloatArray:
     prev = np.empty_like(v)
     prev[0] = v[0]
@@ -171,7 +189,7 @@ def recognize_batch(config: PRMConfig, calibration: Calibration, sampling_rate_h
     plan = Plan(config, calibration, sampling_rate_hz, available, frozenset(aux), states,
                  portions)
     n = raw.shape[0]
-    r = np.nan_to_num(raw, nan=0.0)
+    r = _held_finite(np.asarray(raw, dtype=np.float64), calibration.zero)
     cols = normalize_pressures(r[:, 0], r[:, 1], r[:, 2], r[:, 3], calibration.zero,
                                calibration.weight, available)
     x = np.empty((n, 4))
