@@ -267,7 +267,11 @@ def test_trajectory_cli_with_a_static_trial(tmp_path: Path, shared_data: Path) -
     bad = kneectl("trajectory", str(walk), "--out", str(tmp_path / "c"), "--standing",
                   str(shared_data / "c3d-org-gait-samples" / "gait-raw.c3d"))
     assert bad.returncode != 0 and len(bad.stderr.strip().splitlines()) == 1
-    assert "KneeAngles" in bad.stderr
+    assert "KneeAngles" in bad.stderr and "--standing" in bad.stderr
+    folder = kneectl("trajectory", str(walk), "--out", str(tmp_path / "d"), "--standing",
+                     str(tmp_path))
+    assert folder.returncode == 2 and "--standing" in folder.stderr
+    assert len(folder.stderr.strip().splitlines()) == 1
 
 
 def test_table_build_cli(tmp_path: Path, shared_data: Path) -> None:

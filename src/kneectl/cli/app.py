@@ -170,7 +170,7 @@ MAX_DURATION_S = 86400.0  # a day of logging (the longest session a board is use
 def run(
     input: Annotated[Path | None, typer.Argument(
         help="Recording (sim, replay); omitted: the bundled 40 s gaitpdb sample.",
-        show_default=False)] = None,
+        show_default=False, dir_okay=False)] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
                                       writable=True, file_okay=False)] = Path("out/run"),
     device: Annotated[DeviceKind, typer.Option(
@@ -579,7 +579,7 @@ def calibrate(
     input: Annotated[Path | None, typer.Argument(
         help="Recording with walking (each foot must unload for the zero values; a "
              "standing span gives the weight value); omitted: the bundled sample.",
-        show_default=False)] = None,
+        show_default=False, dir_okay=False)] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Calibration file (TOML).",
                                       writable=True, dir_okay=False)] = Path("out/calib.toml"),
     format: Annotated[str | None, typer.Option("--format", "-f", help="Input format.")] = None,
@@ -623,7 +623,7 @@ def replay(
 def recognize(
     input: Annotated[Path | None, typer.Argument(
         help="Recording to read. Omitted: the bundled 40 s gaitpdb sample (GaCo01_01).",
-        show_default=False)] = None,
+        show_default=False, dir_okay=False)] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
                                       writable=True, file_okay=False)] = Path("out/recognize"),
     format: Annotated[Format | None, typer.Option(
@@ -647,7 +647,8 @@ def recognize(
     calibration: Annotated[Path | None, typer.Option(
         help="A saved calibration (`kneectl calibrate`): its zero values, for a recording "
              "that starts standing and never unloads a foot; the weight value from the "
-             "recording's quiet stance, else the saved one.", show_default=False)] = None,
+             "recording's quiet stance, else the saved one.", show_default=False,
+        dir_okay=False)] = None,
     normative: Annotated[Path | None, typer.Option(
         "--normative", help="Normative knee-flexion band of report.html's gait-cycle figure: "
         "a CSV (columns percent, mean, sd; deg) or JSON (lists percent, mean, sd); default: "
@@ -886,7 +887,8 @@ class TGMode(StrEnum):
 
 @app.command()
 def trajectory(
-    input: Annotated[Path, typer.Argument(help="Recording (any PRM format) or C3D trial.")],
+    input: Annotated[Path, typer.Argument(help="Recording (any PRM format) or C3D trial.",
+                                          dir_okay=False)],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.",
                                       writable=True, file_okay=False)] = Path("out/trajectory"),
     table: Annotated[Path | None, typer.Option(help="Table (default: the packaged one).",
@@ -932,9 +934,11 @@ def trajectory(
     if standing is not None:
         from kneectl.datasets.tg_cycles import c3d_standing_knee_deg
 
-        standing_deg = c3d_standing_knee_deg(standing, side.value)
-        if not math.isfinite(standing_deg):
-            raise InputError(f"{standing}: the {side.value} knee angle has no finite sample")
+        try:
+            standing_deg = c3d_standing_knee_deg(standing, side.value)
+        except InputError as exc:
+            raise InputError(f"--standing: {exc} (needs a static C3D trial with Plug-in-Gait "
+                             "knee angles)") from None
     tr = run_trajectory(input, table, side.value, format, layout, mode.value, time_unit.value,
                         standing_deg)
     if win is not None:

@@ -366,6 +366,8 @@ def c3d_standing_knee_deg(path: Path, side: str) -> float:
     if name not in labels:
         raise InputError(f"{path}: no {name}")
     a = np.asarray(c["data"]["points"][0, labels.index(name), :], float)
+    if not np.isfinite(a).any():
+        raise InputError(f"{path}: {name} has no finite sample")
     return float(np.nanmean(a))
 
 
