@@ -49,7 +49,34 @@ def test_femur_pitch_does_not_depend_on_heading_or_axes(heading: float, up: int)
 
 
 def test_the_controller_feeds_the_thigh_angle_to_its_prm() -> None:
+    """A device declaring ``thigh_angle``: the controller hands each sample's
+    ``thigh_angle_rad`` to its PRM, which holds the thigh's largest angle after a prosthetic
+    strike; without the declaration the PRM has no thigh input."""
+    from kneectl.devices.device import DeviceWrapper
+    from kneectl.runtime.compose import Insoles, build_controller, sim_device
+    from kneectl.runtime.config import LoopConfig
+    from kneectl.runtime.loop import run_loop
+
+    class WithThigh(DeviceWrapper):
+        @property
+        def aux_channels(self) -> frozenset[str]:
+            return frozenset({"thigh_angle"})
+
     assert "thigh_angle" in PRM_AUX_CHANNELS
+    for declared in (True, False):
+        sim = sim_device(Insoles(None), "walking", 83.0, 1000.0)
+        dev = (WithThigh(sim, on_read=lambda f: f._replace(thigh_angle_rad=0.9)) if declared
+               else sim)
+        ctrl, _ = build_controller(dev, 1000.0, mass_kg=83.0)
+        dev.start()
+        try:
+            run_loop(ctrl, dev, 15000, False, LoopConfig())
+        finally:
+            dev.stop()
+        prm = ctrl._prm
+        assert prm is not None and prm._latched_in is not None
+        held = prm._latched_in.thigh_max_since_strike
+        assert (held == 0.9) if declared else held is None
     # new events go last: the bits of the others (in logged masks) stay
     assert EVENT_BIT["THIGH_FLEXED_CONTACT"] == 1 << (len(EVENT_BIT) - 2)
     assert EVENT_BIT["THIGH_LOW_CONTACT"] == 1 << (len(EVENT_BIT) - 1)

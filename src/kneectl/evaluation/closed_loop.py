@@ -14,7 +14,7 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from kneectl.runtime.log import iter_log
 from kneectl.runtime.loop import LoopStats
 from kneectl.runtime.safety import FaultRecord
 from kneectl.runtime.session import Monitor, run_session
+
+if TYPE_CHECKING:
+    from kneectl.devices.osl_mujoco import MuJoCoConfig
 
 __all__ = ["DEFAULT_MASS_KG", "SAMPLE_MASS_KG", "ClosedLoopRecord", "LoopResult",
            "closed_loop_results", "closed_loop_results_own_mass", "gaitpdb_body_masses_kg",
@@ -494,6 +497,7 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                     prm: PRMConfig | None = None, time_unit: str = "s",
                     nan_policy: Literal["error", "hold"] = "hold",
                     monitor: Monitor | None = None, terrain: str | None = None,
+                    mujoco_config: MuJoCoConfig | None = None,
                     ) -> tuple[LoopResult, dict[str, Any]]:
     """Run the controller on a recording and judge it: the run composed by
     :func:`kneectl.runtime.compose.plan_run` (every argument but ``out``, ``realtime`` and
@@ -501,8 +505,8 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
     per pressure sample (:class:`LoopResult`) and the tracking and buckling figures added to
     the summary. ``out``: where the run's outputs go (``None``: a temporary directory,
     removed); ``monitor``: watches it live (:class:`kneectl.runtime.session.Monitor`);
-    ``terrain``: what the human walks on, ``--device mujoco`` only (:func:`kneectl.runtime.
-    compose.plan_mujoco_run`)."""
+    ``terrain``: what the human walks on, and ``mujoco_config`` the simulation's
+    configuration, ``--device mujoco`` only (:func:`kneectl.runtime.compose.plan_mujoco_run`)."""
     if terrain is not None and device != "mujoco":
         raise InputError(f"--terrain {terrain}: only with --device mujoco")
     if device == "mujoco":
@@ -524,7 +528,8 @@ def run_closed_loop(path: Path | None, mass_kg: float | None, inject_nan_at_s: f
                 (out / name).unlink(missing_ok=True)
         plan = plan_mujoco_run(duration_s, table, regulator, tg_mode, injections,
                                calibration=calibration, rate_hz=rate_hz, runtime=runtime,
-                               stance_envelope=stance_envelope, prm=prm, terrain=terrain)
+                               stance_envelope=stance_envelope, prm=prm, terrain=terrain,
+                               mujoco_config=mujoco_config)
     else:
         plan = plan_run(path, mass_kg, inject_nan_at_s, fmt, layout, table, leg, regulator,
                         tg_mode, injections, max_duration_s, device=device,

@@ -161,7 +161,6 @@ def hold_kernel(jit: Callable[[Any], Any]) -> Callable[..., Any]:
         n = out.shape[0]
         m = frames.shape[0]
         i = 0
-        k = 0
         while i < m and frames[i] < n:
             while i + 1 < m and frames[i + 1] == frames[i]:
                 i += 1

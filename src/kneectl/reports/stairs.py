@@ -46,6 +46,7 @@ from kneectl.recognition.prm import recognize_batch
 from kneectl.recognition.prm.batch import _thigh_max_since_strike
 from kneectl.reports._docfile import write_doc
 from kneectl.runtime.recognition import run_recognition
+from kneectl.sensing.side import SIDES
 
 BOVI = "bovi2011-multitask-normative/bovi2011_mmc3.xls"
 TRIALS = (("biomechzoo-turning-gait", "Straight_*.c3d"), ("biomechzoo-turning-gait", "Turn_*.c3d"),
@@ -71,31 +72,29 @@ def gait_lab(data: Path) -> list[dict[str, Any]]:
     rows = []
     for folder, pattern in TRIALS:
         for path in sorted((data / folder).glob(pattern)):
-            for side in ("left", "right"):
-                cfg = base.model_copy(update={"prosthetic_side": side,
-                                              "enable_experimental": True})
-                run = run_recognition(path)
-                lp = run.pressures
-                th = lp.aux.get("thigh_angle")
-                if side == "left":  # run_recognition took the packaged (right) side's thigh
-                    th = run.recording.channels.get("L_thigh_angle")
+            run = run_recognition(path)  # read, calibrated once; each side's PRM below
+            lp = run.pressures
+            fs = run.recording.sampling_rate_hz
+            for side in SIDES:
+                th = run.recording.channels.get(f"{side.prefix}_thigh_angle")
                 if th is None:
                     continue
-                aux = {**{k: v for k, v in lp.aux.items() if k != "thigh_angle"},
-                       "thigh_angle": th}
-                res, _ = recognize_batch(cfg, run.calibration, run.recording.sampling_rate_hz,
-                                         lp.raw, lp.available, aux)
-                j = 0 if side == "left" else 1
-                strikes = np.flatnonzero(res.heel_strike[:, j])
-                w = int(round(cfg.portion.stair_thigh_window_s * run.recording.sampling_rate_hz))
+                cfg = base.model_copy(update={"prosthetic_side": str(side),
+                                              "enable_experimental": True})
+                res, _ = recognize_batch(cfg, run.calibration, fs, lp.raw, lp.available,
+                                         {**lp.aux, "thigh_angle": th})
+                strikes = np.flatnonzero(res.heel_strike[:, side.pair_index])
+                w = int(round(cfg.portion.stair_thigh_window_s * fs))
                 held = _thigh_max_since_strike(th, strikes, w)
-                at = np.degrees(held[np.minimum(strikes + w, th.size - 1)])
+                # the rule's value once each strike's window is over (or the next strike came)
+                end = np.minimum(strikes + w, np.r_[strikes[1:] - 1, th.size - 1])
+                at = np.degrees(held[end])
                 rows.append({
-                    "trial": path.name, "side": side, "contacts": int(at.size),
-                    "thigh_at_contact_min_deg": None if not at.size else round(float(at.min()), 1),
-                    "thigh_at_contact_max_deg": None if not at.size else round(float(at.max()), 1),
-                    "contacts_at_threshold": int((at >= math.degrees(cfg.portion.stair_thigh_rad)
-                                                  ).sum()),
+                    "trial": path.name, "side": str(side), "strikes": int(at.size),
+                    "thigh_at_strike_min_deg": None if not at.size else round(float(at.min()), 1),
+                    "thigh_at_strike_max_deg": None if not at.size else round(float(at.max()), 1),
+                    "strikes_at_threshold": int((at >= math.degrees(cfg.portion.stair_thigh_rad)
+                                                 ).sum()),
                     "stairs_up_frames": int(np.isin(res.portion, STAIRS_UP).sum()),
                     "frames": int(res.portion.size),
                     "threshold_frames": int((th >= cfg.portion.stair_thigh_rad).sum()),
@@ -113,25 +112,17 @@ SIM_OTHERS = ("level", "ramp-up", "ramp-down", "stairs-down")
 def _sim_run(kind: str, rise_m: float, tread_m: float, out: Path) -> dict[str, Any]:
     """One 30 s MuJoCo run with the experimental rules (as docs/mujoco.md's table of them) on
     ``kind`` with stairs of ``rise_m``/``tread_m``: the stairs-up family's frames and delay."""
-    from kneectl.devices import osl_mujoco
+    from kneectl.devices.osl_mujoco import load_mujoco_config
     from kneectl.evaluation.closed_loop import run_closed_loop
     from kneectl.runtime.log import read_log
 
-    packaged = osl_mujoco.mujoco_config_for
-
-    def with_stairs(terrain: str | None = None) -> Any:
-        c = packaged(terrain)
-        return c.model_copy(update={"terrain": c.terrain.model_copy(
-            update={"stair_rise_m": rise_m, "stair_tread_m": tread_m})})
-
+    c = load_mujoco_config()
+    stairs = c.model_copy(update={"terrain": c.terrain.model_copy(
+        update={"stair_rise_m": rise_m, "stair_tread_m": tread_m})})
     prm = load_prm_config().model_copy(update={"enable_experimental": True,
                                                "knee_angle_input": True})
-    osl_mujoco.mujoco_config_for = with_stairs
-    try:
-        _r, summary = run_closed_loop(None, None, None, device="mujoco", duration_s=30.0,
-                                      out=out, terrain=kind, prm=prm)
-    finally:
-        osl_mujoco.mujoco_config_for = packaged
+    _r, summary = run_closed_loop(None, None, None, device="mujoco", duration_s=30.0,
+                                  out=out, terrain=kind, prm=prm, mujoco_config=stairs)
     portion = np.asarray(read_log(out).column("portion").to_pylist())
     fam = np.isin(portion, [p.name for p in STAIRS_UP])
     tp = summary["terrain_portions"]
@@ -160,7 +151,7 @@ def results(data: Path, sim: dict[str, Any] | None) -> dict[str, Any]:
     lab = gait_lab(data)
     bars = {
         "normative": all(r["margin_sd"] >= BAR_SD for r in norm if r["in_bar"]),
-        "gait_lab": all(r["contacts_at_threshold"] == 0 and r["stairs_up_frames"] == 0
+        "gait_lab": all(r["strikes_at_threshold"] == 0 and r["stairs_up_frames"] == 0
                         for r in lab),
         "simulated": (sim is not None
                       and all(r["delay_strides"] is not None
@@ -225,13 +216,13 @@ def render(res: dict[str, Any]) -> str:
             "| baseline: frames >= threshold (max thigh, deg) |",
             "|---|---|---|---|---|---|---|"]
     for r in res["gait_lab"]:
-        out.append(f"| {r['trial']} | {r['side']} | {r['contacts']} | "
-                   f"{_f(r['thigh_at_contact_min_deg'])}-{_f(r['thigh_at_contact_max_deg'])} | "
-                   f"{r['contacts_at_threshold']} | {r['stairs_up_frames']} of {r['frames']} | "
+        out.append(f"| {r['trial']} | {r['side']} | {r['strikes']} | "
+                   f"{_f(r['thigh_at_strike_min_deg'])}-{_f(r['thigh_at_strike_max_deg'])} | "
+                   f"{r['strikes_at_threshold']} | {r['stairs_up_frames']} of {r['frames']} | "
                    f"{r['threshold_frames']} ({r['thigh_max_deg']:.1f}) |")
     lab = res["gait_lab"]
-    hi = max((r["thigh_at_contact_max_deg"] for r in lab if r["contacts"]), default=None)
-    n = sum(r["contacts"] for r in lab)
+    hi = max((r["thigh_at_strike_max_deg"] for r in lab if r["strikes"]), default=None)
+    n = sum(r["strikes"] for r in lab)
     fp_base = sum(r["threshold_frames"] > 0 for r in lab)
     out += ["", f"{n} strikes on {len(lab)} trial sides; the highest thigh at a strike "
             f"{_f(hi)} deg ({thr:.1f} deg needed). Bar "

@@ -16,7 +16,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from kneectl.sensing.side import Side
 from kneectl.sensing.sources import read_recording
 from kneectl.trajectory.config import TGConfig, load_tg_config
 from kneectl.trajectory.table import CompiledTable, load_table
+
+if TYPE_CHECKING:
+    from kneectl.devices.osl_mujoco import MuJoCoConfig
 
 # GaCo01's weight in gaitpdb's demographics.txt (the bundled sample's subject)
 SAMPLE_MASS_KG = 83.0
@@ -494,18 +497,21 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
                     calibration: Path | None = None, rate_hz: float | None = None,
                     runtime: RuntimeConfig | None = None, stance_envelope: bool = True,
                     prm: PRMConfig | None = None, model_path: Path | None = None,
-                    seed: int | None = None, terrain: str | None = None) -> RunPlan:
+                    seed: int | None = None, terrain: str | None = None,
+                    mujoco_config: MuJoCoConfig | None = None) -> RunPlan:
     """Compose a run of the controller on the Open-Source Leg in MuJoCo
     (:class:`~kneectl.devices.osl_mujoco.OSLMuJoCo`, ``kneectl run --device mujoco``): the
     body mass is the model's (73.7 kg), the prosthetic side its right, the pressures the
     simulated insoles' (N, calibrated by construction: zero 0 N, the model's weight) unless
     ``calibration`` is given; ``terrain``: what the human walks on (``mujoco.toml``
-    ``[terrain] kind``; None: the file's, level).
+    ``[terrain] kind``; None: the file's, level); ``mujoco_config``: a
+    :class:`~kneectl.devices.osl_mujoco.MuJoCoConfig` to run instead of the packaged one
+    (with ``terrain`` its kind is set), e.g. stairs of another rise.
     The device is started here (the model loaded), so that a missing package or a bad model
     file fails before any output is written."""
     from kneectl.devices.osl_mujoco import OSLMuJoCo, mujoco_config_for
 
-    mj_cfg = mujoco_config_for(terrain)  # a bad --terrain before the model is loaded
+    mj_cfg = mujoco_config_for(terrain, mujoco_config)  # a bad --terrain before the model
     prm = prm or load_prm_config()
     if prm.prosthetic_side != "right":
         raise InputError("--side left: the MuJoCo model's prosthesis is on the right")

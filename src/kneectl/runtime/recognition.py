@@ -29,6 +29,7 @@ from kneectl.sensing.calibration import (
 )
 from kneectl.sensing.layouts import LocalizedPressures, SensorLayout, resolve_layout
 from kneectl.sensing.recording import Recording
+from kneectl.sensing.side import Side
 from kneectl.sensing.sources import read_recording
 
 __all__ = ["RecognitionRun", "layout_calibration", "run_recognition"]
@@ -99,7 +100,7 @@ def run_recognition(path: str | Path, fmt: str | None = None, layout: str | None
     rec = read_recording(path, fmt, nan_policy=nan_policy, time_unit=time_unit)
     name, lay = resolve_layout(rec, layout)
     lp = LocalizedPressures(rec, lay)
-    side_thigh = f"{config.prosthetic_side[0].upper()}_thigh_angle"
+    side_thigh = f"{Side.parse(config.prosthetic_side).prefix}_thigh_angle"
     if "thigh_angle" not in lp.aux and side_thigh in rec.channels and "thigh_angle" in rec.meta:
         # a C3D trial's thigh angles per side (sensing.c3d, which notes them in the meta):
         # the prosthetic side's (another format's column of that name is not the PRM's)

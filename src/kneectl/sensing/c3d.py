@@ -87,7 +87,7 @@ from kneectl.sensing.pelvis import (
     pelvis_heading_rad,
     yaw_rate_rad_s,
 )
-from kneectl.sensing.recording import BODY_MASS_RANGE_KG, FloatArray, Recording
+from kneectl.sensing.recording import BODY_MASS_RANGE_KG, FloatArray, Recording, hold_nonfinite
 
 FOOT_MARKER_ALIASES: dict[str, tuple[str, ...]] = {
     "heel": ("hee", "heel", "hel", "cal", "ca", "calc", "calcaneus", "pcal", "hle", "heelp",
@@ -653,13 +653,12 @@ def thigh_angle_channels(d: C3DData) -> tuple[dict[str, FloatArray], str] | None
         if o is None or p is None or a is None:
             continue
         ang = femur_pitch_rad(o, p, a, up_axis, up_sign)
-        ok = np.isfinite(ang)
-        if not ok.any():
+        bad = ~np.isfinite(ang)
+        if bad.all():
             continue
-        idx = np.maximum.accumulate(np.where(ok, np.arange(ang.size), -1))
-        idx[idx < 0] = int(np.flatnonzero(ok)[0])
-        held += int((~ok).sum())
-        out[f"{pre}_thigh_angle"] = np.asarray(ang[idx], dtype=np.float64)
+        held += int(bad.sum())
+        hold_nonfinite(ang)
+        out[f"{pre}_thigh_angle"] = ang
     if not out:
         return None
     return out, ("Plug-in-Gait femur segment's long axis from vertical"

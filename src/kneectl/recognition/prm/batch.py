@@ -45,7 +45,7 @@ from kneectl.recognition.states import SensorStateMachine, SensorStateTables
 from kneectl.sensing.calibration import Calibration, normalize_pressures
 from kneectl.sensing.filters import filter_batch
 from kneectl.sensing.preprocess import BatchFeatures, preprocess_batch
-from kneectl.sensing.recording import FloatArray
+from kneectl.sensing.recording import FloatArray, hold_nonfinite
 
 
 class BatchRecognition(NamedTuple):
@@ -144,17 +144,13 @@ def _held_finite(raw: FloatArray, zero: Sequence[float]) -> FloatArray:
     """Each non-finite raw sample (NaN, +-inf) replaced by its sensor's last finite one, its
     calibrated zero before any: the streaming face's hold (``PhaseRecognizer.begin``), which
     keeps a non-finite sample from poisoning the recursive filters."""
-    ok = np.isfinite(raw)
-    if ok.all():
+    if np.isfinite(raw).all():
         return raw
     out = raw.copy()
-    idx = np.arange(raw.shape[0])
     for j in range(raw.shape[1]):
-        if ok[:, j].all():
-            continue
-        last = np.maximum.accumulate(np.where(ok[:, j], idx, -1))
-        col = raw[:, j]
-        out[:, j] = np.where(last >= 0, col[np.maximum(last, 0)], float(zero[j]))
+        col = np.concatenate(([float(zero[j])], raw[:, j]))  # the zero: held before any
+        hold_nonfinite(col)
+        out[:, j] = col[1:]
     return out
 
 
