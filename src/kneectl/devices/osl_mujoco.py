@@ -302,11 +302,10 @@ def load_mujoco_config(path: Path | None = None) -> MuJoCoConfig:
     return cfg
 
 
-def mujoco_config_for(terrain: str | None = None, base: MuJoCoConfig | None = None
-                      ) -> MuJoCoConfig:
-    """The packaged configuration (or ``base``), with ``[terrain] kind`` set to ``terrain``
-    (``kneectl run --device mujoco --terrain``; None: the file's)."""
-    cfg = base if base is not None else load_mujoco_config()
+def mujoco_config_for(terrain: str | None = None) -> MuJoCoConfig:
+    """The packaged configuration, with ``[terrain] kind`` set to ``terrain`` (``kneectl run
+    --device mujoco --terrain``; None: the file's)."""
+    cfg = load_mujoco_config()
     if terrain is None:
         return cfg
     if terrain not in TERRAIN_KINDS:

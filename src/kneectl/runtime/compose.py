@@ -511,7 +511,10 @@ def plan_mujoco_run(duration_s: float | None = None, table: Path | None = None,
     file fails before any output is written."""
     from kneectl.devices.osl_mujoco import OSLMuJoCo, mujoco_config_for
 
-    mj_cfg = mujoco_config_for(terrain, mujoco_config)  # a bad --terrain before the model
+    mj_cfg = mujoco_config_for(terrain)  # a bad --terrain before the model is loaded
+    if mujoco_config is not None:
+        mj_cfg = mujoco_config if terrain is None else mujoco_config.model_copy(
+            update={"terrain": mujoco_config.terrain.model_copy(update={"kind": terrain})})
     prm = prm or load_prm_config()
     if prm.prosthetic_side != "right":
         raise InputError("--side left: the MuJoCo model's prosthesis is on the right")
